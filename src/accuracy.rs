@@ -28,6 +28,16 @@ pub struct CoreRun {
     pub lost_frames: u64,
 }
 
+/// What the cores made of one candump log.
+#[derive(Debug, Clone, Default)]
+pub struct LogRun {
+    pub events: Vec<DetectorEvent>,
+    pub results: Vec<ResultMessage>,
+    pub bad_lines: u64,
+    pub unknown_ids: u64,
+    pub lost_frames: u64,
+}
+
 /// Generates a scenario and runs it through the cores.
 pub fn run_cores(
     site: &LoadedSite,
@@ -38,6 +48,20 @@ pub fn run_cores(
     let mut sink = LogSink { out: Vec::new() };
     let truth = generate_into(&site.site, &site.wire, model, scenario, name, &mut sink)?;
     let text = String::from_utf8(sink.out).context("the simulator wrote non-UTF-8")?;
+    let r = run_log(site, &text);
+    Ok(CoreRun {
+        truth,
+        events: r.events,
+        results: r.results,
+        bad_lines: r.bad_lines,
+        unknown_ids: r.unknown_ids,
+        lost_frames: r.lost_frames,
+    })
+}
+
+/// Runs a `candump -L` log's text through the cores (assembler, detector,
+/// analyser), in one thread.
+pub fn run_log(site: &LoadedSite, text: &str) -> LogRun {
     let mut asm = Assembler::new(site.wire.clone());
     let mut n = 0u64;
     let mut det = Detector::new(
@@ -109,14 +133,13 @@ pub fn run_cores(
         &mut events,
         &mut results,
     );
-    Ok(CoreRun {
-        truth,
+    LogRun {
         events,
         results,
         bad_lines,
         unknown_ids: asm.stats().unknown_id_frames,
         lost_frames: asm.stats().lost_frames,
-    })
+    }
 }
 
 /// Error statistics of one quantity.
@@ -172,6 +195,20 @@ pub struct TrainScore {
     pub box_err_k: Vec<f64>,
     /// Percentage points per vehicle: left/right imbalance measured − true.
     pub imbalance_err_pp: Vec<f64>,
+    /// Percentage points per bogie: left/right and diagonal imbalance.
+    pub bogie_imbalance_err_pp: Vec<f64>,
+    pub bogie_diagonal_err_pp: Vec<f64>,
+    /// Per axle: unloading ratio measured − true.
+    pub unloading_err: Vec<f64>,
+    /// Per wheel with at least 20 kN: peak derailment coefficient over the
+    /// lateral flat tops, measured − true.
+    pub qp_peak_err: Vec<f64>,
+    /// Per wheel: circumference coverage measured (nominal diameter) − true.
+    pub coverage_err: Vec<f64>,
+    /// Rail-accelerometer envelope peaks, m/s², of wheels with a flat whose
+    /// impact fell in the accelerometer's window and of healthy wheels.
+    pub accel_flat_mps2: Vec<f64>,
+    pub accel_healthy_mps2: Vec<f64>,
     pub mass_err_pct: Option<f64>,
 }
 
@@ -212,6 +249,13 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
         qp_err: Vec::new(),
         box_err_k: Vec::new(),
         imbalance_err_pp: Vec::new(),
+        bogie_imbalance_err_pp: Vec::new(),
+        bogie_diagonal_err_pp: Vec::new(),
+        unloading_err: Vec::new(),
+        qp_peak_err: Vec::new(),
+        coverage_err: Vec::new(),
+        accel_flat_mps2: Vec::new(),
+        accel_healthy_mps2: Vec::new(),
         mass_err_pct: None,
     };
     // A train that reverses shows only the axles that reached the site.
@@ -277,6 +321,26 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
                     s.box_err_k
                         .push(w.box_above_ambient_k as f64 - tw.box_above_ambient_k);
                 }
+                if w.qp_peak.is_finite() && tw.vertical_kn >= 20.0 && tw.qp_peak_seen.is_finite() {
+                    s.qp_peak_err.push(w.qp_peak as f64 - tw.qp_peak_seen);
+                }
+                if w.coverage.is_finite() {
+                    s.coverage_err.push(w.coverage as f64 - tw.coverage);
+                }
+                if w.accel_peak_mps2.is_finite() {
+                    match &tw.flat {
+                        Some(f) if f.heard_by_accelerometer => {
+                            s.accel_flat_mps2.push(w.accel_peak_mps2 as f64)
+                        }
+                        Some(_) => {}
+                        None => s.accel_healthy_mps2.push(w.accel_peak_mps2 as f64),
+                    }
+                }
+            }
+            let (pa, pb) = (ta.wheels[0].vertical_kn, ta.wheels[1].vertical_kn);
+            if a.unloading_ratio.is_finite() {
+                s.unloading_err
+                    .push(a.unloading_ratio as f64 - (pa - pb).abs() / (pa + pb));
             }
         }
         s.mass_err_pct = Some(100.0 * (p.mass_t as f64 - t.mass_t) / t.mass_t);
@@ -289,6 +353,28 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
             if v.imbalance_percent.is_finite() {
                 s.imbalance_err_pp
                     .push(v.imbalance_percent as f64 - tv.imbalance_percent);
+            }
+            // The truth of each bogie half from the truth axles.
+            let mine: Vec<_> = t.axles.iter().filter(|a| a.vehicle == tv.index).collect();
+            let half = mine.len() / 2;
+            if half >= 2 {
+                for (k, bogie) in [&mine[..half], &mine[half..]].into_iter().enumerate() {
+                    let sa: f64 = bogie.iter().map(|a| a.wheels[0].vertical_kn).sum();
+                    let sb: f64 = bogie.iter().map(|a| a.wheels[1].vertical_kn).sum();
+                    let (lead, trail) = (bogie[0], bogie[bogie.len() - 1]);
+                    let d = (lead.wheels[0].vertical_kn + trail.wheels[1].vertical_kn)
+                        - (lead.wheels[1].vertical_kn + trail.wheels[0].vertical_kn);
+                    if v.bogie_imbalance_percent[k].is_finite() {
+                        s.bogie_imbalance_err_pp.push(
+                            v.bogie_imbalance_percent[k] as f64
+                                - 100.0 * (sa - sb).abs() / (sa + sb),
+                        );
+                    }
+                    if v.bogie_diagonal_percent[k].is_finite() {
+                        s.bogie_diagonal_err_pp
+                            .push(v.bogie_diagonal_percent[k] as f64 - 100.0 * d.abs() / (sa + sb));
+                    }
+                }
             }
         }
     }
@@ -322,7 +408,7 @@ pub fn table(scores: &[TrainScore]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<26} {:>3} {:>6} {:>5} {:>9} {:>4} {:>4} {:>4} {:>10} {:>10} {:>15} {:>8}",
+        "{:<26} {:>3} {:>6} {:>5} {:>9} {:>4} {:>4} {:>4} {:>10} {:>10} {:>15} {:>8} {:>7} {:>6} {:>6} {:>6}",
         "scenario",
         "run",
         "km/h",
@@ -334,7 +420,11 @@ pub fn table(scores: &[TrainScore]) -> String {
         "speed max",
         "spacing",
         "wheel b/2s/max%",
-        "mass %"
+        "mass %",
+        "lat kN",
+        "Q/P",
+        "box K",
+        "imb pp"
     );
     for t in scores {
         let sp = Stat::of(&t.speed_err_kmh);
@@ -401,6 +491,23 @@ pub fn table(scores: &[TrainScore]) -> String {
         ),
         ("axlebox temperature", "K", all(&|t| &t.box_err_k)),
         ("vehicle L/R imbalance", "pp", all(&|t| &t.imbalance_err_pp)),
+        (
+            "bogie L/R imbalance",
+            "pp",
+            all(&|t| &t.bogie_imbalance_err_pp),
+        ),
+        (
+            "bogie diagonal imbalance",
+            "pp",
+            all(&|t| &t.bogie_diagonal_err_pp),
+        ),
+        ("axle unloading ratio", "", all(&|t| &t.unloading_err)),
+        (
+            "peak derailment coefficient (P >= 20 kN)",
+            "",
+            all(&|t| &t.qp_peak_err),
+        ),
+        ("circumference coverage", "", all(&|t| &t.coverage_err)),
     ] {
         let _ = writeln!(
             s,
@@ -408,6 +515,17 @@ pub fn table(scores: &[TrainScore]) -> String {
             st.bias, st.two_sigma, st.max_abs, st.n
         );
     }
+    let flat = all(&|t| &t.accel_flat_mps2);
+    let healthy = all(&|t| &t.accel_healthy_mps2);
+    let min_flat = scores
+        .iter()
+        .flat_map(|t| t.accel_flat_mps2.iter().copied())
+        .fold(f64::NAN, f64::min);
+    let _ = writeln!(
+        s,
+        "rail accelerometer envelope: flats near it min {:.1} m/s² (n {}); healthy wheels max {:.1} m/s² (n {})",
+        min_flat, flat.n, healthy.max_abs, healthy.n
+    );
     s
 }
 
@@ -417,4 +535,235 @@ pub fn count_events(run: &CoreRun, kind: DetectorEventKind) -> usize {
         .iter()
         .filter(|e| e.event_kind() == Some(kind))
         .count()
+}
+
+/// One alarm, as the comparison with the truth keys it: (scenario, run,
+/// kind, axle or vehicle index, rail index or 255).
+pub type AlarmKey = (String, u32, &'static str, u32, u8);
+
+/// Raised alarms against the alarms the ground truth calls for.
+#[derive(Debug, Clone, Default)]
+pub struct AlarmComparison {
+    /// What the truth calls for.
+    pub expected: std::collections::BTreeSet<AlarmKey>,
+    /// Within the tolerance band of a threshold: an alarm there is neither
+    /// required nor false (a vehicle at 9 % against a 10 % rule, a flat
+    /// shorter than 30 mm, a flat below 30 km/h).
+    pub tolerated: std::collections::BTreeSet<AlarmKey>,
+    pub raised: std::collections::BTreeSet<AlarmKey>,
+    /// Wheels (or vehicles) that could have raised each kind.
+    pub candidates: std::collections::BTreeMap<&'static str, usize>,
+}
+
+impl AlarmComparison {
+    pub fn missed(&self) -> Vec<&AlarmKey> {
+        self.expected.difference(&self.raised).collect()
+    }
+
+    pub fn false_alarms(&self) -> Vec<&AlarmKey> {
+        self.raised
+            .iter()
+            .filter(|k| !self.expected.contains(*k) && !self.tolerated.contains(*k))
+            .collect()
+    }
+}
+
+/// Library scenarios whose instruments are broken on purpose: they report
+/// what they can, and their alarms are not compared with the truth.
+pub const FAULT_SCENARIOS: &[&str] = &["silent-bus", "broken-gauge"];
+
+/// The alarm kinds the truth is compared on.
+pub const COMPARED_ALARMS: [&str; 6] = [
+    "wheel_flat",
+    "hot_box",
+    "axle_imbalance",
+    "vehicle_imbalance",
+    "derailment_coefficient",
+    "wheel_load",
+];
+
+/// Compares the alarms of a library run with its ground truth. Scenarios
+/// named in `skip` (instruments broken on purpose) and reversing trains are
+/// left out.
+pub fn compare_alarms(
+    runs: &[(PathBuf, CoreRun, Vec<TrainScore>)],
+    th: &wayside_types::config::Thresholds,
+    skip: &[&str],
+) -> AlarmComparison {
+    use wayside_types::payload::alarm_codes;
+    let mut c = AlarmComparison::default();
+    // Tolerance bands below each threshold (the accuracy the issue asks for).
+    const IMBALANCE_BAND_PP: f64 = 2.0;
+    const BOX_BAND_K: f64 = 3.0;
+    const QP_BAND: f64 = 0.03;
+    const LOAD_BAND_PCT: f64 = 2.0;
+    for (_, run, _) in runs {
+        let name = run.truth.scenario.clone();
+        if skip.contains(&name.as_str()) {
+            continue;
+        }
+        for train in &run.truth.trains {
+            if train.reverses {
+                continue;
+            }
+            let (t0, t1) = ((train.start_s * 1e9) as i64, (train.end_s * 1e9) as i64);
+            for r in run.results.iter().filter(|r| {
+                r.result_kind() == Some(ResultKind::Alarm) && r.t_ns >= t0 && r.t_ns <= t1
+            }) {
+                let key = if r.alarm.code == alarm_codes::VEHICLE_IMBALANCE {
+                    r.vehicle_index
+                } else {
+                    r.axle_index
+                };
+                c.raised.insert((
+                    name.clone(),
+                    train.run,
+                    alarm_codes::name(r.alarm.code),
+                    key,
+                    r.alarm.rail,
+                ));
+            }
+            let mut flats: Vec<(AlarmKey, bool)> = Vec::new();
+            let mut put =
+                |kind: &'static str, index: u32, rail: u8, value: f64, limit: f64, band: f64| {
+                    *c.candidates.entry(kind).or_default() += 1;
+                    let k = (name.clone(), train.run, kind, index, rail);
+                    if value >= limit {
+                        c.expected.insert(k);
+                    } else if value >= limit - band {
+                        c.tolerated.insert(k);
+                    }
+                };
+            for v in &train.vehicles {
+                put(
+                    "vehicle_imbalance",
+                    v.index,
+                    255,
+                    v.imbalance_percent,
+                    th.imbalance_percent,
+                    IMBALANCE_BAND_PP,
+                );
+            }
+            for a in &train.axles {
+                let (pa, pb) = (a.wheels[0].vertical_kn, a.wheels[1].vertical_kn);
+                put(
+                    "axle_imbalance",
+                    a.index,
+                    255,
+                    100.0 * (pa - pb).abs() / (pa + pb),
+                    th.imbalance_percent,
+                    IMBALANCE_BAND_PP,
+                );
+                for (k, w) in a.wheels.iter().enumerate() {
+                    let rail = k as u8;
+                    put(
+                        "hot_box",
+                        a.index,
+                        rail,
+                        w.box_above_ambient_k,
+                        th.hot_box_above_ambient_k[0],
+                        BOX_BAND_K,
+                    );
+                    put(
+                        "wheel_load",
+                        a.index,
+                        rail,
+                        w.vertical_kn,
+                        th.wheel_load_kn[0],
+                        th.wheel_load_kn[0] * LOAD_BAND_PCT / 100.0,
+                    );
+                    // The advisory level is the lowest Q/P alarm of any rule.
+                    put(
+                        "derailment_coefficient",
+                        a.index,
+                        rail,
+                        if w.vertical_kn >= th.min_vertical_for_qp_kn {
+                            w.qp_peak_seen
+                        } else {
+                            f64::NAN
+                        },
+                        th.derailment_coefficient[0],
+                        QP_BAND,
+                    );
+                    let fk = (name.clone(), train.run, "wheel_flat", a.index, rail);
+                    // A real flat below the rule's size or speed, or out of
+                    // the cribs' view, is tolerated: reporting it is right too.
+                    if let Some(f) = &w.flat {
+                        flats.push((
+                            fk,
+                            f.length_mm >= 30.0
+                                && a.speed_kmh >= 30.0
+                                && f.peak_in_view_kn.is_some(),
+                        ));
+                    } else {
+                        flats.push((fk, false));
+                    }
+                }
+            }
+            for (k, flat) in flats {
+                *c.candidates.entry("wheel_flat").or_default() += 1;
+                match flat {
+                    true => c.expected.insert(k),
+                    false if run_has_flat(train, &k) => c.tolerated.insert(k),
+                    false => false,
+                };
+            }
+        }
+    }
+    c
+}
+
+fn run_has_flat(train: &TrainTruth, k: &AlarmKey) -> bool {
+    train
+        .axles
+        .iter()
+        .find(|a| a.index == k.3)
+        .and_then(|a| a.wheels.get(k.4 as usize))
+        .is_some_and(|w| w.flat.is_some())
+}
+
+/// The detection and false-alarm table `wayside accuracy` prints.
+pub fn alarm_table(c: &AlarmComparison) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:<24} {:>8} {:>8} {:>8} {:>10} {:>8} {:>12}",
+        "alarm", "expected", "detected", "missed", "detection", "false", "false rate"
+    );
+    let kinds: std::collections::BTreeSet<&str> = COMPARED_ALARMS
+        .iter()
+        .copied()
+        .chain(c.raised.iter().map(|k| k.2))
+        .collect();
+    for kind in kinds {
+        let exp = c.expected.iter().filter(|k| k.2 == kind).count();
+        let det = c
+            .expected
+            .iter()
+            .filter(|k| k.2 == kind && c.raised.contains(*k))
+            .count();
+        let fa = c.false_alarms().into_iter().filter(|k| k.2 == kind).count();
+        let cand = c.candidates.get(kind).copied().unwrap_or(0);
+        let _ = writeln!(
+            s,
+            "{:<24} {:>8} {:>8} {:>8} {:>10} {:>8} {:>12}",
+            kind,
+            exp,
+            det,
+            exp - det,
+            if exp > 0 {
+                format!("{:.1} %", 100.0 * det as f64 / exp as f64)
+            } else {
+                "-".into()
+            },
+            fa,
+            if cand > 0 {
+                format!("{:.3} %", 100.0 * fa as f64 / cand as f64)
+            } else {
+                format!("{fa} (no truth)")
+            },
+        );
+    }
+    s
 }

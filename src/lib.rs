@@ -5,5 +5,6 @@
 
 pub mod accuracy;
 pub mod broker;
+pub mod calibrate;
 pub mod pipeline;
 pub mod summary;

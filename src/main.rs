@@ -99,6 +99,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Fit the vertical/lateral cross-talk of each rail's bridges from a
+    /// calibration run (a candump log of a calibration vehicle and its
+    /// instrumented wheelsets' reference loads); print the fit, and with
+    /// --write put it into the site configuration.
+    Calibrate {
+        /// The calibration run's candump log.
+        #[arg(long)]
+        log: PathBuf,
+        /// Reference wheel loads, CSV: run,axle,rail,vertical_kn,lateral_kn.
+        #[arg(long)]
+        reference: PathBuf,
+        /// Site configuration (default: the embedded reference site).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write the fitted cross-talk into --config.
+        #[arg(long, requires = "config")]
+        write: bool,
+    },
     /// List the passes stored in a database.
     Passes {
         #[arg(long)]
@@ -333,11 +351,45 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Accuracy { scenarios, json } => {
             let site = LoadedSite::reference()?;
             let runs = wayside::accuracy::evaluate_library(&site, &scenarios)?;
+            let alarms = wayside::accuracy::compare_alarms(
+                &runs,
+                &site.site.thresholds,
+                wayside::accuracy::FAULT_SCENARIOS,
+            );
             let scores: Vec<_> = runs.into_iter().flat_map(|(_, _, s)| s).collect();
             if json {
                 outln!("{}", serde_json::to_string_pretty(&scores)?);
             } else {
                 out!("{}", wayside::accuracy::table(&scores));
+                outln!(
+                    "\nalarms against the truth (scenarios with instruments broken on purpose left out: {}):",
+                    wayside::accuracy::FAULT_SCENARIOS.join(", ")
+                );
+                out!("{}", wayside::accuracy::alarm_table(&alarms));
+            }
+            Ok(0)
+        }
+        Command::Calibrate {
+            log,
+            reference,
+            config,
+            write,
+        } => {
+            let site = LoadedSite::from_file_or_reference(config.as_deref())?;
+            let text = std::fs::read_to_string(&log)
+                .with_context(|| format!("cannot read {}", log.display()))?;
+            let refs = wayside::calibrate::read_reference(&reference)?;
+            let fits = wayside::calibrate::calibrate(&site, &text, &refs)
+                .with_context(|| format!("calibration from {}", log.display()))?;
+            out!("{}", wayside::calibrate::report(&fits));
+            if write && let Some(path) = &config {
+                let note = format!(
+                    "{} against {}",
+                    log.file_name().unwrap_or_default().to_string_lossy(),
+                    reference.file_name().unwrap_or_default().to_string_lossy()
+                );
+                wayside::calibrate::write_crosstalk(path, &fits, &note)?;
+                outln!("written to [crosstalk] of {}", path.display());
             }
             Ok(0)
         }

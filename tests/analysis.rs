@@ -1,8 +1,10 @@
 //! The analysers' accuracy over the scenario library against the ground
 //! truth (the acceptance figures of the analyser issue that are built).
 
-use wayside::accuracy::{Stat, evaluate_library};
+use wayside::accuracy::{Stat, evaluate_library, run_cores};
 use wayside_acquisition::LoadedSite;
+use wayside_sim_rig::{Scenario, SiteModel};
+use wayside_types::payload::{ResultKind, alarm_codes, wheel_flags};
 
 use crate::common::repo;
 
@@ -45,4 +47,122 @@ fn library_results_are_within_the_stated_tolerances() {
     assert!(i.n > 100 && i.max_abs < 1.0, "imbalance {i:?}");
     let b = pooled(&|t| &t.box_err_k);
     assert!(b.n > 1000 && b.max_abs < 3.0, "box temperature {b:?}");
+    // Per bogie: left/right and diagonal imbalance within 1 point, except
+    // the bogies carrying a flat wheel (its impacts disturb the flat tops;
+    // its vertical load is within 5 %).
+    for t in scores.iter().filter(|t| !t.scenario.starts_with("flat-")) {
+        for e in t
+            .bogie_imbalance_err_pp
+            .iter()
+            .chain(&t.bogie_diagonal_err_pp)
+        {
+            assert!(
+                e.abs() < 1.0,
+                "{} run {}: bogie {e:+.2} pp",
+                t.scenario,
+                t.run
+            );
+        }
+    }
+    let bi = pooled(&|t| &t.bogie_imbalance_err_pp);
+    assert!(bi.n > 200 && bi.max_abs < 1.5, "bogie imbalance {bi:?}");
+    // Unloading ratio per axle within 0.03 (same wheel loads).
+    let u = pooled(&|t| &t.unloading_err);
+    assert!(u.n > 500 && u.max_abs < 0.03, "unloading {u:?}");
+    // Peak derailment coefficient over the lateral flat tops: within 0.1 (the
+    // peak of noisy samples sits above the true peak; light empty wagons).
+    let qp = pooled(&|t| &t.qp_peak_err);
+    assert!(
+        qp.n > 1000 && qp.max_abs < 0.1 && qp.bias.abs() < 0.03,
+        "peak Q/P {qp:?}"
+    );
+    // Circumference coverage at the nominal diameter: within 0.06 of what the
+    // truth diameter gives, where no frames were lost.
+    for t in scores
+        .iter()
+        .filter(|t| !["can-burst-loss", "faulty-log-40kmh"].contains(&t.scenario.as_str()))
+    {
+        let c = Stat::of(&t.coverage_err);
+        assert!(c.max_abs < 0.06, "{} coverage {c:?}", t.scenario);
+    }
+    // Rail accelerometer: every flat that struck near it stands well above
+    // every healthy wheel's envelope.
+    let flats: Vec<f64> = scores
+        .iter()
+        .flat_map(|t| t.accel_flat_mps2.clone())
+        .collect();
+    let healthy = pooled(&|t| &t.accel_healthy_mps2);
+    let threshold = site.site.thresholds.flat_rail_acceleration_mps2;
+    assert!(
+        !flats.is_empty() && flats.iter().all(|f| *f > threshold),
+        "{flats:?}"
+    );
+    assert!(healthy.n > 1000, "{healthy:?}");
+}
+
+/// The curve scenario's short flange hit over a lateral crib: the Japanese
+/// short-event rule bounds the event by the samples on either side and
+/// relaxes the limit to 0.04 / t; the advisory level is raised, the limit
+/// level is not.
+#[test]
+fn a_short_flange_hit_is_judged_by_the_short_event_rule() {
+    let site = LoadedSite::reference().expect("site");
+    let model = SiteModel::build(&site.site).expect("model");
+    let scenario =
+        Scenario::from_file(&repo().join("scenarios/curve-400m-lateral.toml")).expect("scenario");
+    let run = run_cores(&site, &model, &scenario, "curve").expect("run");
+    let train = &run.truth.trains[0];
+    let th = &site.site.thresholds;
+    let mut axles = std::collections::BTreeMap::new();
+    for r in run
+        .results
+        .iter()
+        .filter(|r| r.result_kind() == Some(ResultKind::Axle))
+    {
+        axles.insert(r.axle_index, *r);
+    }
+    let mut checked = 0;
+    for ta in &train.axles {
+        for (k, tw) in ta.wheels.iter().enumerate() {
+            // Events the lateral cribs saw (a spike between them is not).
+            if !(tw.qp_event_s > 0.0
+                && tw.qp_event_s.is_finite()
+                && tw.qp_peak_seen > th.derailment_coefficient[1])
+            {
+                continue;
+            }
+            let w = axles[&ta.index].wheels[k];
+            let period_s = 1.0 / 2000.0;
+            assert!(w.flags & wheel_flags::QP_EVENT_UNBOUNDED == 0, "{w:?}");
+            let event_s = w.qp_event_ms as f64 / 1e3;
+            // The bound is never shorter than the truth (it would relax the
+            // limit too far) and at most two sample periods longer.
+            assert!(
+                event_s >= tw.qp_event_s - 0.2 * period_s
+                    && event_s <= tw.qp_event_s + 2.0 * period_s + 0.5e-3,
+                "event {event_s} s against {} s: {w:?} {tw:?}",
+                tw.qp_event_s
+            );
+            let want_limit = th.qp_short_event_coefficient_s / event_s;
+            assert!((w.qp_limit as f64 - want_limit).abs() < 1e-3 && w.qp_limit > 0.8);
+            assert!(
+                (w.qp_peak as f64 - tw.qp_peak_seen).abs() < 0.05,
+                "{w:?} {tw:?}"
+            );
+            let raised: Vec<u8> = run
+                .results
+                .iter()
+                .filter(|r| {
+                    r.result_kind() == Some(ResultKind::Alarm)
+                        && r.axle_index == ta.index
+                        && r.alarm.rail == k as u8
+                        && r.alarm.code == alarm_codes::DERAILMENT_COEFFICIENT
+                })
+                .map(|r| r.alarm.level)
+                .collect();
+            assert!(raised.contains(&1) && !raised.contains(&3), "{raised:?}");
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 1, "the scenario has one short event");
 }

@@ -7,6 +7,8 @@ mod alarms;
 /// The analysers' accuracy over the scenario library.
 mod analysis;
 
+/// `wayside calibrate` on the simulator's calibration run.
+mod calibration;
 /// The `wayside` command line: config check, replay, passes.
 mod cli;
 /// The stage cores chained without iceoryx2, checked against simulator truth.

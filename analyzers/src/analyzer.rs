@@ -8,9 +8,12 @@
 //! bridge's zero drifts slowly; it is never re-zeroed during a pass). The
 //! dynamic peak is the highest sample over the full crib windows.
 
+use std::cell::RefCell;
 use std::collections::VecDeque;
 
-use wayside_types::config::{ChannelKind, SiteConfig, Thresholds};
+use crate::accel::{self, Envelope};
+
+use wayside_types::config::{ChannelKind, QpRule, SiteConfig, Thresholds};
 use wayside_types::payload::{
     AlarmInfo, DetectorEvent, DetectorEventKind, ResultKind, ResultMessage, SampleBlock,
     WheelResult, alarm_codes, wheel_flags,
@@ -81,6 +84,28 @@ impl Ring {
         }
     }
 
+    /// Finite samples with times in `[from, to]`, with their times.
+    fn window_t(&self, from: i64, to: i64) -> Vec<(i64, f64)> {
+        if self.data.is_empty() || to < self.t_first {
+            return Vec::new();
+        }
+        let i0 = ((from - self.t_first) as f64 / self.period_ns as f64)
+            .ceil()
+            .max(0.0) as usize;
+        let i1 = ((to - self.t_first) as f64 / self.period_ns as f64).floor();
+        if i1 < 0.0 {
+            return Vec::new();
+        }
+        let i1 = (i1 as usize).min(self.data.len().saturating_sub(1));
+        (i0..=i1)
+            .filter_map(|i| {
+                let v = *self.data.get(i)?;
+                v.is_finite()
+                    .then(|| (self.t_first + i as i64 * self.period_ns, v as f64))
+            })
+            .collect()
+    }
+
     /// Finite samples with times in `[from, to]`.
     fn window(&self, from: i64, to: i64) -> Vec<f64> {
         if self.data.is_empty() || to < self.t_first {
@@ -141,11 +166,15 @@ pub struct Analyzer {
     /// Axlebox scanners: (site channel, rail, position m).
     scanners: Vec<(usize, Rail, f64)>,
     ambient: Option<usize>,
+    /// Rail accelerometers: (site channel, rail, position m, sample rate Hz).
+    accels: Vec<(usize, Rail, f64, f64)>,
+    envelope: RefCell<Envelope>,
+    wheel_diameter_m: f64,
     stations_x: Vec<f64>,
     min_qp_load_kn: f64,
     th: Thresholds,
-    /// Cross-talk: vertical reads a·Q, lateral reads b·P.
-    crosstalk: (f64, f64),
+    /// Cross-talk per rail: vertical reads a·Q, lateral reads b·P.
+    crosstalk: [(f64, f64); 2],
     /// Site channel index → ring.
     rings: Vec<Option<Ring>>,
     pending: VecDeque<DetectorEvent>,
@@ -178,6 +207,7 @@ impl Analyzer {
         let mut laterals = Vec::new();
         let mut scanners = Vec::new();
         let mut ambient = None;
+        let mut accels = Vec::new();
         for ch in &site.channels {
             let period = (1e9 / ch.sample_rate_hz.max(1e-3)).round() as i64;
             match ch.kind {
@@ -198,6 +228,12 @@ impl Analyzer {
                     ));
                 }
                 ChannelKind::AmbientTemperature => ambient = Some(ch.index.as_usize()),
+                ChannelKind::RailAccelerometer => accels.push((
+                    ch.index.as_usize(),
+                    ch.rail.unwrap_or(Rail::A),
+                    ch.position_m.unwrap_or(0.0),
+                    ch.sample_rate_hz,
+                )),
                 _ => continue,
             }
             rings[ch.index.as_usize()] = Some(Ring::new(period));
@@ -207,13 +243,16 @@ impl Analyzer {
             laterals,
             scanners,
             ambient,
+            accels,
+            envelope: RefCell::new(Envelope::new()),
+            wheel_diameter_m: site.detection.nominal_wheel_diameter_m,
             stations_x: site.stations.iter().map(|s| s.position_m).collect(),
             min_qp_load_kn: site.thresholds.min_vertical_for_qp_kn,
             th: site.thresholds.clone(),
-            crosstalk: (
-                site.crosstalk.vertical_from_lateral,
-                site.crosstalk.lateral_from_vertical,
-            ),
+            crosstalk: [
+                site.crosstalk.for_rail(Rail::A),
+                site.crosstalk.for_rail(Rail::B),
+            ],
             rings,
             pending: VecDeque::new(),
             pass: None,
@@ -284,7 +323,18 @@ impl Analyzer {
                     .filter_map(|s| self.time_at(ev, s.2))
                     .max()
                     .unwrap_or(i64::MIN);
-                cribs.max(scanners).saturating_add(margin)
+                let reach = accel::half_window_m(self.wheel_diameter_m);
+                let accels = self
+                    .accels
+                    .iter()
+                    .filter_map(|a| {
+                        let t1 = self.time_at(ev, a.2 - reach)?;
+                        let t2 = self.time_at(ev, a.2 + reach)?;
+                        Some(t1.max(t2) + (accel::PAD_S * 1e9) as i64)
+                    })
+                    .max()
+                    .unwrap_or(i64::MIN);
+                cribs.max(scanners).max(accels).saturating_add(margin)
             }
             Some(DetectorEventKind::PassStart) => ev.t_ns,
             _ => i64::MIN,
@@ -476,6 +526,22 @@ impl Analyzer {
             let r = self.axle(ev, &zero_at);
             corrected.push(r);
         }
+        // An impact the accelerometer heard belongs to the wheel nearest it:
+        // a wheel whose neighbour on the same rail heard far more was hearing
+        // the neighbour.
+        for k in 0..corrected.len() {
+            for rail in 0..2 {
+                let own = corrected[k].wheels[rail].accel_peak_mps2;
+                let louder = [k.wrapping_sub(1), k + 1].into_iter().any(|j| {
+                    corrected
+                        .get(j)
+                        .is_some_and(|n| n.wheels[rail].accel_peak_mps2 > 2.0 * own)
+                });
+                if louder {
+                    corrected[k].wheels[rail].flags &= !wheel_flags::ACCEL_IMPACT;
+                }
+            }
+        }
         for (old, new) in p.axles.iter_mut().zip(corrected) {
             // Only where the samples are still in the ring.
             if new
@@ -516,29 +582,58 @@ impl Analyzer {
                     th.wheel_load_kn[lv as usize - 1] as f32,
                 ));
             }
-            let qp = w.derailment_coefficient as f64;
-            if qp.is_finite() {
-                let lq = level(qp, &th.derailment_coefficient);
+            // Derailment coefficient: the configured rule's value against its
+            // limit; the advisory level against the same value.
+            let (qp, qp_limit) = match th.qp_rule {
+                QpRule::QuasiStatic => (
+                    w.derailment_coefficient as f64,
+                    th.derailment_coefficient[1],
+                ),
+                QpRule::JapanShortEvent => (w.qp_peak as f64, w.qp_limit as f64),
+                QpRule::En14363SlidingMean => {
+                    (w.qp_sliding_mean as f64, th.derailment_coefficient[1])
+                }
+            };
+            if qp.is_finite() && qp_limit.is_finite() {
+                let lq = if qp >= qp_limit {
+                    3
+                } else if qp >= th.derailment_coefficient[0] {
+                    1
+                } else {
+                    0
+                };
                 if lq > 0 {
                     out.push(alarm(
                         r,
                         alarm_codes::DERAILMENT_COEFFICIENT,
-                        if lq == 2 { 3 } else { 1 },
+                        lq,
                         rail,
                         qp as f32,
-                        th.derailment_coefficient[lq as usize - 1] as f32,
+                        if lq == 3 {
+                            qp_limit as f32
+                        } else {
+                            th.derailment_coefficient[0] as f32
+                        },
                     ));
                 }
-                if qp / nadal >= 1.0 {
-                    out.push(alarm(
-                        r,
-                        alarm_codes::FLANGE_CLIMB,
-                        3,
-                        rail,
-                        (qp / nadal) as f32,
-                        1.0,
-                    ));
-                }
+            }
+            // Flange climb index against Nadal, from the sustained ratio (the
+            // sliding mean under EN 14363, the quasi-static value otherwise):
+            // a short flange hit does not climb.
+            let sustained = if th.qp_rule == QpRule::En14363SlidingMean {
+                w.qp_sliding_mean as f64
+            } else {
+                w.derailment_coefficient as f64
+            };
+            if sustained.is_finite() && sustained / nadal >= 1.0 {
+                out.push(alarm(
+                    r,
+                    alarm_codes::FLANGE_CLIMB,
+                    3,
+                    rail,
+                    (sustained / nadal) as f32,
+                    1.0,
+                ));
             }
             // Wheel flat: the impact level by its peak, at least advisory
             // when the dynamic ratio and the increment say so.
@@ -597,6 +692,18 @@ impl Analyzer {
                 rail,
                 (ta - tb).abs() as f32,
                 th.hot_box_differential_k as f32,
+            ));
+        }
+        let u = r.unloading_ratio as f64;
+        if u.is_finite() && u >= th.unloading_ratio[0] {
+            let lu = if u >= th.unloading_ratio[1] { 3 } else { 1 };
+            out.push(alarm(
+                r,
+                alarm_codes::UNLOADING,
+                lu,
+                r.unloaded_rail,
+                u as f32,
+                th.unloading_ratio[if lu == 3 { 1 } else { 0 }] as f32,
             ));
         }
         if r.imbalance_percent.is_finite() && r.imbalance_percent as f64 >= th.imbalance_percent {
@@ -677,8 +784,10 @@ impl Analyzer {
         r.acceleration_mps2 = ev.acceleration_mps2;
         r.train = ev.train;
         let v = (ev.speed_mps as f64).max(0.05);
+        let dir = if ev.direction < 0 { -1.0 } else { 1.0 };
         for rail in [Rail::A, Rail::B] {
             let mut tops = Vec::new();
+            let mut seen_cribs: Vec<(f64, f64)> = Vec::new();
             let mut peak = f64::NEG_INFINITY;
             let mut configured = 0u16;
             for c in self.cribs.iter().filter(|c| c.rail == rail) {
@@ -701,6 +810,7 @@ impl Analyzer {
                 }
                 if let Some(m) = self.bridge_top(c, t, v, z) {
                     tops.push(m);
+                    seen_cribs.push((c.x_m, c.length_m));
                 }
             }
             let w = &mut r.wheels[rail.index()];
@@ -735,44 +845,107 @@ impl Analyzer {
                 derailment_coefficient: f32::NAN,
                 box_above_ambient_k: f32::NAN,
                 n_cribs: tops.len() as u16,
+                coverage: coverage(&seen_cribs, std::f64::consts::PI * self.wheel_diameter_m)
+                    as f32,
                 flags: w.flags,
+                ..WheelResult::EMPTY
             };
         }
         // Lateral force: the lateral bridges' flat tops, fused per rail; the
         // derailment coefficient only above the minimum vertical load.
         for rail in [Rail::A, Rail::B] {
             let mut tops = Vec::new();
+            // Flat-top samples: (time, track position of the wheel, reading).
+            let mut trace: Vec<(i64, f64, f64)> = Vec::new();
             for c in self.laterals.iter().filter(|c| c.rail == rail) {
                 let Some(t) = self.time_at(ev, c.x_m) else {
                     continue;
                 };
-                if let Some(m) = self.bridge_top(c, t, v, zero(c.site_index, t)) {
+                let z = zero(c.site_index, t);
+                if let Some(m) = self.bridge_top(c, t, v, z) {
                     tops.push(m);
+                    // Unfiltered: a short flange hit lasts only a few samples.
+                    let samples = self.flat_top_samples(c, t, v, z);
+                    trace.extend(
+                        samples
+                            .into_iter()
+                            .map(|(ts, q)| (ts, c.x_m + dir * v * (ts - t) as f64 * 1e-9, q)),
+                    );
                 }
             }
             let w = &mut r.wheels[rail.index()];
-            if !tops.is_empty() {
-                let q_m = tops.iter().sum::<f64>() / tops.len() as f64;
-                // Undo the bridges' cross-talk: [P_m, Q_m] = [[1, a], [b, 1]]·[P, Q].
-                let (a, b) = self.crosstalk;
-                let det = 1.0 - a * b;
-                if w.flags & wheel_flags::NO_DATA == 0 && det.abs() > 1e-6 {
-                    let p_m = w.vertical_kn as f64;
-                    let p = (p_m - a * q_m) / det;
-                    if p_m != 0.0 {
-                        w.peak_kn = (w.peak_kn as f64 * p / p_m) as f32;
-                    }
-                    w.vertical_kn = p as f32;
-                    w.lateral_kn = ((q_m - b * p_m) / det) as f32;
+            if tops.is_empty() {
+                continue;
+            }
+            let q_m = tops.iter().sum::<f64>() / tops.len() as f64;
+            // Undo the bridges' cross-talk: [P_m, Q_m] = [[1, a], [b, 1]]·[P, Q].
+            let (a, b) = self.crosstalk[rail.index()];
+            let det = 1.0 - a * b;
+            let p_m = w.vertical_kn as f64;
+            let measured = w.flags & wheel_flags::NO_DATA == 0;
+            let unmix = |q: f64| {
+                if measured && det.abs() > 1e-6 {
+                    (q - b * p_m) / det
                 } else {
-                    w.lateral_kn = q_m as f32;
+                    q
                 }
-                if w.flags & wheel_flags::NO_DATA == 0
-                    && (w.vertical_kn as f64) >= self.min_qp_load_kn
-                {
-                    w.derailment_coefficient = w.lateral_kn / w.vertical_kn;
-                } else {
-                    w.flags |= wheel_flags::LIGHT_WHEEL;
+            };
+            if measured && det.abs() > 1e-6 {
+                let p = (p_m - a * q_m) / det;
+                if p_m != 0.0 {
+                    w.peak_kn = (w.peak_kn as f64 * p / p_m) as f32;
+                }
+                w.vertical_kn = p as f32;
+            }
+            w.lateral_kn = unmix(q_m) as f32;
+            if !(measured && (w.vertical_kn as f64) >= self.min_qp_load_kn) {
+                w.flags |= wheel_flags::LIGHT_WHEEL;
+                continue;
+            }
+            let p = w.vertical_kn as f64;
+            w.derailment_coefficient = w.lateral_kn / w.vertical_kn;
+            let ratios: Vec<(i64, f64, f64)> = trace
+                .into_iter()
+                .map(|(t, x, q)| (t, x, unmix(q) / p))
+                .collect();
+            let qp = evaluate_qp(&ratios, &self.th);
+            w.qp_peak = qp.peak as f32;
+            w.qp_event_ms = (qp.event_s * 1e3) as f32;
+            w.qp_limit = qp.limit as f32;
+            w.qp_sliding_mean = qp.sliding_mean as f32;
+            if qp.unbounded {
+                w.flags |= wheel_flags::QP_EVENT_UNBOUNDED;
+            }
+        }
+        // Rail accelerometers: the impact evidence of the wheel nearest them.
+        if v * 3.6 >= self.th.flat_min_speed_kmh {
+            let reach = accel::half_window_m(self.wheel_diameter_m);
+            for &(ch, rail, x, rate) in &self.accels {
+                let (Some(ta), Some(tb), Some(ring)) = (
+                    self.time_at(ev, x - reach),
+                    self.time_at(ev, x + reach),
+                    self.rings[ch].as_ref(),
+                ) else {
+                    continue;
+                };
+                let (t0, t1) = (ta.min(tb), ta.max(tb));
+                let pad = (accel::PAD_S * 1e9) as i64;
+                let samples = ring.window_t(t0 - pad, t1 + pad);
+                if samples.len() < 16 {
+                    continue;
+                }
+                let values: Vec<f64> = samples.iter().map(|s| s.1).collect();
+                let env = self.envelope.borrow_mut().envelope(&values, rate);
+                let peak = samples
+                    .iter()
+                    .zip(&env)
+                    .filter(|((t, _), _)| (t0..=t1).contains(t))
+                    .map(|(_, e)| *e)
+                    .fold(f64::NAN, f64::max);
+                let w = &mut r.wheels[rail.index()];
+                w.accel_peak_mps2 = peak as f32;
+                if peak >= self.th.flat_rail_acceleration_mps2 {
+                    w.flags |= wheel_flags::ACCEL_IMPACT;
                 }
             }
         }
@@ -801,8 +974,22 @@ impl Analyzer {
         );
         if r.wheels.iter().all(|w| w.flags & wheel_flags::NO_DATA == 0) && a + b > 0.0 {
             r.imbalance_percent = (100.0 * (a - b).abs() / (a + b)) as f32;
+            r.unloading_ratio = ((a - b).abs() / (a + b)) as f32;
+            r.unloaded_rail = if a < b { 0 } else { 1 };
         }
         r
+    }
+
+    /// The zero-corrected samples of a bridge's flat top for an axle at `t`.
+    fn flat_top_samples(&self, c: &Crib, t: i64, v: f64, zero: f64) -> Vec<(i64, f64)> {
+        let Some(ring) = self.rings[c.site_index].as_ref() else {
+            return Vec::new();
+        };
+        let half_top = (FLAT_TOP_FRACTION * c.length_m / 2.0 / v * 1e9) as i64;
+        ring.window_t(t - half_top, t + half_top)
+            .into_iter()
+            .map(|(t, x)| (t, x - zero))
+            .collect()
     }
 }
 
@@ -856,31 +1043,163 @@ fn vehicle_result(ev: &DetectorEvent, axles: &[ResultMessage]) -> ResultMessage 
         r.imbalance_percent =
             100.0 * (r.rail_load_kn[0] - r.rail_load_kn[1]).abs() / r.total_load_kn;
     }
-    // Diagonal (twist) imbalance of each bogie half: leading A + trailing B
-    // against leading B + trailing A; the worst of the vehicle's two halves.
+    // Per bogie (the vehicle's leading and trailing halves): left/right and
+    // diagonal (twist) imbalance, leading A + trailing B against leading B +
+    // trailing A, and the unloading ratio; the vehicle keeps the worst
+    // bogie's diagonal imbalance and unloading.
     let mine: Vec<&ResultMessage> = axles
         .iter()
         .filter(|a| (a.axle_index as usize) >= first && (a.axle_index as usize) < last)
         .collect();
     let half = mine.len() / 2;
     let mut worst = f32::NAN;
+    let mut worst_unloading = f32::NAN;
     if half >= 2 && complete {
-        for bogie in [&mine[..half], &mine[half..]] {
+        for (k, bogie) in [&mine[..half], &mine[half..]].into_iter().enumerate() {
             let (lead, trail) = (bogie[0], bogie[bogie.len() - 1]);
-            let total: f32 = bogie
-                .iter()
-                .map(|a| a.wheels[0].vertical_kn + a.wheels[1].vertical_kn)
-                .sum();
+            let sum_a: f32 = bogie.iter().map(|a| a.wheels[0].vertical_kn).sum();
+            let sum_b: f32 = bogie.iter().map(|a| a.wheels[1].vertical_kn).sum();
+            let total = sum_a + sum_b;
             let d = (lead.wheels[0].vertical_kn + trail.wheels[1].vertical_kn)
                 - (lead.wheels[1].vertical_kn + trail.wheels[0].vertical_kn);
             if total > 0.0 {
                 let pct = 100.0 * d.abs() / total;
                 worst = if worst.is_nan() { pct } else { worst.max(pct) };
+                r.bogie_imbalance_percent[k] = 100.0 * (sum_a - sum_b).abs() / total;
+                r.bogie_diagonal_percent[k] = pct;
+                let u = (sum_a - sum_b).abs() / total;
+                r.bogie_unloading_ratio[k] = u;
+                if worst_unloading.is_nan() || u > worst_unloading {
+                    worst_unloading = u;
+                    r.unloaded_rail = if sum_a < sum_b { 0 } else { 1 };
+                }
             }
         }
     }
+    r.unloading_ratio = worst_unloading;
     r.diagonal_imbalance_percent = worst;
     r
+}
+
+/// The fraction of a wheel's circumference that rolled over the given crib
+/// windows `(centre, length)`: each window covers an arc of its length, at
+/// the window's position modulo the circumference.
+fn coverage(cribs: &[(f64, f64)], circumference: f64) -> f64 {
+    if cribs.is_empty() || circumference <= 0.0 {
+        return 0.0;
+    }
+    // Arcs as intervals on [0, C), split where they wrap.
+    let mut arcs: Vec<(f64, f64)> = Vec::new();
+    for &(x, l) in cribs {
+        if l >= circumference {
+            return 1.0;
+        }
+        let a = (x - l / 2.0).rem_euclid(circumference);
+        let b = a + l;
+        if b <= circumference {
+            arcs.push((a, b));
+        } else {
+            arcs.push((a, circumference));
+            arcs.push((0.0, b - circumference));
+        }
+    }
+    arcs.sort_by(|p, q| p.0.total_cmp(&q.0));
+    let mut covered = 0.0;
+    let mut cur: Option<(f64, f64)> = None;
+    for (a, b) in arcs {
+        cur = match cur {
+            Some((ca, cb)) if a <= cb => Some((ca, cb.max(b))),
+            Some((ca, cb)) => {
+                covered += cb - ca;
+                Some((a, b))
+            }
+            None => Some((a, b)),
+        };
+    }
+    if let Some((ca, cb)) = cur {
+        covered += cb - ca;
+    }
+    (covered / circumference).min(1.0)
+}
+
+/// What the derailment-coefficient rules make of one wheel's ratio trace.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct QpEvaluation {
+    peak: f64,
+    /// Upper bound of the time above the base limit, s (0: never above;
+    /// infinite: the event reached the end of the measured zone).
+    event_s: f64,
+    unbounded: bool,
+    /// The Japanese short-event limit for this event.
+    limit: f64,
+    /// Highest sliding-window mean.
+    sliding_mean: f64,
+}
+
+/// Evaluates a trace of `(time ns, track position m, lateral/vertical)`
+/// samples from the lateral bridges' flat tops.
+///
+/// Japanese short-event rule: the limit is the base limit, or
+/// coefficient / t for an event shorter than the rule's maximum duration t.
+/// The site sees the wheel only over its crib windows, so an event's
+/// duration is bounded by the nearest samples below the limit on either side;
+/// an event that reaches the first or last sample may have lasted longer, and
+/// the base limit applies (conservative).
+///
+/// EN 14363-style sliding mean: the mean of the ratio over every window of
+/// the configured length (stepped along the measured zone); when the zone is
+/// shorter than a window, the one window holding all of it.
+fn evaluate_qp(trace: &[(i64, f64, f64)], th: &Thresholds) -> QpEvaluation {
+    let base = th.derailment_coefficient[1];
+    let mut by_t: Vec<(i64, f64)> = trace.iter().map(|s| (s.0, s.2)).collect();
+    by_t.sort_by_key(|s| s.0);
+    let peak = by_t.iter().map(|s| s.1).fold(f64::NAN, f64::max);
+    let above: Vec<usize> = (0..by_t.len()).filter(|&i| by_t[i].1 > base).collect();
+    let (event_s, unbounded) = match (above.first(), above.last()) {
+        (Some(&i1), Some(&i2)) => {
+            if i1 == 0 || i2 + 1 >= by_t.len() {
+                (f64::INFINITY, true)
+            } else {
+                ((by_t[i2 + 1].0 - by_t[i1 - 1].0) as f64 * 1e-9, false)
+            }
+        }
+        _ => (0.0, false),
+    };
+    let limit = if event_s > 0.0 && event_s < th.qp_short_event_max_s {
+        th.qp_short_event_coefficient_s / event_s
+    } else {
+        base
+    };
+    let mut by_x: Vec<(f64, f64)> = trace.iter().map(|s| (s.1, s.2)).collect();
+    by_x.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let sliding_mean = match (by_x.first(), by_x.last()) {
+        (Some(&(x0, _)), Some(&(x1, _))) if x1 - x0 > th.qp_sliding_window_m => {
+            let mut best = f64::NAN;
+            let mut start = x0;
+            while start + th.qp_sliding_window_m <= x1 + 1e-9 {
+                let end = start + th.qp_sliding_window_m;
+                let inside: Vec<f64> = by_x
+                    .iter()
+                    .filter(|s| s.0 >= start && s.0 <= end)
+                    .map(|s| s.1)
+                    .collect();
+                if !inside.is_empty() {
+                    best = best.max(inside.iter().sum::<f64>() / inside.len() as f64);
+                }
+                start += th.qp_sliding_step_m;
+            }
+            best
+        }
+        (Some(_), Some(_)) => by_x.iter().map(|s| s.1).sum::<f64>() / by_x.len() as f64,
+        _ => f64::NAN,
+    };
+    QpEvaluation {
+        peak,
+        event_s,
+        unbounded,
+        limit,
+        sliding_mean,
+    }
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -909,6 +1228,82 @@ mod tests {
         r.push_block(16_000, &[7.0]);
         assert_eq!(r.window(13_000, 16_000), vec![4.0, 7.0]);
         assert_eq!(r.end_t(), 17_000);
+    }
+
+    fn thresholds() -> Thresholds {
+        SiteConfig::from_toml_str(
+            wayside_types::REFERENCE_SITE_TOML,
+            std::path::Path::new("/etc/wayside"),
+        )
+        .expect("reference site")
+        .thresholds
+    }
+
+    #[test]
+    fn coverage_is_the_union_of_the_window_arcs() {
+        let c = 2.0;
+        // Two 0.3 m windows 2 m apart land on the same arc.
+        assert!((coverage(&[(0.5, 0.3), (2.5, 0.3)], c) - 0.15).abs() < 1e-12);
+        // Overlapping and wrapping arcs.
+        assert!((coverage(&[(0.1, 0.4), (0.3, 0.4)], c) - 0.3).abs() < 1e-12);
+        assert!((coverage(&[(1.9, 0.4)], c) - 0.2).abs() < 1e-12);
+        assert_eq!(coverage(&[], c), 0.0);
+        assert_eq!(coverage(&[(0.0, 3.0)], c), 1.0);
+    }
+
+    /// A trace at 0.5 ms steps over two cribs 0.6 m apart at 25 m/s.
+    fn trace(f: impl Fn(i64) -> f64) -> Vec<(i64, f64, f64)> {
+        let mut v = Vec::new();
+        for crib in [0i64, 24_000_000] {
+            for k in -6..=6 {
+                let t = crib + k * 500_000;
+                v.push((t, t as f64 * 25e-9, f(t)));
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn short_event_rule_bounds_the_event_by_the_samples_around_it() {
+        let th = thresholds();
+        // Above 0.8 for three samples inside the first crib's flat top.
+        let ev = evaluate_qp(
+            &trace(|t| {
+                if (-500_000..=500_000).contains(&t) {
+                    1.2
+                } else {
+                    0.3
+                }
+            }),
+            &th,
+        );
+        assert_eq!(ev.peak, 1.2);
+        assert!(!ev.unbounded);
+        assert!((ev.event_s - 0.002).abs() < 1e-12, "{ev:?}");
+        assert!((ev.limit - 0.04 / 0.002).abs() < 1e-9);
+        // Reaching the end of the zone: unbounded, the base limit applies.
+        let ev = evaluate_qp(&trace(|t| if t > 20_000_000 { 1.2 } else { 0.3 }), &th);
+        assert!(ev.unbounded && ev.event_s.is_infinite() && ev.limit == 0.8);
+        // Never above: no event, base limit.
+        let ev = evaluate_qp(&trace(|_| 0.5), &th);
+        assert_eq!((ev.event_s, ev.limit, ev.unbounded), (0.0, 0.8, false));
+        assert!((ev.sliding_mean - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sliding_mean_steps_along_a_zone_longer_than_the_window() {
+        let mut th = thresholds();
+        th.qp_sliding_window_m = 0.5;
+        th.qp_sliding_step_m = 0.1;
+        // 0.2 on the first crib (x ≈ 0), 0.6 on the second (x ≈ 0.6 m).
+        let ev = evaluate_qp(&trace(|t| if t > 10_000_000 { 0.6 } else { 0.2 }), &th);
+        assert!((ev.sliding_mean - 0.6).abs() < 1e-12, "{ev:?}");
+        // With the zone inside one window: the mean of everything.
+        let ev = evaluate_qp(
+            &trace(|t| if t > 10_000_000 { 0.6 } else { 0.2 }),
+            &thresholds(),
+        );
+        assert!((ev.sliding_mean - 0.4).abs() < 1e-12, "{ev:?}");
     }
 
     #[test]

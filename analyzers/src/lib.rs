@@ -5,6 +5,7 @@
 //! iceoryx2. Results are held back until the samples they need have arrived,
 //! so their order (axles, vehicles, pass) is that of the detector's events.
 
+mod accel;
 mod analyzer;
 mod stage;
 

@@ -59,6 +59,10 @@ pub struct TruthFlat {
     pub peak_in_view_kn: Option<f64>,
     /// Impacts that fell inside a crib window.
     pub impacts_in_view: u32,
+    /// Impacts within 0.9 m of a rail accelerometer on the wheel's rail.
+    pub impacts_near_accelerometer: u32,
+    /// At least one impact near an accelerometer.
+    pub heard_by_accelerometer: bool,
 }
 
 /// Ground truth of one wheel.
@@ -72,10 +76,17 @@ pub struct TruthWheel {
     /// Quasi-static lateral force, positive towards the rail's field side, kN.
     pub lateral_kn: f64,
     /// What the lateral bridges saw: the quasi-static force plus any short
-    /// spike as it stood while the wheel was over them, kN.
+    /// spike, as the median over the central half of each lateral crib
+    /// window, averaged over the cribs, kN.
     pub lateral_seen_kn: f64,
     /// lateral / vertical.
     pub derailment_coefficient: f64,
+    /// Highest lateral / vertical over the central halves of the lateral
+    /// bridges' crib windows (spikes included).
+    pub qp_peak_seen: f64,
+    /// How long lateral / vertical stayed above the site's base limit, s
+    /// (0 if never; infinite when the quasi-static ratio alone exceeds it).
+    pub qp_event_s: f64,
     pub wheel_diameter_m: f64,
     pub flat: Option<TruthFlat>,
     pub box_above_ambient_k: f64,
@@ -173,6 +184,32 @@ pub struct Truth {
 }
 
 impl Truth {
+    /// The wheel loads as a calibration vehicle's instrumented wheelsets
+    /// measured them over the lateral bridges: one CSV row per wheel
+    /// (`run,axle,rail,vertical_kn,lateral_kn`), axles numbered from the
+    /// front of the train. This is the reference `wayside calibrate` fits
+    /// the bridges' cross-talk against.
+    pub fn reference_loads_csv(&self) -> String {
+        let mut s = String::from(
+            "# reference wheel loads (instrumented wheelsets), kN; lateral positive towards the field side\nrun,axle,rail,vertical_kn,lateral_kn\n",
+        );
+        for t in &self.trains {
+            for a in &t.axles {
+                for w in &a.wheels {
+                    s.push_str(&format!(
+                        "{},{},{},{:.4},{:.4}\n",
+                        t.run,
+                        a.index,
+                        w.rail.as_str(),
+                        w.vertical_kn,
+                        w.lateral_seen_kn
+                    ));
+                }
+            }
+        }
+        s
+    }
+
     /// The first (often only) train.
     pub fn train(&self) -> Option<&TrainTruth> {
         self.trains.first()
@@ -268,7 +305,7 @@ struct SimWheel {
     flat: Option<(f64, String, f64)>,
     box_k: f64,
     hot_wheel_k: Option<f64>,
-    spike: Option<(f64, f64)>, // (peak N, duration s)
+    spike: Option<(f64, f64, Option<f64>)>, // (peak N, duration s, centre m)
 }
 
 #[derive(Debug, Clone)]
@@ -403,7 +440,7 @@ fn build_axles(
                     .lateral_spikes
                     .iter()
                     .find(|s| s.axle == axle_in_vehicle && side_from(&s.side) == side)
-                    .map(|s| (s.peak_kn * 1e3, s.duration_ms / 1000.0));
+                    .map(|s| (s.peak_kn * 1e3, s.duration_ms / 1000.0, s.at_m));
                 wheels.push(SimWheel {
                     rail: rail_of(side),
                     side,
@@ -579,10 +616,10 @@ impl World<'_> {
 
     fn lateral_force(&self, w: &SimWheel, a: &SimAxle, s: f64, site_centre: f64) -> f64 {
         let mut q = w.lateral_n;
-        if let Some((peak, dur)) = w.spike {
-            // A triangular spike centred on the site.
+        if let Some((peak, dur, at)) = w.spike {
+            // A triangular spike centred on the site (or where the scenario says).
             let v = self.motion.speed(self.t_start).abs().max(0.1);
-            let dt = (self.axle_x(a, s) - site_centre).abs() / v;
+            let dt = (self.axle_x(a, s) - at.unwrap_or(site_centre)).abs() / v;
             if dt < dur / 2.0 {
                 q += peak * (1.0 - 2.0 * dt / dur);
             }
@@ -1174,13 +1211,14 @@ fn train_truth(
         let wheel = |k: usize| -> TruthWheel {
             let wh = &a.wheels[k];
             let circumference = std::f64::consts::PI * a.diameter_m;
-            // Coverage: rolling distance spent over the cribs' central halves.
+            // Coverage: rolling distance spent over the crib windows (where
+            // the bridge reads more than half of the wheel's force).
             let mut covered = vec![false; 360];
             let (s_lo, s_hi) = crib_span(w, a, &cribs, lo, hi);
             let mut s = s_lo;
             while s <= s_hi {
                 let x = w.axle_x(a, s);
-                if cribs.iter().any(|(cx, l)| (x - cx).abs() < l / 4.0) {
+                if cribs.iter().any(|(cx, l)| (x - cx).abs() < l / 2.0) {
                     let slot =
                         ((s.rem_euclid(circumference)) / circumference * 360.0) as usize % 360;
                     covered[slot] = true;
@@ -1195,11 +1233,27 @@ fn train_truth(
                     .unwrap_or(0.0);
                 let mut in_view: Option<f64> = None;
                 let mut impacts = 0u32;
+                let mut near_acc = 0u32;
+                let accs: Vec<f64> = site
+                    .channels_of(ChannelKind::RailAccelerometer)
+                    .filter(|c| c.rail == Some(wh.rail))
+                    .filter_map(|c| c.position_m)
+                    .collect();
                 if let Some(p) = p {
                     let mut s = s_lo;
                     let mut last_hit = f64::NEG_INFINITY;
+                    let mut last_acc_hit = f64::NEG_INFINITY;
                     while s <= s_hi {
                         let x = w.axle_x(a, s);
+                        if accs.iter().any(|xa| (x - xa).abs() < 0.9) {
+                            let f = p.at(s + p.flat_at);
+                            if f > 0.5 * peak && peak > 0.0 {
+                                if s - last_acc_hit > 0.5 {
+                                    near_acc += 1;
+                                }
+                                last_acc_hit = s;
+                            }
+                        }
                         let k = lines
                             .iter()
                             .filter(|(r, _)| *r == wh.rail)
@@ -1229,17 +1283,61 @@ fn train_truth(
                     peak_kn: (wh.vertical_n + peak) / 1e3,
                     peak_in_view_kn: in_view.filter(|_| impacts > 0).map(|f| f / 1e3),
                     impacts_in_view: impacts,
+                    impacts_near_accelerometer: near_acc,
+                    heard_by_accelerometer: near_acc > 0,
                 }
             });
+            // Per lateral crib, the median of the force over the central half
+            // of its window (what an ideal flat-top reading is), then the
+            // mean over the cribs.
             let seen: Vec<f64> = site
                 .channels_of(ChannelKind::LateralBridge)
                 .filter(|c| c.rail == Some(wh.rail))
-                .filter_map(|c| c.position_m)
-                .map(|x| {
-                    let s = a.offset_m + w.dir * (x - w.x0);
-                    w.lateral_force(wh, a, s, site_centre)
+                .filter_map(|c| c.position_m.map(|x| (x, c.crib_length_m.unwrap_or(0.3))))
+                .map(|(x, l)| {
+                    let mut q: Vec<f64> = (-50..=50)
+                        .map(|k| {
+                            let xs = x + l / 4.0 * k as f64 / 50.0;
+                            let s = a.offset_m + w.dir * (xs - w.x0);
+                            w.lateral_force(wh, a, s, site_centre)
+                        })
+                        .collect();
+                    q.sort_by(|p, r| p.total_cmp(r));
+                    q[q.len() / 2]
                 })
                 .collect();
+            // The ratio over the flat tops of the lateral cribs, and the
+            // spike's time above the base limit.
+            let mut qp_peak_seen = f64::NAN;
+            for c in site
+                .channels_of(ChannelKind::LateralBridge)
+                .filter(|c| c.rail == Some(wh.rail))
+            {
+                let (Some(x), l) = (c.position_m, c.crib_length_m.unwrap_or(0.3)) else {
+                    continue;
+                };
+                for k in -50..=50 {
+                    let xs = x + l / 4.0 * k as f64 / 50.0;
+                    let s = a.offset_m + w.dir * (xs - w.x0);
+                    let qp = w.lateral_force(wh, a, s, site_centre) / wh.vertical_n;
+                    qp_peak_seen = if qp_peak_seen.is_nan() {
+                        qp
+                    } else {
+                        qp_peak_seen.max(qp)
+                    };
+                }
+            }
+            let limit_n = site.thresholds.derailment_coefficient[1] * wh.vertical_n;
+            let qp_event_s = if wh.lateral_n > limit_n {
+                f64::INFINITY
+            } else {
+                match wh.spike {
+                    Some((peak, dur, _)) if peak > limit_n - wh.lateral_n => {
+                        dur * (1.0 - (limit_n - wh.lateral_n) / peak)
+                    }
+                    _ => 0.0,
+                }
+            };
             let lateral_seen = if seen.is_empty() {
                 wh.lateral_n
             } else {
@@ -1252,6 +1350,8 @@ fn train_truth(
                 lateral_kn: wh.lateral_n / 1e3,
                 lateral_seen_kn: lateral_seen / 1e3,
                 derailment_coefficient: wh.lateral_n / wh.vertical_n,
+                qp_peak_seen,
+                qp_event_s,
                 wheel_diameter_m: a.diameter_m,
                 flat,
                 box_above_ambient_k: wh.box_k,

@@ -35,6 +35,10 @@ enum Command {
         /// Site configuration (default: the embedded reference site).
         #[arg(long)]
         site: Option<PathBuf>,
+        /// Also write the wheel loads as a calibration vehicle's instrumented
+        /// wheelsets measured them (CSV for `wayside calibrate --reference`).
+        #[arg(long)]
+        reference_loads: Option<PathBuf>,
     },
     /// Send a scenario's frames onto SocketCAN interfaces at real-time pace.
     Live {
@@ -143,6 +147,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             truth,
             site,
+            reference_loads,
         } => {
             let site = LoadedSite::from_file_or_reference(site.as_deref())?;
             let sc = Scenario::from_file(&scenario)?;
@@ -158,6 +163,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let took = started.elapsed().as_secs_f64();
             std::fs::write(&truth, serde_json::to_string_pretty(&t)?)
                 .with_context(|| format!("cannot write {}", truth.display()))?;
+            if let Some(path) = &reference_loads {
+                std::fs::write(path, t.reference_loads_csv())
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+            }
             let axles: u32 = t.trains.iter().map(|x| x.axle_count).sum();
             println!(
                 "{name}: {} train(s), {axles} axles, {} frames, {:.1} s of signals in {took:.2} s ({:.1}x real time) -> {} (truth {})",

@@ -127,6 +127,9 @@ pub struct LateralSpike {
     pub side: String,
     pub peak_kn: f64,
     pub duration_ms: f64,
+    /// Track position of the spike's centre, m (default: the site's centre).
+    #[serde(default)]
+    pub at_m: Option<f64>,
 }
 
 /// Instrument imperfections.

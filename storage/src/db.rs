@@ -120,11 +120,39 @@ const MIGRATIONS: &[&str] = &[
         latest_sample_ns INTEGER,
         PRIMARY KEY (t_ns, channel_id)
     );",
+    // 6: impact measures, derailment-coefficient rules, coverage and
+    // accelerometer evidence per wheel; unloading ratio per axle; per-bogie
+    // imbalance, twist and unloading per vehicle.
+    "ALTER TABLE wheels ADD COLUMN impact_kn REAL;
+    ALTER TABLE wheels ADD COLUMN dynamic_ratio REAL;
+    ALTER TABLE wheels ADD COLUMN qp_peak REAL;
+    ALTER TABLE wheels ADD COLUMN qp_event_ms REAL;
+    ALTER TABLE wheels ADD COLUMN qp_limit REAL;
+    ALTER TABLE wheels ADD COLUMN qp_sliding_mean REAL;
+    ALTER TABLE wheels ADD COLUMN coverage REAL;
+    ALTER TABLE wheels ADD COLUMN accel_peak_mps2 REAL;
+    ALTER TABLE axles ADD COLUMN unloading_ratio REAL;
+    ALTER TABLE axles ADD COLUMN unloaded_rail TEXT;
+    ALTER TABLE vehicles ADD COLUMN unloading_ratio REAL;
+    ALTER TABLE vehicles ADD COLUMN bogie1_imbalance_percent REAL;
+    ALTER TABLE vehicles ADD COLUMN bogie2_imbalance_percent REAL;
+    ALTER TABLE vehicles ADD COLUMN bogie1_diagonal_percent REAL;
+    ALTER TABLE vehicles ADD COLUMN bogie2_diagonal_percent REAL;
+    ALTER TABLE vehicles ADD COLUMN bogie1_unloading_ratio REAL;
+    ALTER TABLE vehicles ADD COLUMN bogie2_unloading_ratio REAL;",
 ];
 
 /// How imbalance is expressed: |ΣL − ΣR| / (ΣL + ΣR) (deviation from the
 /// mean; the other convention, (L − R)/mean, is twice as large).
 pub const IMBALANCE_CONVENTION: &str = "abs(L-R)/(L+R)";
+
+fn rail_text(rail: u8) -> Option<&'static str> {
+    match rail {
+        0 => Some("A"),
+        1 => Some("B"),
+        _ => None,
+    }
+}
 
 fn finite(v: f32) -> Option<f64> {
     v.is_finite().then_some(v as f64)
@@ -289,8 +317,8 @@ impl Store {
         .map_err(&sq)?;
         tx.execute(
             "INSERT OR REPLACE INTO axles (pass_id, axle_index, t_ns, speed_kmh, direction, spacing_m, flags, imbalance_percent,
-                 acceleration_mps2)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                 acceleration_mps2, unloading_ratio, unloaded_rail)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
             params![
                 pass_id,
                 r.axle_index,
@@ -300,7 +328,9 @@ impl Store {
                 r.spacing_m as f64,
                 r.flags,
                 finite(r.imbalance_percent),
-                finite(r.acceleration_mps2)
+                finite(r.acceleration_mps2),
+                finite(r.unloading_ratio),
+                rail_text(r.unloaded_rail),
             ],
         )
         .map_err(&sq)?;
@@ -309,8 +339,9 @@ impl Store {
             let no_data = w.flags & wheel_flags::NO_DATA != 0;
             tx.execute(
                 "INSERT OR REPLACE INTO wheels (pass_id, axle_index, rail, side, vertical_kn, peak_kn, n_cribs, flags, method,
-                     lateral_kn, derailment_coefficient, box_above_ambient_k)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
+                     lateral_kn, derailment_coefficient, box_above_ambient_k, impact_kn, dynamic_ratio,
+                     qp_peak, qp_event_ms, qp_limit, qp_sliding_mean, coverage, accel_peak_mps2)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20)",
                 params![
                     pass_id,
                     r.axle_index,
@@ -324,6 +355,14 @@ impl Store {
                     finite(w.lateral_kn),
                     finite(w.derailment_coefficient),
                     finite(w.box_above_ambient_k),
+                    finite(w.impact_kn),
+                    finite(w.dynamic_ratio),
+                    finite(w.qp_peak),
+                    finite(w.qp_event_ms),
+                    finite(w.qp_limit),
+                    finite(w.qp_sliding_mean),
+                    finite(w.coverage),
+                    finite(w.accel_peak_mps2),
                 ],
             )
             .map_err(&sq)?;
@@ -357,8 +396,10 @@ impl Store {
         }
         tx.execute(
             "INSERT OR REPLACE INTO vehicles (pass_id, vehicle_index, first_axle, axle_count, load_kn, mass_t, load_rail_a_kn, load_rail_b_kn,
-                 imbalance_percent, diagonal_imbalance_percent, imbalance_convention)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
+                 imbalance_percent, diagonal_imbalance_percent, imbalance_convention, unloading_ratio,
+                 bogie1_imbalance_percent, bogie2_imbalance_percent, bogie1_diagonal_percent, bogie2_diagonal_percent,
+                 bogie1_unloading_ratio, bogie2_unloading_ratio)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18)",
             params![
                 pass_id,
                 r.vehicle_index,
@@ -370,7 +411,14 @@ impl Store {
                 r.rail_load_kn[1] as f64,
                 finite(r.imbalance_percent),
                 finite(r.diagonal_imbalance_percent),
-                IMBALANCE_CONVENTION
+                IMBALANCE_CONVENTION,
+                finite(r.unloading_ratio),
+                finite(r.bogie_imbalance_percent[0]),
+                finite(r.bogie_imbalance_percent[1]),
+                finite(r.bogie_diagonal_percent[0]),
+                finite(r.bogie_diagonal_percent[1]),
+                finite(r.bogie_unloading_ratio[0]),
+                finite(r.bogie_unloading_ratio[1]),
             ],
         )
         .map_err(&sq)?;

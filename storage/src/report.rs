@@ -58,6 +58,14 @@ pub struct Methods {
     pub vertical_load: String,
     pub speed: String,
     pub vehicle_grouping: String,
+    /// The rule the derailment-coefficient alarm is judged by
+    /// (`quasi_static`, `japan_short_event` or `en14363_sliding_mean`).
+    pub derailment_coefficient_rule: String,
+    pub derailment_coefficient_short_event: String,
+    pub derailment_coefficient_sliding_mean: String,
+    pub unloading_ratio: String,
+    pub coverage: String,
+    pub flat_rail_acceleration: String,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -74,6 +82,19 @@ pub struct VehicleReport {
     /// Worst bogie diagonal (twist) imbalance, percent of the bogie load.
     pub diagonal_imbalance_percent: Option<f64>,
     pub imbalance_convention: Option<String>,
+    /// Worst bogie's unloading ratio (P_max − P_min) / (P_max + P_min).
+    pub unloading_ratio: Option<f64>,
+    /// Leading and trailing bogie (in the direction of travel).
+    pub bogies: Vec<BogieReport>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct BogieReport {
+    /// Left/right imbalance of the bogie, percent, in the vehicle's convention.
+    pub imbalance_percent: Option<f64>,
+    /// Diagonal (twist) imbalance, percent of the bogie load.
+    pub diagonal_imbalance_percent: Option<f64>,
+    pub unloading_ratio: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -85,6 +106,9 @@ pub struct AxleReport {
     pub spacing_m: Option<f64>,
     pub acceleration_mps2: Option<f64>,
     pub imbalance_percent: Option<f64>,
+    /// Unloading ratio of the axle's wheels and the rail of the lighter one.
+    pub unloading_ratio: Option<f64>,
+    pub unloaded_rail: Option<String>,
     pub valid: bool,
     pub wheels: Vec<WheelReport>,
 }
@@ -98,8 +122,43 @@ pub struct WheelReport {
     pub lateral_kn: Option<f64>,
     pub derailment_coefficient: Option<f64>,
     pub box_above_ambient_k: Option<f64>,
+    /// Impact increment peak − quasi-static, kN, and dynamic ratio (null
+    /// below the flat-detection speed).
+    pub impact_kn: Option<f64>,
+    pub dynamic_ratio: Option<f64>,
+    /// Peak instantaneous derailment coefficient and, under the Japanese
+    /// short-event rule, how long it was above the base limit (null with
+    /// `qp_event_unbounded` when the event reached the end of the measured
+    /// zone) and the limit that applies.
+    pub qp_peak: Option<f64>,
+    pub qp_event_ms: Option<f64>,
+    pub qp_event_unbounded: bool,
+    pub qp_limit: Option<f64>,
+    /// EN 14363-style sliding mean of the derailment coefficient.
+    pub qp_sliding_mean: Option<f64>,
+    /// Fraction of the wheel's circumference the crib windows saw.
+    pub coverage: Option<f64>,
+    /// Rail-accelerometer impact evidence (envelope peak), m/s².
+    pub accel_peak_mps2: Option<f64>,
     pub cribs: i64,
     pub valid: bool,
+    /// Names of the wheel's flags.
+    pub flags: Vec<String>,
+}
+
+/// Names of the set bits of a wheel's flags.
+pub fn wheel_flag_names(flags: u16) -> Vec<String> {
+    [
+        (wheel_flags::NO_DATA, "no_data"),
+        (wheel_flags::PARTIAL, "partial"),
+        (wheel_flags::LIGHT_WHEEL, "light_wheel"),
+        (wheel_flags::QP_EVENT_UNBOUNDED, "qp_event_unbounded"),
+        (wheel_flags::ACCEL_IMPACT, "accel_impact"),
+    ]
+    .into_iter()
+    .filter(|(bit, _)| flags & bit != 0)
+    .map(|(_, name)| name.to_string())
+    .collect()
 }
 
 /// Names of the set bits of a result's flags.
@@ -127,7 +186,6 @@ pub fn train_report(
     pass_id: &str,
     message_id: &str,
 ) -> Result<TrainReport, rusqlite::Error> {
-    let _ = site;
     #[allow(clippy::type_complexity)]
     let p: (
         String,
@@ -172,7 +230,9 @@ pub fn train_report(
 
     let mut st = conn.prepare(
         "SELECT vehicle_index, first_axle, axle_count, load_kn, mass_t, load_rail_a_kn, load_rail_b_kn,
-                imbalance_percent, diagonal_imbalance_percent, imbalance_convention
+                imbalance_percent, diagonal_imbalance_percent, imbalance_convention, unloading_ratio,
+                bogie1_imbalance_percent, bogie1_diagonal_percent, bogie1_unloading_ratio,
+                bogie2_imbalance_percent, bogie2_diagonal_percent, bogie2_unloading_ratio
          FROM vehicles WHERE pass_id = ?1 ORDER BY vehicle_index",
     )?;
     let vehicles = st
@@ -188,16 +248,32 @@ pub fn train_report(
                 imbalance_percent: r.get(7)?,
                 diagonal_imbalance_percent: r.get(8)?,
                 imbalance_convention: r.get(9)?,
+                unloading_ratio: r.get(10)?,
+                bogies: vec![
+                    BogieReport {
+                        imbalance_percent: r.get(11)?,
+                        diagonal_imbalance_percent: r.get(12)?,
+                        unloading_ratio: r.get(13)?,
+                    },
+                    BogieReport {
+                        imbalance_percent: r.get(14)?,
+                        diagonal_imbalance_percent: r.get(15)?,
+                        unloading_ratio: r.get(16)?,
+                    },
+                ],
             })
         })?
         .collect::<Result<Vec<_>, _>>()?;
 
     let mut wst = conn.prepare(
-        "SELECT rail, side, vertical_kn, peak_kn, n_cribs, flags, lateral_kn, derailment_coefficient, box_above_ambient_k FROM wheels
+        "SELECT rail, side, vertical_kn, peak_kn, n_cribs, flags, lateral_kn, derailment_coefficient, box_above_ambient_k,
+                impact_kn, dynamic_ratio, qp_peak, qp_event_ms, qp_limit, qp_sliding_mean, coverage, accel_peak_mps2
+         FROM wheels
          WHERE pass_id = ?1 AND axle_index = ?2 ORDER BY rail",
     )?;
     let mut ast = conn.prepare(
-        "SELECT axle_index, vehicle_index, t_ns, speed_kmh, spacing_m, flags, imbalance_percent, acceleration_mps2 FROM axles
+        "SELECT axle_index, vehicle_index, t_ns, speed_kmh, spacing_m, flags, imbalance_percent, acceleration_mps2,
+                unloading_ratio, unloaded_rail FROM axles
          WHERE pass_id = ?1 ORDER BY axle_index",
     )?;
     let axle_rows = ast
@@ -211,11 +287,15 @@ pub fn train_report(
                 r.get::<_, i64>(5)?,
                 r.get::<_, Option<f64>>(6)?,
                 r.get::<_, Option<f64>>(7)?,
+                r.get::<_, Option<f64>>(8)?,
+                r.get::<_, Option<String>>(9)?,
             ))
         })?
         .collect::<Result<Vec<_>, _>>()?;
     let mut axles = Vec::with_capacity(axle_rows.len());
-    for (index, vehicle, t_ns, speed, spacing, aflags, imbalance, accel) in axle_rows {
+    for (index, vehicle, t_ns, speed, spacing, aflags, imbalance, accel, unloading, unloaded) in
+        axle_rows
+    {
         let wheels = wst
             .query_map(params![pass_id, index], |r| {
                 let wflags = r.get::<_, i64>(5)? as u16;
@@ -228,8 +308,18 @@ pub fn train_report(
                     lateral_kn: r.get(6)?,
                     derailment_coefficient: r.get(7)?,
                     box_above_ambient_k: r.get(8)?,
+                    impact_kn: r.get(9)?,
+                    dynamic_ratio: r.get(10)?,
+                    qp_peak: r.get(11)?,
+                    qp_event_ms: r.get(12)?,
+                    qp_event_unbounded: wflags & wheel_flags::QP_EVENT_UNBOUNDED != 0,
+                    qp_limit: r.get(13)?,
+                    qp_sliding_mean: r.get(14)?,
+                    coverage: r.get(15)?,
+                    accel_peak_mps2: r.get(16)?,
                     cribs: r.get(4)?,
                     valid: vertical.is_some() && wflags & wheel_flags::NO_DATA == 0,
+                    flags: wheel_flag_names(wflags),
                 })
             })?
             .collect::<Result<Vec<_>, _>>()?;
@@ -242,6 +332,8 @@ pub fn train_report(
             spacing_m: spacing,
             acceleration_mps2: accel,
             imbalance_percent: imbalance,
+            unloading_ratio: unloading,
+            unloaded_rail: unloaded,
             valid: (aflags as u32) & invalid == 0,
             wheels,
         });
@@ -278,6 +370,12 @@ pub fn train_report(
             vertical_load: methods::VERTICAL_LOAD.into(),
             speed: methods::SPEED.into(),
             vehicle_grouping: methods::VEHICLE_GROUPING.into(),
+            derailment_coefficient_rule: site.thresholds.qp_rule.name().into(),
+            derailment_coefficient_short_event: methods::QP_SHORT_EVENT.into(),
+            derailment_coefficient_sliding_mean: methods::QP_SLIDING_MEAN.into(),
+            unloading_ratio: methods::UNLOADING_RATIO.into(),
+            coverage: methods::COVERAGE.into(),
+            flat_rail_acceleration: methods::ACCEL_FLAT_EVIDENCE.into(),
         },
         vehicles,
         axles,
@@ -328,6 +426,7 @@ pub fn alarm_message(
         c::AXLE_IMBALANCE | c::VEHICLE_IMBALANCE => "percent abs(L-R)/(L+R)",
         c::DERAILMENT_COEFFICIENT => "lateral/vertical",
         c::FLANGE_CLIMB => "flange-climb index (Q/P over the Nadal limit)",
+        c::UNLOADING => "unloading ratio (P_max-P_min)/(P_max+P_min)",
         _ => "K above ambient",
     };
     let t = &r.train;

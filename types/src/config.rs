@@ -53,6 +53,8 @@ pub struct RawSiteConfig {
 /// Vertical/lateral cross-talk of the bridge pairs, from calibration:
 /// `[s_V, s_L] = [[1, a], [b, 1]] · [P, Q]` with a = `vertical_from_lateral`
 /// and b = `lateral_from_vertical`; the analysers invert it.
+/// Rail-specific values (written by `wayside calibrate`) override the
+/// site-wide ones.
 #[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RawCrosstalk {
@@ -60,6 +62,30 @@ pub struct RawCrosstalk {
     pub vertical_from_lateral: f64,
     #[serde(default)]
     pub lateral_from_vertical: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rail_a: Option<CrosstalkPair>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rail_b: Option<CrosstalkPair>,
+}
+
+/// One rail's cross-talk fractions.
+#[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CrosstalkPair {
+    pub vertical_from_lateral: f64,
+    pub lateral_from_vertical: f64,
+}
+
+impl RawCrosstalk {
+    /// `(vertical_from_lateral, lateral_from_vertical)` for a rail.
+    pub fn for_rail(&self, rail: Rail) -> (f64, f64) {
+        let own = match rail {
+            Rail::A => self.rail_a,
+            Rail::B => self.rail_b,
+        };
+        own.map(|p| (p.vertical_from_lateral, p.lateral_from_vertical))
+            .unwrap_or((self.vertical_from_lateral, self.lateral_from_vertical))
+    }
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -212,6 +238,14 @@ pub struct RawDetection {
     /// pass is closed without it.
     #[serde(default = "default_standstill")]
     pub standstill_timeout_s: f64,
+    /// Nominal wheel diameter of the fleet, m: the circumference coverage and
+    /// the revolution frequency v/(πD) of flat impacts are computed from it.
+    #[serde(default = "default_wheel_diameter")]
+    pub nominal_wheel_diameter_m: f64,
+}
+
+fn default_wheel_diameter() -> f64 {
+    0.92
 }
 
 fn default_standstill() -> f64 {
@@ -272,6 +306,72 @@ pub struct RawThresholds {
     /// Impact measures are not valid below this speed.
     #[serde(default = "default_flat_speed")]
     pub flat_min_speed_kmh: f64,
+    /// Rail-accelerometer evidence of an impact: envelope of the band-passed
+    /// acceleration, m/s², from which the wheel is flagged `accel_impact`
+    /// (evidence beside the load channels' impact measures; no alarm by itself).
+    #[serde(default = "default_flat_accel")]
+    pub flat_rail_acceleration_mps2: f64,
+    /// Which rule the derailment-coefficient limit alarm uses.
+    #[serde(default)]
+    pub qp_rule: QpRule,
+    /// Japanese short-event rule: for events shorter than `qp_short_event_max_s`
+    /// the limit is `qp_short_event_coefficient_s / duration`.
+    #[serde(default = "default_qp_short_coefficient")]
+    pub qp_short_event_coefficient_s: f64,
+    #[serde(default = "default_qp_short_max")]
+    pub qp_short_event_max_s: f64,
+    /// EN 14363-style sliding mean: window length and step along the track.
+    #[serde(default = "default_qp_window")]
+    pub qp_sliding_window_m: f64,
+    #[serde(default = "default_qp_step")]
+    pub qp_sliding_step_m: f64,
+    /// Unloading ratio levels (advisory, limit); 1.0 is wheel lift.
+    #[serde(default = "default_unloading")]
+    pub unloading_ratio: [f64; 2],
+}
+
+/// The rule the derailment-coefficient limit is judged by (the value each
+/// rule produces is reported either way).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpRule {
+    /// The quasi-static (flat-top) ratio against the base limit.
+    QuasiStatic,
+    /// The peak ratio against the Japanese limit: base, or 0.04 / t for
+    /// events shorter than 0.05 s.
+    #[default]
+    JapanShortEvent,
+    /// The highest sliding mean (EN 14363: 2 m at 0.5 m steps) against the base limit.
+    En14363SlidingMean,
+}
+
+impl QpRule {
+    pub fn name(self) -> &'static str {
+        match self {
+            QpRule::QuasiStatic => "quasi_static",
+            QpRule::JapanShortEvent => "japan_short_event",
+            QpRule::En14363SlidingMean => "en14363_sliding_mean",
+        }
+    }
+}
+
+fn default_flat_accel() -> f64 {
+    40.0
+}
+fn default_qp_short_coefficient() -> f64 {
+    0.04
+}
+fn default_qp_short_max() -> f64 {
+    0.05
+}
+fn default_qp_window() -> f64 {
+    2.0
+}
+fn default_qp_step() -> f64 {
+    0.5
+}
+fn default_unloading() -> [f64; 2] {
+    [0.6, 0.8]
 }
 
 fn default_qp_levels() -> [f64; 2] {
@@ -325,6 +425,13 @@ impl Default for RawThresholds {
             flat_dynamic_ratio: default_flat_ratio(),
             flat_impact_increment_kn: default_flat_increment(),
             flat_min_speed_kmh: default_flat_speed(),
+            flat_rail_acceleration_mps2: default_flat_accel(),
+            qp_rule: QpRule::default(),
+            qp_short_event_coefficient_s: default_qp_short_coefficient(),
+            qp_short_event_max_s: default_qp_short_max(),
+            qp_sliding_window_m: default_qp_window(),
+            qp_sliding_step_m: default_qp_step(),
+            unloading_ratio: default_unloading(),
         }
     }
 }
@@ -576,6 +683,7 @@ pub struct Station {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Detection {
     pub standstill_timeout_s: f64,
+    pub nominal_wheel_diameter_m: f64,
     pub bogie_max_axle_spacing_m: f64,
     pub max_axle_gap_m: f64,
     pub wheel_on_kn: f64,
@@ -601,6 +709,13 @@ pub struct Thresholds {
     pub flat_dynamic_ratio: f64,
     pub flat_impact_increment_kn: f64,
     pub flat_min_speed_kmh: f64,
+    pub flat_rail_acceleration_mps2: f64,
+    pub qp_rule: QpRule,
+    pub qp_short_event_coefficient_s: f64,
+    pub qp_short_event_max_s: f64,
+    pub qp_sliding_window_m: f64,
+    pub qp_sliding_step_m: f64,
+    pub unloading_ratio: [f64; 2],
 }
 
 impl Thresholds {
@@ -1192,6 +1307,12 @@ impl RawSiteConfig {
                 "must be longer than detection.bogie_max_axle_spacing_m",
             );
         }
+        if !(0.3..=1.5).contains(&d.nominal_wheel_diameter_m) {
+            p.push(
+                "detection.nominal_wheel_diameter_m",
+                "must be within [0.3, 1.5] m",
+            );
+        }
         if d.min_valid_speed_kmh.is_nan() || d.min_valid_speed_kmh < 0.0 {
             p.push("detection.min_valid_speed_kmh", "must be zero or positive");
         }
@@ -1233,6 +1354,31 @@ impl RawSiteConfig {
                 "levels [advisory, limit] must increase",
             );
         }
+        p.positive(
+            "thresholds.flat_rail_acceleration_mps2",
+            t.flat_rail_acceleration_mps2,
+        );
+        p.positive(
+            "thresholds.qp_short_event_coefficient_s",
+            t.qp_short_event_coefficient_s,
+        );
+        p.positive("thresholds.qp_short_event_max_s", t.qp_short_event_max_s);
+        p.positive("thresholds.qp_sliding_window_m", t.qp_sliding_window_m);
+        if !(t.qp_sliding_step_m > 0.0 && t.qp_sliding_step_m <= t.qp_sliding_window_m) {
+            p.push(
+                "thresholds.qp_sliding_step_m",
+                "must be positive and at most thresholds.qp_sliding_window_m",
+            );
+        }
+        if !(0.0 < t.unloading_ratio[0]
+            && t.unloading_ratio[0] < t.unloading_ratio[1]
+            && t.unloading_ratio[1] <= 1.0)
+        {
+            p.push(
+                "thresholds.unloading_ratio",
+                "levels [advisory, limit] must increase within (0, 1]",
+            );
+        }
         if !(t.wheel_load_kn[0] < t.wheel_load_kn[1] && t.wheel_load_kn[1] < t.wheel_load_kn[2]) {
             p.push(
                 "thresholds.wheel_load_kn",
@@ -1249,8 +1395,17 @@ impl RawSiteConfig {
         }
 
         let x = &self.crosstalk;
-        if !(x.vertical_from_lateral.abs() < 0.5 && x.lateral_from_vertical.abs() < 0.5) {
-            p.push("crosstalk", "cross-talk fractions must be within ±0.5");
+        for (key, (a, b)) in [
+            (
+                "crosstalk",
+                (x.vertical_from_lateral, x.lateral_from_vertical),
+            ),
+            ("crosstalk.rail_a", x.for_rail(Rail::A)),
+            ("crosstalk.rail_b", x.for_rail(Rail::B)),
+        ] {
+            if !(a.abs() < 0.5 && b.abs() < 0.5) {
+                p.push(key, "cross-talk fractions must be within ±0.5");
+            }
         }
 
         // uplink
@@ -1312,6 +1467,7 @@ impl RawSiteConfig {
             stations,
             detection: Detection {
                 standstill_timeout_s: d.standstill_timeout_s,
+                nominal_wheel_diameter_m: d.nominal_wheel_diameter_m,
                 bogie_max_axle_spacing_m: d.bogie_max_axle_spacing_m,
                 max_axle_gap_m: d.max_axle_gap_m,
                 wheel_on_kn: d.wheel_on_kn,
@@ -1335,6 +1491,13 @@ impl RawSiteConfig {
                 flat_dynamic_ratio: t.flat_dynamic_ratio,
                 flat_impact_increment_kn: t.flat_impact_increment_kn,
                 flat_min_speed_kmh: t.flat_min_speed_kmh,
+                flat_rail_acceleration_mps2: t.flat_rail_acceleration_mps2,
+                qp_rule: t.qp_rule,
+                qp_short_event_coefficient_s: t.qp_short_event_coefficient_s,
+                qp_short_event_max_s: t.qp_short_event_max_s,
+                qp_sliding_window_m: t.qp_sliding_window_m,
+                qp_sliding_step_m: t.qp_sliding_step_m,
+                unloading_ratio: t.unloading_ratio,
             },
             storage: Storage {
                 data_dir: resolve(&self.storage.data_dir),

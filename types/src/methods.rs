@@ -14,3 +14,15 @@ pub const AXLEBOX_TEMPERATURE: &str = "scanner-gate-max-above-ambient/v1";
 pub const SPEED: &str = "station-time-least-squares/v1";
 /// Vehicles: bogies from axle spacing, paired.
 pub const VEHICLE_GROUPING: &str = "bogie-spacing-pairs/v1";
+/// Japanese short-event rule: the peak ratio against 0.04 / t for events
+/// shorter than 0.05 s, the event bounded by the samples below the limit.
+pub const QP_SHORT_EVENT: &str = "japan-short-event-bounded-by-samples/v1";
+/// EN 14363-style sliding mean of the ratio over the measured positions.
+pub const QP_SLIDING_MEAN: &str = "sliding-mean-over-measured-positions/v1";
+/// Unloading ratio: (P_max − P_min) / (P_max + P_min) per axle and bogie.
+pub const UNLOADING_RATIO: &str = "axle-bogie-unloading-ratio/v1";
+/// Circumference coverage: union of the crib windows' arcs at the nominal diameter.
+pub const COVERAGE: &str = "crib-window-arcs-nominal-diameter/v1";
+/// Rail accelerometer: band-pass 60 Hz–0.45 fs, Hilbert envelope, peak over
+/// one revolution (at most ±0.9 m) around the accelerometer.
+pub const ACCEL_FLAT_EVIDENCE: &str = "bandpass-hilbert-envelope-revolution-window/v1";

@@ -301,11 +301,18 @@ pub mod wheel_flags {
     pub const PARTIAL: u16 = 1 << 1;
     /// The vertical load is below the minimum for a derailment coefficient.
     pub const LIGHT_WHEEL: u16 = 1 << 2;
+    /// The derailment coefficient exceeded the base limit in an event whose
+    /// end lay beyond the instrumented zone: its duration is unknown and the
+    /// short-event allowance was not applied.
+    pub const QP_EVENT_UNBOUNDED: u16 = 1 << 3;
+    /// The rail accelerometer saw an impact above the evidence level while
+    /// this wheel was the one nearest to it.
+    pub const ACCEL_IMPACT: u16 = 1 << 4;
 }
 
 /// The results of one wheel.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("wayside::WheelResult.v2")]
+#[type_name("wayside::WheelResult.v3")]
 #[repr(C)]
 pub struct WheelResult {
     /// Quasi-static vertical wheel force, kN (median of crib flat tops, fused).
@@ -323,6 +330,28 @@ pub struct WheelResult {
     pub derailment_coefficient: f32,
     /// Axlebox temperature above ambient read in the box gate, K (NaN if none).
     pub box_above_ambient_k: f32,
+    /// Highest instantaneous lateral/vertical ratio over the lateral bridges'
+    /// flat tops (NaN where no derailment coefficient is formed).
+    pub qp_peak: f32,
+    /// How long the ratio stayed above the base limit, ms: 0 when it never
+    /// did; an upper bound from the nearest samples below the limit on either
+    /// side; infinite when the event reached the end of the instrumented zone.
+    pub qp_event_ms: f32,
+    /// The limit that applies to `qp_peak` under the Japanese short-event rule:
+    /// the base limit, or coefficient / duration for events shorter than the
+    /// rule's maximum duration.
+    pub qp_limit: f32,
+    /// EN 14363-style evaluation: the highest mean of the ratio over a
+    /// sliding track window (default 2 m at 0.5 m steps) of the measured
+    /// positions.
+    pub qp_sliding_mean: f32,
+    /// Fraction of the wheel's circumference (nominal diameter) that rolled
+    /// over a crib window, where an impact would have been seen.
+    pub coverage: f32,
+    /// Rail accelerometer: highest envelope of the band-passed acceleration
+    /// while this wheel was the one nearest to the accelerometer, m/s² (NaN
+    /// without an accelerometer or below the flat-detection speed).
+    pub accel_peak_mps2: f32,
     /// Cribs that contributed.
     pub n_cribs: u16,
     /// [`wheel_flags`] bits.
@@ -339,6 +368,12 @@ impl WheelResult {
         lateral_kn: f32::NAN,
         derailment_coefficient: f32::NAN,
         box_above_ambient_k: f32::NAN,
+        qp_peak: f32::NAN,
+        qp_event_ms: f32::NAN,
+        qp_limit: f32::NAN,
+        qp_sliding_mean: f32::NAN,
+        coverage: f32::NAN,
+        accel_peak_mps2: f32::NAN,
         n_cribs: 0,
         flags: 0,
     };
@@ -372,7 +407,7 @@ impl ResultKind {
 /// Analyser output: one axle, one vehicle or one pass summary. They travel on
 /// one service so that their order (axles, vehicles, then the summary) holds.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("wayside::ResultMessage.v4")]
+#[type_name("wayside::ResultMessage.v5")]
 #[repr(C)]
 pub struct ResultMessage {
     /// A [`ResultKind`] value.
@@ -401,6 +436,18 @@ pub struct ResultMessage {
     /// direction). Vehicle: also the worst bogie's diagonal imbalance.
     pub imbalance_percent: f32,
     pub diagonal_imbalance_percent: f32,
+    /// Axle: unloading ratio ΔP/P = (P_max − P_min)/(P_max + P_min) of its two
+    /// wheels (dynamic, as they ran over the site). Vehicle: the worst bogie.
+    pub unloading_ratio: f32,
+    /// Rail (0 A, 1 B) of the unloaded (lighter) wheel or bogie side, 255 if none.
+    pub unloaded_rail: u8,
+    pub _reserved3: [u8; 3],
+    /// Vehicle: per bogie (leading, trailing in the direction of travel)
+    /// left/right imbalance |ΣA − ΣB| / ΣP and diagonal imbalance
+    /// |(P1A + P2B) − (P1B + P2A)| / ΣP, percent, and unloading ratio.
+    pub bogie_imbalance_percent: [f32; 2],
+    pub bogie_diagonal_percent: [f32; 2],
+    pub bogie_unloading_ratio: [f32; 2],
     /// Vehicle or pass: summed quasi-static wheel loads, kN, and their mass, t.
     pub total_load_kn: f32,
     pub mass_t: f32,
@@ -429,6 +476,7 @@ pub mod alarm_codes {
     pub const HOT_BOX_DIFFERENTIAL: u16 = 7;
     pub const HOT_BOX_OUTLIER: u16 = 8;
     pub const WHEEL_FLAT: u16 = 9;
+    pub const UNLOADING: u16 = 10;
 
     /// The name used in messages and the database.
     pub fn name(code: u16) -> &'static str {
@@ -442,6 +490,7 @@ pub mod alarm_codes {
             HOT_BOX_DIFFERENTIAL => "hot_box_differential",
             HOT_BOX_OUTLIER => "hot_box_outlier",
             WHEEL_FLAT => "wheel_flat",
+            UNLOADING => "unloading",
             _ => "unknown",
         }
     }
@@ -491,6 +540,12 @@ impl ResultMessage {
             wheels: [WheelResult::EMPTY; 2],
             imbalance_percent: f32::NAN,
             diagonal_imbalance_percent: f32::NAN,
+            unloading_ratio: f32::NAN,
+            unloaded_rail: 255,
+            _reserved3: [0; 3],
+            bogie_imbalance_percent: [f32::NAN; 2],
+            bogie_diagonal_percent: [f32::NAN; 2],
+            bogie_unloading_ratio: [f32::NAN; 2],
             total_load_kn: 0.0,
             mass_t: 0.0,
             rail_load_kn: [0.0; 2],
