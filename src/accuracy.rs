@@ -209,6 +209,9 @@ pub struct TrainScore {
     /// impact fell in the accelerometer's window and of healthy wheels.
     pub accel_flat_mps2: Vec<f64>,
     pub accel_healthy_mps2: Vec<f64>,
+    /// Percent per flat wheel whose impact fell in a crib: dynamic peak
+    /// measured against the peak the cribs could see.
+    pub flat_peak_err_pct: Vec<f64>,
     pub mass_err_pct: Option<f64>,
 }
 
@@ -256,6 +259,7 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
         coverage_err: Vec::new(),
         accel_flat_mps2: Vec::new(),
         accel_healthy_mps2: Vec::new(),
+        flat_peak_err_pct: Vec::new(),
         mass_err_pct: None,
     };
     // A train that reverses shows only the axles that reached the site.
@@ -326,6 +330,12 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
                 }
                 if w.coverage.is_finite() {
                     s.coverage_err.push(w.coverage as f64 - tw.coverage);
+                }
+                if let Some(seen) = tw.flat.as_ref().and_then(|f| f.peak_in_view_kn)
+                    && w.flags & wayside_types::payload::wheel_flags::NO_DATA == 0
+                {
+                    s.flat_peak_err_pct
+                        .push(100.0 * (w.peak_kn as f64 - seen) / seen);
                 }
                 if w.accel_peak_mps2.is_finite() {
                     match &tw.flat {
@@ -508,6 +518,7 @@ pub fn table(scores: &[TrainScore]) -> String {
             all(&|t| &t.qp_peak_err),
         ),
         ("circumference coverage", "", all(&|t| &t.coverage_err)),
+        ("flat wheel peak load", "%", all(&|t| &t.flat_peak_err_pct)),
     ] {
         let _ = writeln!(
             s,

@@ -85,6 +85,9 @@ fn library_results_are_within_the_stated_tolerances() {
         let c = Stat::of(&t.coverage_err);
         assert!(c.max_abs < 0.06, "{} coverage {c:?}", t.scenario);
     }
+    // Flats: the dynamic peak within 10 % of the peak the cribs could see.
+    let fp = pooled(&|t| &t.flat_peak_err_pct);
+    assert!(fp.n >= 2 && fp.max_abs < 10.0, "flat peak {fp:?}");
     // Rail accelerometer: every flat that struck near it stands well above
     // every healthy wheel's envelope.
     let flats: Vec<f64> = scores

@@ -639,11 +639,21 @@ impl Analyzer {
             // when the dynamic ratio and the increment say so.
             if w.dynamic_ratio.is_finite() {
                 let mut lf = level(w.peak_kn as f64, &th.impact_peak_kn);
+                // The limit the peak crossed: the level's peak load, or for
+                // the advisory by dynamic ratio and increment, the peak those
+                // stand for on this wheel.
+                let mut limit = if lf > 0 {
+                    th.impact_peak_kn[lf as usize - 1]
+                } else {
+                    0.0
+                };
                 if lf == 0
                     && w.dynamic_ratio as f64 >= th.flat_dynamic_ratio
                     && w.impact_kn as f64 >= th.flat_impact_increment_kn
                 {
                     lf = 1;
+                    let p = w.vertical_kn as f64;
+                    limit = (p * th.flat_dynamic_ratio).max(p + th.flat_impact_increment_kn);
                 }
                 if lf > 0 {
                     out.push(alarm(
@@ -652,7 +662,7 @@ impl Analyzer {
                         lf,
                         rail,
                         w.peak_kn,
-                        w.vertical_kn,
+                        limit as f32,
                     ));
                 }
             }
@@ -805,9 +815,7 @@ impl Analyzer {
                 };
                 let z = zero(c.site_index, t);
                 let half = (c.length_m / 2.0 / v * 1e9) as i64;
-                for x in ring.window(t - half, t + half) {
-                    peak = peak.max(x - z);
-                }
+                peak = peak.max(true_peak(&ring.window(t - half, t + half)) - z);
                 if let Some(m) = self.bridge_top(c, t, v, z) {
                     tops.push(m);
                     seen_cribs.push((c.x_m, c.length_m));
@@ -1081,6 +1089,48 @@ fn vehicle_result(ev: &DetectorEvent, axles: &[ResultMessage]) -> ResultMessage 
     r
 }
 
+/// Half-width of the Lanczos kernel and the upsampling factor of
+/// [`true_peak`].
+const LANCZOS_A: i32 = 4;
+const UPSAMPLE: i32 = 8;
+
+/// The highest value of a band-limited signal between its samples: the
+/// samples are interpolated (Lanczos, a = 4) at 1/8 of a sample period
+/// around the highest sample. A short impact through the bridge amplifier's
+/// bandwidth (a quarter of the sample rate) spans only a few samples, and the
+/// highest sample can miss its crest by a quarter of a period.
+fn true_peak(x: &[f64]) -> f64 {
+    let Some((i, &m)) = x.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
+        return f64::NEG_INFINITY;
+    };
+    let lanczos = |u: f64| -> f64 {
+        if u == 0.0 {
+            1.0
+        } else if u.abs() >= LANCZOS_A as f64 {
+            0.0
+        } else {
+            let pu = std::f64::consts::PI * u;
+            LANCZOS_A as f64 * pu.sin() * (pu / LANCZOS_A as f64).sin() / (pu * pu)
+        }
+    };
+    let mut best = m;
+    for k in -UPSAMPLE..=UPSAMPLE {
+        let pos = i as f64 + k as f64 / UPSAMPLE as f64;
+        let lo = (pos.floor() as i64 - LANCZOS_A as i64 + 1).max(0) as usize;
+        let hi = ((pos.floor() as i64 + LANCZOS_A as i64) as usize).min(x.len() - 1);
+        if hi < lo
+            || lo == 0 && pos < (LANCZOS_A - 1) as f64
+            || hi == x.len() - 1 && pos > (x.len() as i32 - LANCZOS_A) as f64
+        {
+            // Too near the window's edge for the kernel: the samples only.
+            continue;
+        }
+        let v: f64 = (lo..=hi).map(|j| x[j] * lanczos(pos - j as f64)).sum();
+        best = best.max(v);
+    }
+    best
+}
+
 /// The fraction of a wheel's circumference that rolled over the given crib
 /// windows `(centre, length)`: each window covers an arc of its length, at
 /// the window's position modulo the circumference.
@@ -1304,6 +1354,20 @@ mod tests {
             &thresholds(),
         );
         assert!((ev.sliding_mean - 0.4).abs() < 1e-12, "{ev:?}");
+    }
+
+    #[test]
+    fn true_peak_finds_the_crest_between_samples() {
+        // A 500 Hz tone at 2 kHz, sampled 45 degrees off its crest.
+        let x: Vec<f64> = (0..40)
+            .map(|i| (std::f64::consts::PI / 2.0 * i as f64 + std::f64::consts::PI / 4.0).cos())
+            .collect();
+        let sampled = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert!((sampled - 0.7071).abs() < 1e-3);
+        let p = true_peak(&x);
+        assert!(p > 0.97 && p < 1.03, "{p}");
+        assert_eq!(true_peak(&[]), f64::NEG_INFINITY);
+        assert_eq!(true_peak(&[3.0]), 3.0);
     }
 
     #[test]
