@@ -89,7 +89,8 @@ pub fn run_stage(
             let opts = AcquisitionOptions {
                 namespace: ns,
                 wait_for_consumers: wait,
-                expected_consumers: 2,
+                // The pass detector, the analysers and storage's sampler.
+                expected_consumers: 3,
             };
             let stats =
                 wayside_acquisition::run(cfg.site.wire.clone(), source.as_mut(), &opts, stop)?;

@@ -10,12 +10,29 @@ use wayside_types::payload::{ResultMessage, result_flags, wheel_flags};
 use wayside_types::units::{Rail, Side, mps_to_kmh};
 
 use crate::report;
+use crate::samples::{ChannelTrace, RawWindow};
 
-/// Schema migrations, applied in order; `PRAGMA user_version` records how
-/// many have run. Never edit a released migration: add a new one.
-const MIGRATIONS: &[&str] = &[
+/// One schema migration: its version number and its SQL.
+#[derive(Debug, Clone, Copy)]
+struct Migration {
+    version: i64,
+    sql: &'static str,
+}
+
+const fn m(version: i64, sql: &'static str) -> Migration {
+    Migration { version, sql }
+}
+
+/// Schema migrations, applied in order of their version. Each applied version
+/// is recorded in `schema_migrations` (and the highest in `PRAGMA
+/// user_version`), so the numbers need not be contiguous: a migration merged
+/// later with a lower number than one already applied is still applied.
+/// Never edit a released migration: add a new one.
+const MIGRATIONS: &[Migration] = &[
     // 1: passes, vehicles, axles, wheels and the uplink outbox.
-    "CREATE TABLE passes (
+    m(
+        1,
+        "CREATE TABLE passes (
         pass_id TEXT PRIMARY KEY,
         site_id TEXT NOT NULL,
         status TEXT NOT NULL CHECK (status IN ('open', 'complete')),
@@ -83,17 +100,23 @@ const MIGRATIONS: &[&str] = &[
         created_ns INTEGER NOT NULL
     );
     CREATE INDEX outbox_order ON outbox(priority, seq);",
+    ),
     // 2: lateral force, derailment coefficient, axlebox temperature and
     // left/right imbalance (with the convention stored beside it).
-    "ALTER TABLE wheels ADD COLUMN lateral_kn REAL;
+    m(
+        2,
+        "ALTER TABLE wheels ADD COLUMN lateral_kn REAL;
     ALTER TABLE wheels ADD COLUMN derailment_coefficient REAL;
     ALTER TABLE wheels ADD COLUMN box_above_ambient_k REAL;
     ALTER TABLE axles ADD COLUMN imbalance_percent REAL;
     ALTER TABLE vehicles ADD COLUMN imbalance_percent REAL;
     ALTER TABLE vehicles ADD COLUMN diagonal_imbalance_percent REAL;
     ALTER TABLE vehicles ADD COLUMN imbalance_convention TEXT;",
+    ),
     // 3: alarms.
-    "CREATE TABLE alarms (
+    m(
+        3,
+        "CREATE TABLE alarms (
         message_id TEXT PRIMARY KEY,
         pass_id TEXT NOT NULL REFERENCES passes(pass_id),
         t_ns INTEGER NOT NULL,
@@ -108,10 +131,13 @@ const MIGRATIONS: &[&str] = &[
         stored_ns INTEGER NOT NULL
     );
     CREATE INDEX alarms_by_pass ON alarms(pass_id);",
+    ),
     // 4: acceleration per axle.
-    "ALTER TABLE axles ADD COLUMN acceleration_mps2 REAL;",
+    m(4, "ALTER TABLE axles ADD COLUMN acceleration_mps2 REAL;"),
     // 5: bridge health (zero, drift, noise) as the pass detector tracks it.
-    "CREATE TABLE channel_health (
+    m(
+        5,
+        "CREATE TABLE channel_health (
         t_ns INTEGER NOT NULL,
         channel_id TEXT NOT NULL,
         zero_kn REAL,
@@ -120,6 +146,62 @@ const MIGRATIONS: &[&str] = &[
         latest_sample_ns INTEGER,
         PRIMARY KEY (t_ns, channel_id)
     );",
+    ),
+    // (6 is the analysers' next fields.)
+    // 7: the pass an outbox row belongs to, so that retention can tell which
+    // passes still wait for uplink without parsing payloads.
+    m(
+        7,
+        "ALTER TABLE outbox ADD COLUMN pass_id TEXT;
+    UPDATE outbox SET pass_id = json_extract(payload, '$.pass_id')
+        WHERE kind IN ('train_report', 'alarm') AND json_valid(payload);
+    CREATE INDEX outbox_by_pass ON outbox(pass_id);",
+    ),
+    // 8: raw sample windows of alarmed wheels (little-endian f32, NaN where a
+    // sample was lost) and each pass's decimated bridge trace (per bin the
+    // minimum then the maximum as little-endian i16 codes; value = code *
+    // scale; -32768 = no sample in the bin).
+    m(
+        8,
+        "CREATE TABLE raw_windows (
+        pass_id TEXT NOT NULL REFERENCES passes(pass_id),
+        channel_id TEXT NOT NULL,
+        t0_ns INTEGER NOT NULL,
+        first_axle INTEGER NOT NULL,
+        last_axle INTEGER NOT NULL,
+        rail TEXT,
+        period_ns INTEGER NOT NULL,
+        n_samples INTEGER NOT NULL,
+        samples BLOB NOT NULL,
+        PRIMARY KEY (pass_id, channel_id, t0_ns)
+    );
+    CREATE TABLE pass_traces (
+        pass_id TEXT NOT NULL REFERENCES passes(pass_id),
+        channel_id TEXT NOT NULL,
+        t0_ns INTEGER NOT NULL,
+        bin_ns INTEGER NOT NULL,
+        n_bins INTEGER NOT NULL,
+        scale REAL NOT NULL,
+        minmax BLOB NOT NULL,
+        PRIMARY KEY (pass_id, channel_id)
+    );
+    CREATE INDEX passes_by_stored ON passes(stored_ns);",
+    ),
+    // 9: health events of the appliance itself (disk full, retention).
+    m(
+        9,
+        "CREATE TABLE health_events (
+        id INTEGER PRIMARY KEY AUTOINCREMENT,
+        t_ns INTEGER NOT NULL,
+        end_ns INTEGER,
+        source TEXT NOT NULL,
+        kind TEXT NOT NULL,
+        level TEXT NOT NULL CHECK (level IN ('info', 'warning', 'alarm')),
+        detail TEXT NOT NULL,
+        value REAL
+    );
+    CREATE INDEX health_events_by_time ON health_events(t_ns);",
+    ),
 ];
 
 /// How imbalance is expressed: |ΣL − ΣR| / (ΣL + ΣR) (deviation from the
@@ -128,6 +210,30 @@ pub const IMBALANCE_CONVENTION: &str = "abs(L-R)/(L+R)";
 
 fn finite(v: f32) -> Option<f64> {
     v.is_finite().then_some(v as f64)
+}
+
+/// Bytes of a database's live pages: (pages − free pages) × page size.
+pub(crate) fn live_bytes(conn: &Connection) -> rusqlite::Result<u64> {
+    let pages: i64 = conn.query_row("PRAGMA page_count", [], |r| r.get(0))?;
+    let free: i64 = conn.query_row("PRAGMA freelist_count", [], |r| r.get(0))?;
+    let size: i64 = conn.query_row("PRAGMA page_size", [], |r| r.get(0))?;
+    Ok(((pages - free).max(0) * size) as u64)
+}
+
+/// A health event of the appliance, as stored in `health_events`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HealthEvent {
+    /// When it began (wall clock, ns since the UNIX epoch).
+    pub t_ns: i64,
+    /// When it ended, for a condition that lasted.
+    pub end_ns: Option<i64>,
+    /// The stage that raised it.
+    pub source: String,
+    pub kind: String,
+    /// `info`, `warning` or `alarm`.
+    pub level: String,
+    pub detail: String,
+    pub value: Option<f64>,
 }
 
 /// Errors of the database.
@@ -159,6 +265,35 @@ pub enum StorageError {
         path: PathBuf,
         source: serde_json::Error,
     },
+}
+
+impl StorageError {
+    /// SQLite's extended result code, if SQLite raised the error.
+    pub fn sqlite_code(&self) -> Option<i32> {
+        match self {
+            StorageError::Sqlite {
+                source: rusqlite::Error::SqliteFailure(e, _),
+                ..
+            } => Some(e.extended_code),
+            _ => None,
+        }
+    }
+
+    /// Whether the write failed for want of space: the file system is full
+    /// (SQLite reports ENOSPC as `SQLITE_FULL`) or the database reached its
+    /// page limit.
+    pub fn is_disk_full(&self) -> bool {
+        match self {
+            StorageError::Sqlite {
+                source: rusqlite::Error::SqliteFailure(e, _),
+                ..
+            } => e.code == rusqlite::ErrorCode::DiskFull,
+            StorageError::DataDir { source, .. } => {
+                source.kind() == std::io::ErrorKind::StorageFull
+            }
+            _ => false,
+        }
+    }
 }
 
 /// The single-writer store.
@@ -220,6 +355,18 @@ fn open_connection(path: &Path, read_only: bool) -> Result<Connection, StorageEr
     conn.busy_timeout(std::time::Duration::from_secs(5))
         .map_err(sq)?;
     if !read_only {
+        // A new database gets incremental auto-vacuum, so that retention can
+        // hand freed pages back to the file system (it can only be chosen
+        // before the first table exists).
+        let empty: bool = conn
+            .query_row("SELECT NOT EXISTS (SELECT 1 FROM sqlite_master)", [], |r| {
+                r.get(0)
+            })
+            .map_err(sq)?;
+        if empty {
+            conn.pragma_update(None, "auto_vacuum", "INCREMENTAL")
+                .map_err(sq)?;
+        }
         let mode: String = conn
             .pragma_update_and_check(None, "journal_mode", "WAL", |r| r.get(0))
             .map_err(sq)?;
@@ -232,6 +379,10 @@ fn open_connection(path: &Path, read_only: bool) -> Result<Connection, StorageEr
         // FULL: every commit is on disk before we report it stored. Commits
         // are few (one per axle and per pass), and a trackside PC loses power.
         conn.pragma_update(None, "synchronous", "FULL")
+            .map_err(sq)?;
+        // The WAL file is cut back to this after a checkpoint instead of
+        // keeping its largest size (it matters on a nearly full disk).
+        conn.pragma_update(None, "journal_size_limit", 16 * 1024 * 1024)
             .map_err(sq)?;
     }
     conn.pragma_update(None, "foreign_keys", "ON").map_err(sq)?;
@@ -390,6 +541,16 @@ impl Store {
     /// Completes a pass and queues its train report for uplink, in one
     /// transaction. Returns the report's message ID.
     pub fn complete_pass(&mut self, r: &ResultMessage) -> Result<String, StorageError> {
+        self.complete_pass_with_trace(r, &[])
+    }
+
+    /// [`Store::complete_pass`], storing the pass's decimated bridge trace
+    /// in the same transaction.
+    pub fn complete_pass_with_trace(
+        &mut self,
+        r: &ResultMessage,
+        traces: &[ChannelTrace],
+    ) -> Result<String, StorageError> {
         let pass_id = uuid_text(&r.pass_id);
         let path = self.path.clone();
         let sq = move |source| StorageError::Sqlite {
@@ -448,11 +609,30 @@ impl Store {
             self.site.uplink.topic_prefix, self.site.site.id
         );
         tx.execute(
-            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns)
-             VALUES (?1, 'train_report', ?2, ?3, 0, ?4, ?5)",
-            params![message_id, topic, payload, PRIORITY_REPORT, now_ns()],
+            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
+             VALUES (?1, 'train_report', ?2, ?3, 0, ?4, ?5, ?6)",
+            params![message_id, topic, payload, PRIORITY_REPORT, now_ns(), pass_id],
         )
         .map_err(&sq)?;
+        for t in traces {
+            let Some(ch) = self.site.channels.get(t.channel) else {
+                continue;
+            };
+            tx.execute(
+                "INSERT OR REPLACE INTO pass_traces (pass_id, channel_id, t0_ns, bin_ns, n_bins, scale, minmax)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![
+                    pass_id,
+                    ch.id,
+                    t.t0_ns,
+                    t.bin_ns,
+                    t.n_bins() as i64,
+                    t.scale as f64,
+                    t.to_blob()
+                ],
+            )
+            .map_err(&sq)?;
+        }
         tx.commit().map_err(&sq)?;
         Ok(message_id)
     }
@@ -460,6 +640,17 @@ impl Store {
     /// Stores an alarm and queues it for uplink ahead of train reports, in one
     /// transaction. Returns its message ID.
     pub fn record_alarm(&mut self, r: &ResultMessage) -> Result<String, StorageError> {
+        self.record_alarm_with_windows(r, &[])
+    }
+
+    /// [`Store::record_alarm`], keeping the alarmed wheel's raw sample
+    /// windows in the same transaction (a window several alarms share is
+    /// kept once).
+    pub fn record_alarm_with_windows(
+        &mut self,
+        r: &ResultMessage,
+        windows: &[RawWindow],
+    ) -> Result<String, StorageError> {
         let pass_id = uuid_text(&r.pass_id);
         let path = self.path.clone();
         let sq = move |source| StorageError::Sqlite {
@@ -511,17 +702,39 @@ impl Store {
             self.site.uplink.topic_prefix, self.site.site.id
         );
         tx.execute(
-            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns)
-             VALUES (?1, 'alarm', ?2, ?3, 0, ?4, ?5)",
+            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
+             VALUES (?1, 'alarm', ?2, ?3, 0, ?4, ?5, ?6)",
             params![
                 message_id,
                 topic,
                 payload,
                 wayside_types::outbox::PRIORITY_ALARM,
-                now_ns()
+                now_ns(),
+                pass_id
             ],
         )
         .map_err(&sq)?;
+        for w in windows {
+            let Some(ch) = self.site.channels.get(w.channel) else {
+                continue;
+            };
+            tx.execute(
+                "INSERT OR IGNORE INTO raw_windows (pass_id, channel_id, t0_ns, first_axle, last_axle, rail, period_ns, n_samples, samples)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                params![
+                    pass_id,
+                    ch.id,
+                    w.t0_ns,
+                    w.first_axle,
+                    w.last_axle,
+                    ch.rail.map(|r| r.as_str()),
+                    w.period_ns,
+                    w.samples.len() as i64,
+                    w.to_blob()
+                ],
+            )
+            .map_err(&sq)?;
+        }
         tx.commit().map_err(&sq)?;
         Ok(message_id)
     }
@@ -567,6 +780,34 @@ impl Store {
         Ok(n > 0)
     }
 
+    /// Records a health event of the appliance (disk full, retention, ...).
+    pub fn record_health_event(&mut self, e: &HealthEvent) -> Result<(), StorageError> {
+        self.conn
+            .execute(
+                "INSERT INTO health_events (t_ns, end_ns, source, kind, level, detail, value)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![
+                    e.t_ns, e.end_ns, e.source, e.kind, e.level, e.detail, e.value
+                ],
+            )
+            .map_err(self.sq())?;
+        Ok(())
+    }
+
+    /// Bytes of the database's live pages (what the size limit measures).
+    pub fn database_bytes(&self) -> Result<u64, StorageError> {
+        live_bytes(&self.conn).map_err(self.sq())
+    }
+
+    /// The connection (tests and retention).
+    pub(crate) fn conn(&mut self) -> &mut Connection {
+        &mut self.conn
+    }
+
+    pub(crate) fn site(&self) -> &SiteConfig {
+        &self.site
+    }
+
     /// Messages waiting for the broker.
     pub fn outbox_len(&self) -> Result<i64, StorageError> {
         self.conn
@@ -583,7 +824,7 @@ fn migrate(conn: &mut Connection, path: &Path) -> Result<(), StorageError> {
     let version: i64 = conn
         .query_row("PRAGMA user_version", [], |r| r.get(0))
         .map_err(sq)?;
-    let known = MIGRATIONS.len() as i64;
+    let known = schema_version();
     if version > known {
         return Err(StorageError::TooNew {
             path: path.to_path_buf(),
@@ -591,19 +832,77 @@ fn migrate(conn: &mut Connection, path: &Path) -> Result<(), StorageError> {
             known,
         });
     }
-    for (i, m) in MIGRATIONS.iter().enumerate().skip(version as usize) {
+    let has_table: bool = conn
+        .query_row(
+            "SELECT EXISTS (SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'schema_migrations')",
+            [],
+            |r| r.get(0),
+        )
+        .map_err(sq)?;
+    if !has_table {
+        // Databases from before the table: `user_version` counted the
+        // contiguous migrations 1..=version.
         let tx = conn.transaction().map_err(sq)?;
-        tx.execute_batch(m).map_err(sq)?;
-        tx.pragma_update(None, "user_version", (i + 1) as i64)
+        tx.execute_batch(
+            "CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, applied_ns INTEGER NOT NULL);",
+        )
+        .map_err(sq)?;
+        for m in MIGRATIONS.iter().filter(|m| m.version <= version) {
+            tx.execute(
+                "INSERT INTO schema_migrations (version, applied_ns) VALUES (?1, ?2)",
+                params![m.version, now_ns()],
+            )
+            .map_err(sq)?;
+        }
+        tx.commit().map_err(sq)?;
+    }
+    let applied: Vec<i64> = {
+        let mut st = conn
+            .prepare("SELECT version FROM schema_migrations ORDER BY version")
+            .map_err(sq)?;
+        st.query_map([], |r| r.get(0))
+            .map_err(sq)?
+            .collect::<Result<_, _>>()
+            .map_err(sq)?
+    };
+    if let Some(&unknown) = applied
+        .iter()
+        .find(|v| !MIGRATIONS.iter().any(|m| m.version == **v))
+    {
+        return Err(StorageError::TooNew {
+            path: path.to_path_buf(),
+            found: unknown,
+            known,
+        });
+    }
+    let mut todo: Vec<&Migration> = MIGRATIONS
+        .iter()
+        .filter(|m| !applied.contains(&m.version))
+        .collect();
+    todo.sort_by_key(|m| m.version);
+    for m in todo {
+        let tx = conn.transaction().map_err(sq)?;
+        tx.execute_batch(m.sql).map_err(sq)?;
+        tx.execute(
+            "INSERT INTO schema_migrations (version, applied_ns) VALUES (?1, ?2)",
+            params![m.version, now_ns()],
+        )
+        .map_err(sq)?;
+        let highest: i64 = tx
+            .query_row("SELECT MAX(version) FROM schema_migrations", [], |r| {
+                r.get(0)
+            })
+            .map_err(sq)?;
+        tx.pragma_update(None, "user_version", highest)
             .map_err(sq)?;
         tx.commit().map_err(sq)?;
     }
     Ok(())
 }
 
-/// The schema version this build creates.
+/// The schema version this build creates (its highest migration).
 pub fn schema_version() -> i64 {
-    MIGRATIONS.len() as i64
+    MIGRATIONS.iter().map(|m| m.version).max().unwrap_or(0)
 }
 
 /// One stored pass, as listed by `wayside passes`.
@@ -624,6 +923,8 @@ pub struct PassRow {
     pub total_load_kn: Option<f64>,
     pub mass_t: Option<f64>,
     pub uplink_pending: bool,
+    /// Alarms the pass raised.
+    pub alarm_count: i64,
 }
 
 /// A channel's newest health figures: (channel ID, zero kN, drift kN, noise kN).
@@ -632,8 +933,8 @@ pub type HealthRow = (String, Option<f64>, Option<f64>, Option<f64>);
 /// Read-only access for queries (`wayside passes`, the demo summary, tests).
 #[derive(Debug)]
 pub struct Reader {
-    conn: Connection,
-    path: PathBuf,
+    pub(crate) conn: Connection,
+    pub(crate) path: PathBuf,
 }
 
 impl Reader {
@@ -653,7 +954,7 @@ impl Reader {
         })
     }
 
-    fn sq(&self) -> impl Fn(rusqlite::Error) -> StorageError + '_ {
+    pub(crate) fn sq(&self) -> impl Fn(rusqlite::Error) -> StorageError + '_ {
         move |source| StorageError::Sqlite {
             path: self.path.clone(),
             source,
@@ -662,41 +963,7 @@ impl Reader {
 
     /// Every pass, oldest first.
     pub fn passes(&self) -> Result<Vec<PassRow>, StorageError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT p.pass_id, p.site_id, p.status, p.start_ns, p.direction, p.speed_kmh, p.axle_count,
-                        p.vehicle_count, p.train_identified, p.train_number, p.operator, p.operation_number,
-                        p.total_load_kn, p.mass_t,
-                        EXISTS (SELECT 1 FROM outbox o WHERE o.kind = 'train_report'
-                                AND json_extract(o.payload, '$.pass_id') = p.pass_id)
-                 FROM passes p ORDER BY p.start_ns ASC",
-            )
-            .map_err(self.sq())?;
-        let rows = st
-            .query_map([], |r| {
-                Ok(PassRow {
-                    pass_id: r.get(0)?,
-                    site_id: r.get(1)?,
-                    status: r.get(2)?,
-                    start: r
-                        .get::<_, Option<i64>>(3)?
-                        .map(wayside_types::units::format_rfc3339_utc),
-                    direction: r.get(4)?,
-                    speed_kmh: r.get(5)?,
-                    axle_count: r.get(6)?,
-                    vehicle_count: r.get(7)?,
-                    train_identified: r.get::<_, i64>(8)? != 0,
-                    train_number: r.get(9)?,
-                    operator: r.get(10)?,
-                    operation_number: r.get(11)?,
-                    total_load_kn: r.get(12)?,
-                    mass_t: r.get(13)?,
-                    uplink_pending: r.get::<_, i64>(14)? != 0,
-                })
-            })
-            .map_err(self.sq())?;
-        rows.collect::<Result<Vec<_>, _>>().map_err(self.sq())
+        self.passes_filtered(&crate::PassFilter::default())
     }
 
     /// The train report of a stored pass, built from its rows.

@@ -1,15 +1,39 @@
-//! The storage stage: results from the analysers into SQLite, and broker
-//! acknowledgements from uplink out of the outbox.
+//! The storage stage: results from the analysers into SQLite, broker
+//! acknowledgements from uplink out of the outbox, and the samples that
+//! post-mortem plots need.
+//!
+//! Two threads:
+//! - the **sampler** owns storage's subscriber on the samples service and
+//!   copies every block into an in-memory ring ([`SampleRing`]); it does no
+//!   I/O, so a slow or full disk never stalls acquisition through it;
+//! - the **writer** (the calling thread) receives results into a queue, cuts
+//!   raw windows and pass traces from the ring as soon as their samples are
+//!   there, and writes the queue head-first. A write the database refuses
+//!   (disk full, I/O error) leaves the queue in place: results keep being
+//!   received and held in memory (up to `max_queued_mb`), a health report
+//!   says so, and writing resumes, in order, when the database takes writes
+//!   again.
 
-use std::sync::Arc;
+use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::Duration;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
+use iceoryx2::port::update_connections::UpdateConnections as _;
 use wayside_types::config::SiteConfig;
-use wayside_types::payload::{ChannelHealth, OutboxAck, ResultKind, ResultMessage};
-use wayside_types::services::{self, HEALTH, OUTBOX_ACKS, PortError, RESULTS};
+use wayside_types::payload::{
+    ChannelHealth, OutboxAck, ResultKind, ResultMessage, SampleBlock, StorageHealth, storage_state,
+};
+use wayside_types::services::{
+    self, DropCounter, HEALTH, OUTBOX_ACKS, PortError, RESULTS, SAMPLES, STORAGE_HEALTH,
+    StorageHealthPublisher,
+};
 
-use crate::db::{StorageError, Store, uuid_text};
+use crate::db::{HealthEvent, StorageError, Store, uuid_text};
+use crate::samples::{
+    ChannelTrace, RawWindow, SampleRing, WindowSpec, alarm_window, cut_windows, pass_trace,
+    trace_channels, trace_range,
+};
 
 /// How the stage runs.
 #[derive(Debug, Clone, Default)]
@@ -29,6 +53,29 @@ pub struct StorageStats {
     pub alarms: AtomicU64,
     pub acks: AtomicU64,
     pub write_errors: AtomicU64,
+    /// Sample blocks the sampler copied into the ring.
+    pub sample_blocks: AtomicU64,
+    /// Raw windows stored, and their sample bytes.
+    pub raw_windows: AtomicU64,
+    pub raw_window_bytes: AtomicU64,
+    /// Pass traces stored (one per bridge), and their bytes.
+    pub traces: AtomicU64,
+    pub trace_bytes: AtomicU64,
+    /// Passes stored without a trace because memory was short while the
+    /// database refused writes.
+    pub traces_skipped: AtomicU64,
+    /// Results received and not yet written.
+    pub queued: AtomicU64,
+    /// Whether the database currently refuses writes for want of space.
+    pub disk_full: AtomicBool,
+    /// Times the database started refusing writes.
+    pub refusals: AtomicU64,
+    /// Acknowledgements dropped (the message is simply sent again).
+    pub acks_dropped: AtomicU64,
+    /// Health snapshots not stored (the next one replaces them).
+    pub health_dropped: AtomicU64,
+    pub retention_runs: AtomicU64,
+    pub passes_deleted: AtomicU64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -43,13 +90,75 @@ pub enum StorageStageError {
         service: &'static str,
         detail: String,
     },
+    #[error("cannot start the storage sampler thread: {0}")]
+    Thread(std::io::Error),
 }
 
-fn store_result(
-    store: &mut Store,
-    r: &ResultMessage,
-    stats: &StorageStats,
-) -> Result<(), StorageError> {
+/// A result waiting to be written, with the samples it keeps.
+struct Queued {
+    r: ResultMessage,
+    /// Samples still to be cut from the ring (None once cut or not needed).
+    capture: Option<Capture>,
+    windows: Vec<RawWindow>,
+    traces: Vec<ChannelTrace>,
+}
+
+enum Capture {
+    Window { spec: WindowSpec, until: Instant },
+    Trace { until: Instant },
+}
+
+impl Queued {
+    fn bytes(&self) -> u64 {
+        (std::mem::size_of::<Queued>()
+            + self
+                .windows
+                .iter()
+                .map(|w| w.samples.len() * 4)
+                .sum::<usize>()
+            + self
+                .traces
+                .iter()
+                .map(|t| t.minmax.len() * 2)
+                .sum::<usize>()) as u64
+    }
+}
+
+/// How long a capture waits for its samples to reach the ring (they come
+/// from the same publisher as the analysers' and are normally there first).
+const CAPTURE_WAIT: Duration = Duration::from_secs(2);
+/// Acknowledgements held while the database refuses writes; beyond, they are
+/// dropped (uplink sends the message again and the depot de-duplicates).
+const MAX_QUEUED_ACKS: usize = 65_536;
+/// Retry back-off while the database refuses writes.
+const RETRY_MIN: Duration = Duration::from_millis(250);
+const RETRY_MAX: Duration = Duration::from_secs(5);
+/// How often a refusal is logged again, and health is reported at the least.
+const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(60);
+const HEALTH_EVERY: Duration = Duration::from_secs(5);
+/// How long a stopping stage goes on writing what it holds.
+const STOP_DRAIN: Duration = Duration::from_secs(5);
+
+struct Refusal {
+    since_wall_ns: i64,
+    since: Instant,
+    next_try: Instant,
+    backoff: Duration,
+    last_log: Instant,
+    disk_full: bool,
+    code: i32,
+    error: String,
+}
+
+fn now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0)
+}
+
+fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), StorageError> {
+    let r = &q.r;
     match r.result_kind() {
         Some(ResultKind::Axle) => {
             store.record_axle(r)?;
@@ -60,13 +169,27 @@ fn store_result(
             stats.vehicles.fetch_add(1, Ordering::Relaxed);
         }
         Some(ResultKind::Pass) => {
-            let id = store.complete_pass(r)?;
+            let id = store.complete_pass_with_trace(r, &q.traces)?;
             stats.passes.fetch_add(1, Ordering::Relaxed);
+            stats
+                .traces
+                .fetch_add(q.traces.len() as u64, Ordering::Relaxed);
+            stats.trace_bytes.fetch_add(
+                q.traces.iter().map(|t| t.minmax.len() as u64 * 2).sum(),
+                Ordering::Relaxed,
+            );
             tracing::info!(pass_id = %uuid_text(&r.pass_id), message_id = %id, axles = r.axle_count, "pass stored");
         }
         Some(ResultKind::Alarm) => {
-            let id = store.record_alarm(r)?;
+            let id = store.record_alarm_with_windows(r, &q.windows)?;
             stats.alarms.fetch_add(1, Ordering::Relaxed);
+            stats
+                .raw_windows
+                .fetch_add(q.windows.len() as u64, Ordering::Relaxed);
+            stats.raw_window_bytes.fetch_add(
+                q.windows.iter().map(|w| w.samples.len() as u64 * 4).sum(),
+                Ordering::Relaxed,
+            );
             tracing::warn!(
                 pass_id = %uuid_text(&r.pass_id),
                 message_id = %id,
@@ -74,12 +197,492 @@ fn store_result(
                 level = r.alarm.level,
                 axle = r.axle_index,
                 value = r.alarm.value,
+                windows = q.windows.len(),
                 "alarm"
             );
         }
         Some(ResultKind::EndOfStream) | None => {}
     }
     Ok(())
+}
+
+/// The sampler thread: storage's subscriber on the samples service, feeding
+/// the ring. Never touches the disk.
+fn sampler(
+    namespace: String,
+    ring: Arc<Mutex<SampleRing>>,
+    stats: Arc<StorageStats>,
+    stop: Arc<AtomicBool>,
+    ready: std::sync::mpsc::Sender<Result<(), StorageStageError>>,
+) {
+    let setup = || -> Result<_, StorageStageError> {
+        let node = services::create_node(&namespace, "storage-samples")?;
+        let svc = services::open_edge::<SampleBlock>(&node, &SAMPLES)?;
+        let sub = services::subscriber(&svc, &SAMPLES)?;
+        let _ = sub.update_connections();
+        Ok((node, sub))
+    };
+    let (node, sub) = match setup() {
+        Ok(x) => {
+            let _ = ready.send(Ok(()));
+            x
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let mut blocks = Vec::with_capacity(64);
+    while !stop.load(Ordering::Relaxed) {
+        blocks.clear();
+        loop {
+            match sub.receive() {
+                Ok(Some(s)) => blocks.push(*s.payload()),
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::error!(error = ?e, "storage sampler: cannot receive samples; raw windows stop");
+                    return;
+                }
+            }
+            if blocks.len() >= 64 {
+                break;
+            }
+        }
+        if blocks.is_empty() {
+            if node.wait(Duration::from_millis(1)).is_err() {
+                break;
+            }
+            continue;
+        }
+        stats
+            .sample_blocks
+            .fetch_add(blocks.len() as u64, Ordering::Relaxed);
+        let mut ring = match ring.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        for b in &blocks {
+            ring.push(b);
+        }
+    }
+}
+
+struct Writer<'a> {
+    site: &'a SiteConfig,
+    store: Store,
+    stats: Arc<StorageStats>,
+    ring: Arc<Mutex<SampleRing>>,
+    queue: VecDeque<Queued>,
+    queued_bytes: u64,
+    pending_captures: usize,
+    acks: VecDeque<String>,
+    /// Axle times of the passes in flight (for vehicle alarm windows).
+    axle_times: HashMap<[u8; 16], Vec<(u32, i64)>>,
+    refusal: Option<Refusal>,
+    events: Vec<HealthEvent>,
+    drained: Option<Arc<AtomicBool>>,
+    health_pub: Option<StorageHealthPublisher>,
+    last_health: Instant,
+    last_state: u8,
+    outbox_len: u64,
+    db_bytes: u64,
+    next_retention: Instant,
+}
+
+impl Writer<'_> {
+    /// Takes a result from the analysers.
+    fn accept(&mut self, r: ResultMessage) {
+        let until = Instant::now() + CAPTURE_WAIT;
+        let capture = match r.result_kind() {
+            Some(ResultKind::Axle) => {
+                let times = self.axle_times.entry(r.pass_id).or_default();
+                times.retain(|(i, _)| *i != r.axle_index);
+                times.push((r.axle_index, r.t_ns));
+                None
+            }
+            Some(ResultKind::Alarm) => {
+                let last_axle = r.axle_index + r.axle_count.saturating_sub(1);
+                let last_t = self
+                    .axle_times
+                    .get(&r.pass_id)
+                    .and_then(|v| v.iter().find(|(i, _)| *i == last_axle))
+                    .map(|(_, t)| *t);
+                Some(Capture::Window {
+                    spec: alarm_window(self.site, &r, last_t),
+                    until,
+                })
+            }
+            Some(ResultKind::Pass) => {
+                self.axle_times.remove(&r.pass_id);
+                if self.site.storage.pass_trace_points == 0 {
+                    None
+                } else if self.queued_bytes > self.site.storage.max_queued_bytes / 2 {
+                    self.stats.traces_skipped.fetch_add(1, Ordering::Relaxed);
+                    None
+                } else {
+                    Some(Capture::Trace { until })
+                }
+            }
+            _ => None,
+        };
+        if capture.is_some() {
+            self.pending_captures += 1;
+        }
+        let q = Queued {
+            r,
+            capture,
+            windows: Vec::new(),
+            traces: Vec::new(),
+        };
+        self.queued_bytes += q.bytes();
+        self.queue.push_back(q);
+        self.stats
+            .queued
+            .store(self.queue.len() as u64, Ordering::Relaxed);
+    }
+
+    /// Cuts the samples of queued results once they are in the ring (or
+    /// their wait is over: then whatever the ring holds).
+    fn capture(&mut self) {
+        if self.pending_captures == 0 {
+            return;
+        }
+        let ring = match self.ring.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        let now = Instant::now();
+        let bridges = trace_channels(self.site);
+        let mut done = 0;
+        let mut added = 0u64;
+        for q in self.queue.iter_mut() {
+            let ready = match &q.capture {
+                None => continue,
+                Some(Capture::Window { spec, until }) => {
+                    now >= *until || ring.ended() || covers(&ring, &spec.channels, spec.to_ns)
+                }
+                Some(Capture::Trace { until }) => {
+                    now >= *until || ring.ended() || covers(&ring, &bridges, trace_range(&q.r).1)
+                }
+            };
+            if !ready {
+                continue;
+            }
+            let before = q.bytes();
+            match q.capture.take() {
+                Some(Capture::Window { spec, .. }) => {
+                    q.windows = cut_windows(&ring, &spec);
+                    if q.windows.is_empty() {
+                        tracing::warn!(
+                            pass_id = %uuid_text(&q.r.pass_id),
+                            axle = q.r.axle_index,
+                            "no samples left in the ring for the alarm's raw window"
+                        );
+                    }
+                }
+                Some(Capture::Trace { .. }) => q.traces = pass_trace(self.site, &ring, &q.r),
+                None => {}
+            }
+            added += q.bytes() - before;
+            done += 1;
+        }
+        drop(ring);
+        self.pending_captures -= done;
+        self.queued_bytes += added;
+    }
+
+    /// Cuts every pending capture from what the ring holds now.
+    fn capture_all_now(&mut self) {
+        for q in self.queue.iter_mut() {
+            match &mut q.capture {
+                Some(Capture::Window { until, .. }) | Some(Capture::Trace { until }) => {
+                    *until = Instant::now();
+                }
+                None => {}
+            }
+        }
+        self.capture();
+    }
+
+    fn refused(&mut self, e: &StorageError) {
+        self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
+        let now = Instant::now();
+        let disk_full = e.is_disk_full();
+        match &mut self.refusal {
+            Some(r) => {
+                r.backoff = (r.backoff * 2).min(RETRY_MAX);
+                r.next_try = now + r.backoff;
+                r.error = e.to_string();
+                if now.duration_since(r.last_log) >= REFUSAL_LOG_EVERY {
+                    r.last_log = now;
+                    tracing::error!(
+                        error = %e,
+                        queued = self.queue.len(),
+                        queued_mb = self.queued_bytes as f64 / 1e6,
+                        for_s = now.duration_since(r.since).as_secs(),
+                        "the database still refuses writes; results are held in memory"
+                    );
+                }
+            }
+            None => {
+                self.stats.refusals.fetch_add(1, Ordering::Relaxed);
+                if disk_full {
+                    tracing::error!(
+                        db = %self.store.path().display(),
+                        error = %e,
+                        queued = self.queue.len(),
+                        "the disk is full: results are held in memory and written when space returns; acquisition and analysis go on"
+                    );
+                } else {
+                    tracing::error!(
+                        db = %self.store.path().display(),
+                        error = %e,
+                        queued = self.queue.len(),
+                        "cannot write to the database: results are held in memory and the write retried; acquisition and analysis go on"
+                    );
+                }
+                self.refusal = Some(Refusal {
+                    since_wall_ns: now_ns(),
+                    since: now,
+                    next_try: now + RETRY_MIN,
+                    backoff: RETRY_MIN,
+                    last_log: now,
+                    disk_full,
+                    code: e.sqlite_code().unwrap_or(0),
+                    error: e.to_string(),
+                });
+            }
+        }
+        self.stats.disk_full.store(
+            self.refusal.as_ref().is_some_and(|r| r.disk_full),
+            Ordering::Relaxed,
+        );
+        self.publish_health(true);
+    }
+
+    fn resumed(&mut self, written: usize) {
+        let Some(r) = self.refusal.take() else {
+            return;
+        };
+        let secs = r.since.elapsed().as_secs_f64();
+        tracing::info!(
+            for_s = secs,
+            written,
+            queued = self.queue.len(),
+            "the database takes writes again; held results are being written"
+        );
+        self.events.push(HealthEvent {
+            t_ns: r.since_wall_ns,
+            end_ns: Some(now_ns()),
+            source: "storage".into(),
+            kind: if r.disk_full { "disk_full" } else { "write_error" }.into(),
+            level: "alarm".into(),
+            detail: format!(
+                "the database refused writes for {secs:.1} s ({}); results were held in memory and written afterwards",
+                r.error
+            ),
+            value: Some(secs),
+        });
+        self.stats.disk_full.store(false, Ordering::Relaxed);
+        self.publish_health(true);
+    }
+
+    /// Writes what is ready, head first, until the queue is empty, its head
+    /// waits for samples, or the database refuses.
+    fn write(&mut self) {
+        if self
+            .refusal
+            .as_ref()
+            .is_some_and(|r| Instant::now() < r.next_try)
+        {
+            return;
+        }
+        let mut written = 0;
+        while let Some(q) = self.queue.front() {
+            if q.capture.is_some() {
+                break;
+            }
+            match write_one(&mut self.store, q, &self.stats) {
+                Ok(()) => {
+                    written += 1;
+                    let q = self.queue.pop_front();
+                    if let Some(q) = q {
+                        self.queued_bytes = self.queued_bytes.saturating_sub(q.bytes());
+                        if q.r.result_kind() == Some(ResultKind::EndOfStream)
+                            && let Some(flag) = &self.drained
+                        {
+                            flag.store(true, Ordering::SeqCst);
+                        }
+                    }
+                    if self.refusal.is_some() {
+                        self.resumed(written);
+                    }
+                }
+                Err(e) => {
+                    self.refused(&e);
+                    break;
+                }
+            }
+        }
+        self.stats
+            .queued
+            .store(self.queue.len() as u64, Ordering::Relaxed);
+        if self.refusal.is_some() {
+            return;
+        }
+        while let Some(id) = self.acks.front() {
+            match self.store.ack(id) {
+                Ok(_) => {
+                    self.stats.acks.fetch_add(1, Ordering::Relaxed);
+                    self.acks.pop_front();
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, message_id = %id, "cannot remove an acknowledged message");
+                    self.refused(&e);
+                    return;
+                }
+            }
+        }
+        while let Some(ev) = self.events.first() {
+            match self.store.record_health_event(ev) {
+                Ok(()) => {
+                    self.events.remove(0);
+                }
+                Err(e) => {
+                    self.refused(&e);
+                    return;
+                }
+            }
+        }
+        if written > 0 || !self.acks.is_empty() {
+            self.outbox_len = self.store.outbox_len().unwrap_or(-1).max(0) as u64;
+        }
+    }
+
+    fn store_health_snapshot(&mut self, h: &ChannelHealth) {
+        if self.refusal.is_some() {
+            self.stats.health_dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        if let Err(e) = self.store.record_health(h) {
+            self.stats.health_dropped.fetch_add(1, Ordering::Relaxed);
+            self.refused(&e);
+        }
+    }
+
+    fn retention(&mut self) {
+        if self.refusal.is_some() || Instant::now() < self.next_retention {
+            return;
+        }
+        self.next_retention =
+            Instant::now() + Duration::from_secs(self.site.storage.retention_interval_s);
+        self.stats.retention_runs.fetch_add(1, Ordering::Relaxed);
+        match self.store.apply_retention(now_ns()) {
+            Ok(out) => {
+                self.db_bytes = out.bytes_after;
+                let deleted = out.passes_deleted_by_age + out.passes_deleted_by_size;
+                self.stats
+                    .passes_deleted
+                    .fetch_add(deleted, Ordering::Relaxed);
+                if out.deleted_anything() {
+                    tracing::info!(
+                        by_age = out.passes_deleted_by_age,
+                        by_size = out.passes_deleted_by_size,
+                        traces = out.traces_deleted,
+                        kept_for_uplink = out.kept_waiting_for_uplink,
+                        mb_after = out.bytes_after as f64 / 1e6,
+                        "retention"
+                    );
+                    self.events.push(HealthEvent {
+                        t_ns: now_ns(),
+                        end_ns: None,
+                        source: "storage".into(),
+                        kind: "retention".into(),
+                        level: "info".into(),
+                        detail: format!(
+                            "deleted {} passes by age, {} by size and {} traces; {} kept waiting for uplink; {:.1} MB live",
+                            out.passes_deleted_by_age,
+                            out.passes_deleted_by_size,
+                            out.traces_deleted,
+                            out.kept_waiting_for_uplink,
+                            out.bytes_after as f64 / 1e6
+                        ),
+                        value: Some(deleted as f64),
+                    });
+                }
+                if out.bytes_after > self.site.storage.max_database_bytes {
+                    tracing::warn!(
+                        kept_for_uplink = out.kept_waiting_for_uplink,
+                        mb = out.bytes_after as f64 / 1e6,
+                        "the database is over its size limit with passes that still wait for uplink"
+                    );
+                    self.events.push(HealthEvent {
+                        t_ns: now_ns(),
+                        end_ns: None,
+                        source: "storage".into(),
+                        kind: "over_size_limit".into(),
+                        level: "warning".into(),
+                        detail: format!(
+                            "{:.1} MB live, above the {:.1} MB limit: {} passes still wait for uplink",
+                            out.bytes_after as f64 / 1e6,
+                            self.site.storage.max_database_bytes as f64 / 1e6,
+                            out.kept_waiting_for_uplink
+                        ),
+                        value: Some(out.bytes_after as f64),
+                    });
+                }
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "retention failed; retried at the next interval");
+                if e.is_disk_full() {
+                    self.refused(&e);
+                }
+            }
+        }
+    }
+
+    fn publish_health(&mut self, now: bool) {
+        let state = match &self.refusal {
+            None => storage_state::OK,
+            Some(r) if r.disk_full => storage_state::DISK_FULL,
+            Some(_) => storage_state::WRITE_ERROR,
+        };
+        if !now && state == self.last_state && self.last_health.elapsed() < HEALTH_EVERY {
+            return;
+        }
+        self.last_state = state;
+        self.last_health = Instant::now();
+        if self.refusal.is_none()
+            && let Ok(b) = self.store.database_bytes()
+        {
+            self.db_bytes = b;
+        }
+        let h = StorageHealth {
+            t_ns: now_ns(),
+            state,
+            _reserved: [0; 3],
+            sqlite_code: self.refusal.as_ref().map(|r| r.code).unwrap_or(0),
+            refused_since_ns: self.refusal.as_ref().map(|r| r.since_wall_ns).unwrap_or(0),
+            queued_results: self.queue.len() as u64,
+            queued_bytes: self.queued_bytes,
+            outbox_len: self.outbox_len,
+            database_bytes: self.db_bytes,
+            write_errors: self.stats.write_errors.load(Ordering::Relaxed),
+        };
+        if let Some(p) = &self.health_pub
+            && let Ok(s) = p.loan_uninit()
+        {
+            let _ = s.write_payload(h).send();
+        }
+    }
+}
+
+/// Whether every channel holds samples up to `to_ns` (a channel without any
+/// sample, a silent bus, is not waited for).
+fn covers(ring: &SampleRing, channels: &[usize], to_ns: i64) -> bool {
+    channels
+        .iter()
+        .all(|&c| ring.horizon_ns(&[c]).is_none_or(|end| end >= to_ns))
 }
 
 /// Runs storage until `stop`.
@@ -89,7 +692,7 @@ pub fn run(
     stats: Arc<StorageStats>,
     stop: Arc<AtomicBool>,
 ) -> Result<(), StorageStageError> {
-    let mut store = Store::open(site)?;
+    let store = Store::open(site)?;
     let node = services::create_node(&options.namespace, "storage")?;
     let results_svc = services::open_edge::<ResultMessage>(&node, &RESULTS)?;
     let acks_svc = services::open_edge::<OutboxAck>(&node, &OUTBOX_ACKS)?;
@@ -97,81 +700,149 @@ pub fn run(
     let acks = services::subscriber(&acks_svc, &OUTBOX_ACKS)?;
     let health_svc = services::open_edge::<ChannelHealth>(&node, &HEALTH)?;
     let health = services::subscriber(&health_svc, &HEALTH)?;
-    use iceoryx2::port::update_connections::UpdateConnections as _;
+    let storage_health_svc = services::open_edge::<StorageHealth>(&node, &STORAGE_HEALTH)?;
+    let health_pub = services::publisher(
+        &storage_health_svc,
+        &STORAGE_HEALTH,
+        stop.clone(),
+        Arc::new(DropCounter::default()),
+    )?;
     let _ = results.update_connections();
     let _ = acks.update_connections();
+
+    let ring = Arc::new(Mutex::new(SampleRing::new(
+        site.channels.len(),
+        site.storage.sample_ring_s,
+    )));
+    let sampler_stop = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let sampler_thread = {
+        let (ns, ring, stats, stop) = (
+            options.namespace.clone(),
+            ring.clone(),
+            stats.clone(),
+            sampler_stop.clone(),
+        );
+        std::thread::Builder::new()
+            .name("storage-samples".into())
+            .spawn(move || sampler(ns, ring, stats, stop, ready_tx))
+            .map_err(StorageStageError::Thread)?
+    };
+    // Subscribed before we report started, so that acquisition (which waits
+    // for its consumers) does not publish past the ring.
+    match ready_rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            let _ = sampler_thread.join();
+            return Err(e);
+        }
+        Err(_) => {
+            let _ = sampler_thread.join();
+            return Err(StorageStageError::Transport {
+                service: SAMPLES.name,
+                detail: "the sampler thread ended before subscribing".into(),
+            });
+        }
+    }
     tracing::info!(db = %store.path().display(), "storage started");
+
+    let mut w = Writer {
+        site,
+        store,
+        stats: stats.clone(),
+        ring,
+        queue: VecDeque::new(),
+        queued_bytes: 0,
+        pending_captures: 0,
+        acks: VecDeque::new(),
+        axle_times: HashMap::new(),
+        refusal: None,
+        events: Vec::new(),
+        drained: options.drained.clone(),
+        health_pub: Some(health_pub),
+        last_health: Instant::now(),
+        last_state: u8::MAX,
+        outbox_len: 0,
+        db_bytes: 0,
+        // The first run soon after start, then at the configured interval.
+        next_retention: Instant::now() + Duration::from_secs(5),
+    };
+    w.outbox_len = w.store.outbox_len().unwrap_or(0).max(0) as u64;
+    w.publish_health(true);
     let transport = |service: &'static str| {
         move |e: String| StorageStageError::Transport { service, detail: e }
     };
-    while !stop.load(Ordering::Relaxed) {
-        let mut busy = false;
-        while let Some(s) = results
-            .receive()
-            .map_err(|e| transport(RESULTS.name)(format!("{e:?}")))?
-        {
-            busy = true;
-            let r = *s.payload();
-            drop(s);
-            let mut attempt = 0u32;
-            // A failed write (disk full, I/O error) is retried with back-off;
-            // the result stays in hand, and the analysers wait behind the
-            // lossless edge rather than lose anything.
-            loop {
-                match store_result(&mut store, &r, &stats) {
-                    Ok(()) => break,
-                    Err(e) => {
-                        stats.write_errors.fetch_add(1, Ordering::Relaxed);
-                        if attempt.is_multiple_of(20) {
-                            tracing::error!(error = %e, "cannot store a result; retrying");
-                        }
-                        attempt += 1;
-                        if stop.load(Ordering::Relaxed)
-                            || node.wait(Duration::from_millis(250)).is_err()
-                        {
-                            return Err(e.into());
-                        }
-                    }
-                }
+    let result = (|| -> Result<(), StorageStageError> {
+        while !stop.load(Ordering::Relaxed) {
+            let mut busy = false;
+            // Take results while memory allows; beyond it the lossless
+            // results edge pushes back on the analysers.
+            while w.queued_bytes < site.storage.max_queued_bytes {
+                let Some(s) = results
+                    .receive()
+                    .map_err(|e| transport(RESULTS.name)(format!("{e:?}")))?
+                else {
+                    break;
+                };
+                busy = true;
+                let r = *s.payload();
+                drop(s);
+                w.accept(r);
             }
-            if r.result_kind() == Some(ResultKind::EndOfStream)
-                && let Some(flag) = &options.drained
+            while let Some(a) = acks
+                .receive()
+                .map_err(|e| transport(OUTBOX_ACKS.name)(format!("{e:?}")))?
             {
-                flag.store(true, Ordering::SeqCst);
-            }
-        }
-        while let Some(h) = health
-            .receive()
-            .map_err(|e| transport(HEALTH.name)(format!("{e:?}")))?
-        {
-            busy = true;
-            if let Err(e) = store.record_health(h.payload()) {
-                stats.write_errors.fetch_add(1, Ordering::Relaxed);
-                tracing::warn!(error = %e, "cannot store a health snapshot");
-            }
-        }
-        while let Some(a) = acks
-            .receive()
-            .map_err(|e| transport(OUTBOX_ACKS.name)(format!("{e:?}")))?
-        {
-            busy = true;
-            let id = uuid_text(&a.payload().message_id);
-            match store.ack(&id) {
-                Ok(_) => {
-                    stats.acks.fetch_add(1, Ordering::Relaxed);
-                }
-                Err(e) => {
-                    // The message stays in the outbox and is sent again later;
-                    // the depot de-duplicates it.
-                    stats.write_errors.fetch_add(1, Ordering::Relaxed);
-                    tracing::warn!(error = %e, message_id = %id, "cannot remove an acknowledged message");
+                busy = true;
+                if w.acks.len() < MAX_QUEUED_ACKS {
+                    w.acks.push_back(uuid_text(&a.payload().message_id));
+                } else {
+                    w.stats.acks_dropped.fetch_add(1, Ordering::Relaxed);
                 }
             }
+            while let Some(h) = health
+                .receive()
+                .map_err(|e| transport(HEALTH.name)(format!("{e:?}")))?
+            {
+                busy = true;
+                let snapshot = *h.payload();
+                drop(h);
+                w.store_health_snapshot(&snapshot);
+            }
+            w.capture();
+            let before = w.queue.len();
+            w.write();
+            busy |= w.queue.len() != before;
+            w.retention();
+            w.publish_health(false);
+            let idle = if w.refusal.is_some() || w.pending_captures > 0 {
+                Duration::from_millis(20)
+            } else {
+                Duration::from_millis(2)
+            };
+            if !busy && node.wait(idle).is_err() {
+                break;
+            }
         }
-        if !busy && node.wait(Duration::from_millis(2)).is_err() {
-            break;
+        Ok(())
+    })();
+    sampler_stop.store(true, Ordering::Relaxed);
+    let _ = sampler_thread.join();
+    // A bounded drain: what is held is written if the database lets us.
+    let deadline = Instant::now() + STOP_DRAIN;
+    while (!w.queue.is_empty() || !w.acks.is_empty()) && Instant::now() < deadline {
+        w.capture_all_now();
+        w.write();
+        if w.refusal.is_some() {
+            std::thread::sleep(RETRY_MIN);
         }
     }
+    if !w.queue.is_empty() {
+        tracing::error!(
+            queued = w.queue.len(),
+            "storage stopped with results it could not write"
+        );
+    }
     tracing::info!("storage stopped");
-    Ok(())
+    result
 }

@@ -344,8 +344,33 @@ pub struct RawStorage {
     pub data_dir: String,
     #[serde(default = "default_db_name")]
     pub database_file: String,
+    /// Passes older than this are deleted (never one still waiting for uplink).
     #[serde(default = "default_retention")]
     pub retention_days: u32,
+    /// Size limit of the database's live pages; above it the oldest pass
+    /// traces, then the oldest passes, are deleted (never one still waiting
+    /// for uplink).
+    #[serde(default = "default_max_database_mb")]
+    pub max_database_mb: u64,
+    /// How often retention runs.
+    #[serde(default = "default_retention_interval_s")]
+    pub retention_interval_s: u64,
+    /// Seconds of samples storage keeps in memory for raw windows and pass traces.
+    #[serde(default = "default_sample_ring_s")]
+    pub sample_ring_s: f64,
+    /// Longest raw window kept for one alarmed wheel (a slow train's wheel
+    /// takes long to cross the site).
+    #[serde(default = "default_raw_window_max_s")]
+    pub raw_window_max_s: f64,
+    /// Points (min/max bins) per channel of the decimated bridge trace stored
+    /// with every pass for plots; 0 stores none.
+    #[serde(default = "default_pass_trace_points")]
+    pub pass_trace_points: u32,
+    /// Results (and their raw windows) storage holds in memory while the
+    /// database refuses writes (disk full); beyond it storage stops taking
+    /// results and the lossless edges push back.
+    #[serde(default = "default_max_queued_mb")]
+    pub max_queued_mb: u64,
 }
 
 fn default_db_name() -> String {
@@ -353,6 +378,24 @@ fn default_db_name() -> String {
 }
 fn default_retention() -> u32 {
     365
+}
+fn default_max_database_mb() -> u64 {
+    4096
+}
+fn default_retention_interval_s() -> u64 {
+    600
+}
+fn default_sample_ring_s() -> f64 {
+    120.0
+}
+fn default_raw_window_max_s() -> f64 {
+    10.0
+}
+fn default_pass_trace_points() -> u32 {
+    1500
+}
+fn default_max_queued_mb() -> u64 {
+    256
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -616,6 +659,12 @@ pub struct Storage {
     pub data_dir: PathBuf,
     pub database_file: String,
     pub retention_days: u32,
+    pub max_database_bytes: u64,
+    pub retention_interval_s: u64,
+    pub sample_ring_s: f64,
+    pub raw_window_max_s: f64,
+    pub pass_trace_points: u32,
+    pub max_queued_bytes: u64,
 }
 
 impl Storage {
@@ -1247,6 +1296,34 @@ impl RawSiteConfig {
         if self.storage.database_file.is_empty() || self.storage.database_file.contains('/') {
             p.push("storage.database_file", "must be a plain file name");
         }
+        let st = &self.storage;
+        if st.retention_days == 0 {
+            p.push("storage.retention_days", "must be at least 1");
+        }
+        if st.max_database_mb < 8 {
+            p.push("storage.max_database_mb", "must be at least 8");
+        }
+        if st.retention_interval_s == 0 {
+            p.push("storage.retention_interval_s", "must be at least 1");
+        }
+        if !(st.sample_ring_s.is_finite() && (5.0..=3600.0).contains(&st.sample_ring_s)) {
+            p.push("storage.sample_ring_s", "must be within 5..=3600 s");
+        }
+        if !(st.raw_window_max_s.is_finite()
+            && st.raw_window_max_s > 0.0
+            && st.raw_window_max_s <= st.sample_ring_s)
+        {
+            p.push(
+                "storage.raw_window_max_s",
+                "must be positive and no longer than sample_ring_s",
+            );
+        }
+        if st.pass_trace_points > 100_000 {
+            p.push("storage.pass_trace_points", "must be at most 100000");
+        }
+        if st.max_queued_mb == 0 {
+            p.push("storage.max_queued_mb", "must be at least 1");
+        }
 
         let x = &self.crosstalk;
         if !(x.vertical_from_lateral.abs() < 0.5 && x.lateral_from_vertical.abs() < 0.5) {
@@ -1340,6 +1417,12 @@ impl RawSiteConfig {
                 data_dir: resolve(&self.storage.data_dir),
                 database_file: self.storage.database_file.clone(),
                 retention_days: self.storage.retention_days,
+                max_database_bytes: self.storage.max_database_mb.saturating_mul(1 << 20),
+                retention_interval_s: self.storage.retention_interval_s,
+                sample_ring_s: self.storage.sample_ring_s,
+                raw_window_max_s: self.storage.raw_window_max_s,
+                pass_trace_points: self.storage.pass_trace_points,
+                max_queued_bytes: self.storage.max_queued_mb.saturating_mul(1 << 20),
             },
             crosstalk: self.crosstalk,
             uplink: Uplink {

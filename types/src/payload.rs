@@ -558,3 +558,42 @@ impl ChannelHealth {
         }
     }
 }
+
+/// [`StorageHealth::state`] values.
+pub mod storage_state {
+    /// The database takes writes.
+    pub const OK: u8 = 0;
+    /// The disk (or the database's size limit) is full: results are held in
+    /// memory and written when space returns.
+    pub const DISK_FULL: u8 = 1;
+    /// Writes fail for another reason (I/O error, read-only file system).
+    pub const WRITE_ERROR: u8 = 2;
+}
+
+/// Storage's own health: whether the database takes writes, and how much is
+/// waiting. Published on every change and periodically, so that uplink can
+/// raise a health alarm that does not depend on the (possibly full) database.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("wayside::StorageHealth.v1")]
+#[repr(C)]
+pub struct StorageHealth {
+    /// Wall-clock time of the report, ns since the UNIX epoch.
+    pub t_ns: i64,
+    /// A [`storage_state`] value.
+    pub state: u8,
+    pub _reserved: [u8; 3],
+    /// SQLite's extended result code of the last failed write (0: none).
+    pub sqlite_code: i32,
+    /// Since when writes are refused (0: they are not).
+    pub refused_since_ns: i64,
+    /// Results received and not yet written.
+    pub queued_results: u64,
+    /// Bytes those results (and their raw windows) hold in memory.
+    pub queued_bytes: u64,
+    /// Messages in the outbox, as last counted.
+    pub outbox_len: u64,
+    /// Bytes of the database's live pages.
+    pub database_bytes: u64,
+    /// Failed write attempts since the stage started.
+    pub write_errors: u64,
+}

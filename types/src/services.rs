@@ -18,7 +18,7 @@ use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use crate::payload::{
-    BeaconEvent, ChannelHealth, DetectorEvent, OutboxAck, ResultMessage, SampleBlock,
+    BeaconEvent, ChannelHealth, DetectorEvent, OutboxAck, ResultMessage, SampleBlock, StorageHealth,
 };
 
 /// The iceoryx2 service flavour used by all stages (inter-process; each stage
@@ -115,6 +115,18 @@ pub const OUTBOX_ACKS: Edge = Edge {
 pub const HEALTH: Edge = Edge {
     name: "wayside/channel-health/v1",
     subscriber_buffer: 64,
+    history: 1,
+    max_publishers: 2,
+    max_subscribers: 8,
+    when_full: WhenFull::DropNewest,
+};
+
+/// Storage → uplink (and `wayside status`): whether the database takes
+/// writes. History 1 so that a late subscriber sees the current state; a lost
+/// report is replaced by the next one.
+pub const STORAGE_HEALTH: Edge = Edge {
+    name: "wayside/storage-health/v1",
+    subscriber_buffer: 16,
     history: 1,
     max_publishers: 2,
     max_subscribers: 8,
@@ -301,6 +313,8 @@ pub type AckPublisher = Publisher<Svc, OutboxAck, ()>;
 pub type AckSubscriber = Subscriber<Svc, OutboxAck, ()>;
 pub type HealthPublisher = Publisher<Svc, ChannelHealth, ()>;
 pub type HealthSubscriber = Subscriber<Svc, ChannelHealth, ()>;
+pub type StorageHealthPublisher = Publisher<Svc, StorageHealth, ()>;
+pub type StorageHealthSubscriber = Subscriber<Svc, StorageHealth, ()>;
 
 /// Quiets iceoryx2's own logger (it logs failures at debug level, which our
 /// error types already report). `IOX2_LOG_LEVEL` overrides.
