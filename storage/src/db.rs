@@ -301,7 +301,7 @@ impl StorageError {
 pub struct Store {
     conn: Connection,
     path: PathBuf,
-    site: SiteConfig,
+    pub(crate) site: SiteConfig,
 }
 
 fn now_ns() -> i64 {
@@ -1056,6 +1056,121 @@ mod tests {
             .expect("v");
         assert_eq!(v, schema_version());
         drop(store);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn a_database_from_before_the_migrations_table_gets_only_the_missing_migrations() {
+        let dir = tmp("legacy");
+        let site = site_in(&dir);
+        let path = site.storage.database_path();
+        // The old runner: migrations 1..=5 in order, counted by user_version.
+        {
+            let mut c = Connection::open(&path).expect("raw");
+            for m in MIGRATIONS.iter().filter(|m| m.version <= 5) {
+                let tx = c.transaction().expect("tx");
+                tx.execute_batch(m.sql).expect("migration");
+                tx.pragma_update(None, "user_version", m.version)
+                    .expect("v");
+                tx.commit().expect("commit");
+            }
+            c.execute(
+                "INSERT INTO outbox (message_id, kind, topic, payload, priority, created_ns)
+                 VALUES ('m1', 'alarm', 't', '{\"pass_id\": \"p1\"}', 0, 1)",
+                [],
+            )
+            .expect("legacy outbox row");
+        }
+        let mut store = Store::open(&site).expect("migrates");
+        let applied: Vec<i64> = {
+            let mut st = store
+                .conn()
+                .prepare("SELECT version FROM schema_migrations ORDER BY version")
+                .expect("prepare");
+            st.query_map([], |r| r.get(0))
+                .expect("query")
+                .collect::<Result<_, _>>()
+                .expect("rows")
+        };
+        let all: Vec<i64> = MIGRATIONS.iter().map(|m| m.version).collect();
+        assert_eq!(applied, all);
+        // Migration 7 filled the new column from the payload.
+        let pass: Option<String> = store
+            .conn()
+            .query_row(
+                "SELECT pass_id FROM outbox WHERE message_id = 'm1'",
+                [],
+                |r| r.get(0),
+            )
+            .expect("row");
+        assert_eq!(pass.as_deref(), Some("p1"));
+        drop(store);
+        // A version this build does not know is refused, whatever the gap.
+        let c = Connection::open(&path).expect("raw");
+        c.execute("INSERT INTO schema_migrations VALUES (6000, 0)", [])
+            .expect("unknown version");
+        drop(c);
+        let err = Store::open(&site).expect_err("refused");
+        assert!(
+            matches!(err, StorageError::TooNew { found: 6000, .. }),
+            "{err}"
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn a_full_database_reports_disk_full_and_takes_writes_again_when_space_returns() {
+        let dir = tmp("full");
+        let site = site_in(&dir);
+        let mut store = Store::open(&site).expect("open");
+        let pages: i64 = store
+            .conn
+            .query_row("PRAGMA page_count", [], |r| r.get(0))
+            .expect("pages");
+        // SQLite's page limit stands in for the file system here; the
+        // end-to-end test fills a real tmpfs.
+        let _: i64 = store
+            .conn
+            .query_row(&format!("PRAGMA max_page_count = {}", pages + 3), [], |r| {
+                r.get(0)
+            })
+            .expect("limit");
+        let pass = [9u8; 16];
+        let mut err = None;
+        for i in 1..=2000 {
+            if let Err(e) = store.record_axle(&axle(pass, i, 60.0)) {
+                err = Some((i, e));
+                break;
+            }
+        }
+        let (failed_at, err) = err.expect("the database filled up");
+        assert!(err.is_disk_full(), "{err}");
+        assert_eq!(
+            err.sqlite_code().map(|c| c & 0xff),
+            Some(rusqlite::ffi::SQLITE_FULL)
+        );
+        let text = err.to_string();
+        assert!(
+            text.contains("wayside.db") && text.contains("full"),
+            "{text}"
+        );
+        // The failed axle left nothing behind (its transaction rolled back).
+        let n: i64 = store
+            .conn
+            .query_row(
+                "SELECT COUNT(*) FROM axles WHERE axle_index = ?1",
+                [failed_at],
+                |r| r.get(0),
+            )
+            .expect("count");
+        assert_eq!(n, 0);
+        let _: i64 = store
+            .conn
+            .query_row("PRAGMA max_page_count = 1000000", [], |r| r.get(0))
+            .expect("limit");
+        store
+            .record_axle(&axle(pass, failed_at, 60.0))
+            .expect("space returned");
         let _ = std::fs::remove_dir_all(dir);
     }
 

@@ -68,7 +68,8 @@ fn ids(conn: &Connection, sql: &str, p: impl rusqlite::Params) -> rusqlite::Resu
     st.query_map(p, |r| r.get(0))?.collect()
 }
 
-fn file_bytes(store: &Store) -> u64 {
+/// Bytes of the database file and its WAL.
+pub(crate) fn file_bytes(store: &Store) -> u64 {
     let p = store.path();
     let mut wal = p.as_os_str().to_os_string();
     wal.push("-wal");
@@ -190,12 +191,254 @@ impl Store {
             // Hand the freed pages back to the file system (new databases use
             // incremental auto-vacuum; on older ones this does nothing), and
             // fold the WAL back so that the file shrinks now.
-            conn.execute_batch("PRAGMA incremental_vacuum;")
-                .map_err(&sq)?;
+            // The pragma frees one page per step: step it to the end.
+            {
+                let mut st = conn.prepare("PRAGMA incremental_vacuum").map_err(&sq)?;
+                let mut rows = st.query([]).map_err(&sq)?;
+                while rows.next().map_err(&sq)?.is_some() {}
+            }
             let _ = conn.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
         }
         out.bytes_after = live_bytes(conn).map_err(&sq)?;
         out.file_bytes_after = file_bytes(self);
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::{Path, PathBuf};
+
+    use wayside_types::REFERENCE_SITE_TOML;
+    use wayside_types::config::SiteConfig;
+    use wayside_types::payload::{ResultKind, ResultMessage};
+
+    use super::*;
+    use crate::samples::{ChannelTrace, RawWindow, decimate};
+
+    fn site_in(dir: &Path) -> SiteConfig {
+        let mut s = SiteConfig::from_toml_str(REFERENCE_SITE_TOML, Path::new(".")).expect("site");
+        s.override_data_dir(dir.to_path_buf());
+        s
+    }
+
+    fn tmp() -> (tempfile::TempDir, PathBuf) {
+        let d = tempfile::tempdir().expect("tmp");
+        let p = d.path().to_path_buf();
+        (d, p)
+    }
+
+    const DAY_NS: i64 = 86_400 * 1_000_000_000;
+
+    /// Stores a complete pass of `axles` axles starting at `start_ns`, with a
+    /// trace of every bridge and one alarm; returns its ID and the outbox
+    /// message IDs (report, alarm).
+    fn pass(store: &mut Store, n: u8, start_ns: i64, axles: u32) -> (String, Vec<String>) {
+        let id = [n; 16];
+        for i in 1..=axles {
+            let mut r = ResultMessage::new(ResultKind::Axle, id);
+            r.axle_index = i;
+            r.t_ns = start_ns + i as i64 * 100_000_000;
+            r.direction = 1;
+            r.speed_mps = 20.0;
+            r.wheels[0].vertical_kn = 60.0;
+            r.wheels[1].vertical_kn = 61.0;
+            store.record_axle(&r).expect("axle");
+        }
+        let mut a = ResultMessage::new(ResultKind::Alarm, id);
+        a.axle_index = 1;
+        a.t_ns = start_ns + 100_000_000;
+        a.alarm.code = wayside_types::payload::alarm_codes::WHEEL_FLAT;
+        a.alarm.level = 2;
+        a.alarm.rail = 0;
+        let w = RawWindow {
+            channel: 0,
+            first_axle: 1,
+            last_axle: 1,
+            t0_ns: start_ns,
+            period_ns: 500_000,
+            samples: vec![1.0; 1000],
+        };
+        let alarm_id = store.record_alarm_with_windows(&a, &[w]).expect("alarm");
+        let mut p = ResultMessage::new(ResultKind::Pass, id);
+        p.axle_count = axles;
+        p.start_t_ns = start_ns;
+        p.end_t_ns = start_ns + 5_000_000_000;
+        p.t_ns = p.end_t_ns;
+        let samples: Vec<f32> = (0..20_000).map(|i| (i % 97) as f32).collect();
+        let traces: Vec<ChannelTrace> = crate::samples::trace_channels(store.site())
+            .into_iter()
+            .map(|ch| decimate(ch, start_ns, 500_000, &samples, 1500))
+            .collect();
+        let report_id = store.complete_pass_with_trace(&p, &traces).expect("pass");
+        (crate::db::uuid_text(&id), vec![report_id, alarm_id])
+    }
+
+    fn count(store: &mut Store, sql: &str) -> i64 {
+        store
+            .conn()
+            .query_row(sql, [], |r| r.get(0))
+            .expect("count")
+    }
+
+    fn exists(store: &mut Store, pass_id: &str) -> bool {
+        store
+            .conn()
+            .query_row(
+                "SELECT COUNT(*) FROM passes WHERE pass_id = ?1",
+                [pass_id],
+                |r| r.get::<_, i64>(0),
+            )
+            .expect("exists")
+            > 0
+    }
+
+    #[test]
+    fn age_retention_deletes_old_acknowledged_passes_and_keeps_those_waiting_for_uplink() {
+        let (_d, dir) = tmp();
+        let mut site = site_in(&dir);
+        site.storage.retention_days = 30;
+        let mut store = Store::open(&site).expect("open");
+        let now = 1_800_000_000 * 1_000_000_000i64;
+        let old = now - 40 * DAY_NS;
+        let (old_acked, ids) = pass(&mut store, 1, old, 4);
+        for m in &ids {
+            assert!(store.ack(m).expect("ack"));
+        }
+        // Old, but its report (and alarm) still wait for the broker.
+        let (old_waiting, _) = pass(&mut store, 2, old + 1, 4);
+        // Old, the report acknowledged but the alarm not yet.
+        let (old_alarm_waiting, ids) = pass(&mut store, 3, old + 2, 4);
+        store.ack(&ids[0]).expect("ack");
+        let (fresh, ids) = pass(&mut store, 4, now - DAY_NS, 4);
+        for m in &ids {
+            store.ack(m).expect("ack");
+        }
+        // Stored long ago too (retention needs both times past the limit).
+        store
+            .conn()
+            .execute(
+                "UPDATE passes SET stored_ns = ?1 WHERE start_ns < ?2",
+                params![old, now - 30 * DAY_NS],
+            )
+            .expect("age");
+
+        let out = store.apply_retention(now).expect("retention");
+        assert_eq!(out.passes_deleted_by_age, 1, "{out:?}");
+        assert_eq!(out.kept_waiting_for_uplink, 2, "{out:?}");
+        assert!(!exists(&mut store, &old_acked));
+        assert!(exists(&mut store, &old_waiting));
+        assert!(exists(&mut store, &old_alarm_waiting));
+        assert!(exists(&mut store, &fresh));
+        // Every row of the deleted pass went with it; the others kept theirs.
+        for table in [
+            "axles",
+            "wheels",
+            "alarms",
+            "raw_windows",
+            "pass_traces",
+            "vehicles",
+        ] {
+            let n: i64 = store
+                .conn()
+                .query_row(
+                    &format!("SELECT COUNT(*) FROM {table} WHERE pass_id = ?1"),
+                    [&old_acked],
+                    |r| r.get(0),
+                )
+                .expect("rows");
+            assert_eq!(n, 0, "{table}");
+        }
+        assert_eq!(count(&mut store, "SELECT COUNT(*) FROM raw_windows"), 3);
+        // The outbox is untouched.
+        assert_eq!(count(&mut store, "SELECT COUNT(*) FROM outbox"), 3);
+
+        // A fresh pass whose source clock is far in the past (a PC whose RTC
+        // lost its time) is not old: it was stored just now.
+        let (wrong_clock, ids) = pass(&mut store, 5, 0, 2);
+        for m in &ids {
+            store.ack(m).expect("ack");
+        }
+        let out = store.apply_retention(now_ns_for_test()).expect("retention");
+        assert_eq!(out.passes_deleted_by_age, 0, "{out:?}");
+        assert!(exists(&mut store, &wrong_clock));
+    }
+
+    fn now_ns_for_test() -> i64 {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as i64)
+            .unwrap_or(0)
+    }
+
+    #[test]
+    fn size_retention_drops_traces_then_passes_oldest_first_but_never_one_waiting_for_uplink() {
+        let (_d, dir) = tmp();
+        let mut site = site_in(&dir);
+        let mut store = Store::open(&site).expect("open");
+        let now = now_ns_for_test();
+        let mut passes = Vec::new();
+        for n in 0..30u8 {
+            let (id, msgs) = pass(&mut store, n + 1, now - (40 - n as i64) * 60_000_000_000, 8);
+            // Every third pass still waits for the broker.
+            let waiting = n % 3 == 0;
+            if !waiting {
+                for m in &msgs {
+                    store.ack(m).expect("ack");
+                }
+            }
+            passes.push((id, waiting));
+        }
+        let full = store.database_bytes().expect("bytes");
+        let traces = count(&mut store, "SELECT COUNT(*) FROM pass_traces");
+        let file_before = file_bytes(&store);
+        // A limit at a fifth of the current size: dropping the traces of the
+        // acknowledged passes is not enough, so some passes go as well.
+        site.storage.max_database_bytes = full / 5;
+        store.site.storage.max_database_bytes = site.storage.max_database_bytes;
+        let out = store.apply_retention(now).expect("retention");
+        eprintln!(
+            "size retention: {full} -> {} live bytes (limit {}), file {file_before} -> {}: {out:?}",
+            out.bytes_after, site.storage.max_database_bytes, out.file_bytes_after
+        );
+        assert!(
+            out.traces_deleted > 0 && out.passes_deleted_by_size > 0,
+            "{out:?}"
+        );
+        assert_eq!(out.passes_deleted_by_age, 0);
+        for (id, waiting) in &passes {
+            if *waiting {
+                assert!(
+                    exists(&mut store, id),
+                    "a pass waiting for uplink was deleted"
+                );
+            }
+        }
+        // Oldest first: the deleted passes are the oldest acknowledged ones.
+        let deleted: Vec<usize> = passes
+            .iter()
+            .enumerate()
+            .filter(|(_, (id, _))| !exists(&mut store, id))
+            .map(|(i, _)| i)
+            .collect();
+        let acked: Vec<usize> = passes
+            .iter()
+            .enumerate()
+            .filter(|(_, (_, w))| !*w)
+            .map(|(i, _)| i)
+            .collect();
+        assert_eq!(deleted, acked[..deleted.len()].to_vec());
+        assert!(count(&mut store, "SELECT COUNT(*) FROM pass_traces") < traces);
+        // Either under the limit, or only passes waiting for uplink are left.
+        let left = count(
+            &mut store,
+            "SELECT COUNT(*) FROM passes p WHERE NOT EXISTS (SELECT 1 FROM outbox o WHERE o.pass_id = p.pass_id)",
+        );
+        assert!(
+            out.bytes_after <= site.storage.max_database_bytes || left == 0,
+            "{out:?} left {left}"
+        );
+        // Incremental auto-vacuum gave the pages back to the file system.
+        assert!(out.file_bytes_after < file_before, "{out:?}");
     }
 }
