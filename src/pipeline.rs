@@ -237,9 +237,13 @@ pub fn replay(
         Err(e) => {
             stop.store(true, Ordering::SeqCst);
             tail_stop.store(true, Ordering::SeqCst);
-            let _ = storage.join();
+            let stored = join("storage", storage);
             let _ = uplink.join();
-            return Err(e);
+            // Say why storage stopped, if it did.
+            return Err(match stored {
+                Err(cause) => cause.context(format!("{e:#}")),
+                Ok(_) => e,
+            });
         }
     };
     let db = site.site.storage.database_path();

@@ -17,3 +17,5 @@ mod detection;
 mod detection_properties;
 /// The stages as separate processes over iceoryx2, to SQLite and a broker.
 mod end_to_end;
+/// The database on a file system that fills up, and space returning.
+mod storage_full;

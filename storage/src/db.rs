@@ -212,6 +212,12 @@ fn finite(v: f32) -> Option<f64> {
     v.is_finite().then_some(v as f64)
 }
 
+/// Bytes free for us on the file system holding `path` (None if unknown).
+pub fn free_bytes(path: &Path) -> Option<u64> {
+    let st = rustix::fs::statvfs(path).ok()?;
+    Some(st.f_bavail.saturating_mul(st.f_frsize))
+}
+
 /// Bytes of a database's live pages: (pages − free pages) × page size.
 pub(crate) fn live_bytes(conn: &Connection) -> rusqlite::Result<u64> {
     let pages: i64 = conn.query_row("PRAGMA page_count", [], |r| r.get(0))?;
@@ -276,6 +282,30 @@ impl StorageError {
                 ..
             } => Some(e.extended_code),
             _ => None,
+        }
+    }
+
+    /// Whether the failure may pass by itself (space returning, a disk
+    /// coming back): I/O errors, a full disk, a busy or unopenable file. A
+    /// database that is too new, not in WAL mode, or corrupt is not.
+    pub fn is_transient(&self) -> bool {
+        use rusqlite::ErrorCode as C;
+        match self {
+            StorageError::DataDir { .. } => true,
+            StorageError::Sqlite {
+                source: rusqlite::Error::SqliteFailure(e, _),
+                ..
+            } => matches!(
+                e.code,
+                C::DiskFull
+                    | C::SystemIoFailure
+                    | C::CannotOpen
+                    | C::DatabaseBusy
+                    | C::DatabaseLocked
+                    | C::OutOfMemory
+                    | C::ReadOnly
+            ),
+            _ => false,
         }
     }
 

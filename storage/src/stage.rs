@@ -29,7 +29,7 @@ use wayside_types::services::{
     StorageHealthPublisher,
 };
 
-use crate::db::{HealthEvent, StorageError, Store, uuid_text};
+use crate::db::{HealthEvent, StorageError, Store, free_bytes, uuid_text};
 use crate::samples::{
     ChannelTrace, RawWindow, SampleRing, WindowSpec, alarm_window, cut_windows, pass_trace,
     trace_channels, trace_range,
@@ -138,6 +138,10 @@ const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(60);
 const HEALTH_EVERY: Duration = Duration::from_secs(5);
 /// How long a stopping stage goes on writing what it holds.
 const STOP_DRAIN: Duration = Duration::from_secs(5);
+/// An I/O error with less than this free on the data directory's file
+/// system counts as a full disk (SQLite reports ENOSPC on its shared-memory
+/// index as an I/O error).
+const LOW_SPACE_BYTES: u64 = 1 << 20;
 
 struct Refusal {
     since_wall_ns: i64,
@@ -269,7 +273,8 @@ fn sampler(
 
 struct Writer<'a> {
     site: &'a SiteConfig,
-    store: Store,
+    /// None while the database cannot be opened (a full disk at start).
+    store: Option<Store>,
     stats: Arc<StorageStats>,
     ring: Arc<Mutex<SampleRing>>,
     queue: VecDeque<Queued>,
@@ -407,7 +412,9 @@ impl Writer<'_> {
     fn refused(&mut self, e: &StorageError) {
         self.stats.write_errors.fetch_add(1, Ordering::Relaxed);
         let now = Instant::now();
-        let disk_full = e.is_disk_full();
+        let disk_full = e.is_disk_full()
+            || (e.is_transient()
+                && free_bytes(&self.site.storage.data_dir).is_some_and(|b| b < LOW_SPACE_BYTES));
         match &mut self.refusal {
             Some(r) => {
                 r.backoff = (r.backoff * 2).min(RETRY_MAX);
@@ -428,14 +435,15 @@ impl Writer<'_> {
                 self.stats.refusals.fetch_add(1, Ordering::Relaxed);
                 if disk_full {
                     tracing::error!(
-                        db = %self.store.path().display(),
+                        db = %self.site.storage.database_path().display(),
                         error = %e,
+                        free_bytes = free_bytes(&self.site.storage.data_dir).unwrap_or(0),
                         queued = self.queue.len(),
                         "the disk is full: results are held in memory and written when space returns; acquisition and analysis go on"
                     );
                 } else {
                     tracing::error!(
-                        db = %self.store.path().display(),
+                        db = %self.site.storage.database_path().display(),
                         error = %e,
                         queued = self.queue.len(),
                         "cannot write to the database: results are held in memory and the write retried; acquisition and analysis go on"
@@ -497,12 +505,28 @@ impl Writer<'_> {
         {
             return;
         }
+        if self.store.is_none() {
+            match Store::open(self.site) {
+                Ok(s) => {
+                    tracing::info!(db = %s.path().display(), "database opened");
+                    self.store = Some(s);
+                }
+                Err(e) => {
+                    self.refused(&e);
+                    return;
+                }
+            }
+        }
+        let Some(store) = self.store.as_mut() else {
+            return;
+        };
         let mut written = 0;
+        let mut failed = None;
         while let Some(q) = self.queue.front() {
             if q.capture.is_some() {
                 break;
             }
-            match write_one(&mut self.store, q, &self.stats) {
+            match write_one(store, q, &self.stats) {
                 Ok(()) => {
                     written += 1;
                     let q = self.queue.pop_front();
@@ -514,12 +538,9 @@ impl Writer<'_> {
                             flag.store(true, Ordering::SeqCst);
                         }
                     }
-                    if self.refusal.is_some() {
-                        self.resumed(written);
-                    }
                 }
                 Err(e) => {
-                    self.refused(&e);
+                    failed = Some(e);
                     break;
                 }
             }
@@ -527,35 +548,48 @@ impl Writer<'_> {
         self.stats
             .queued
             .store(self.queue.len() as u64, Ordering::Relaxed);
-        if self.refusal.is_some() {
-            return;
+        match failed {
+            Some(e) => {
+                self.refused(&e);
+                return;
+            }
+            None if self.refusal.is_some() => self.resumed(written),
+            None => {}
         }
+        let Some(store) = self.store.as_mut() else {
+            return;
+        };
+        let mut failed = None;
+        let mut acked = 0;
         while let Some(id) = self.acks.front() {
-            match self.store.ack(id) {
+            match store.ack(id) {
                 Ok(_) => {
                     self.stats.acks.fetch_add(1, Ordering::Relaxed);
                     self.acks.pop_front();
+                    acked += 1;
                 }
                 Err(e) => {
                     tracing::warn!(error = %e, message_id = %id, "cannot remove an acknowledged message");
-                    self.refused(&e);
-                    return;
+                    failed = Some(e);
+                    break;
                 }
             }
         }
-        while let Some(ev) = self.events.first() {
-            match self.store.record_health_event(ev) {
+        while failed.is_none()
+            && let Some(ev) = self.events.first()
+        {
+            match store.record_health_event(ev) {
                 Ok(()) => {
                     self.events.remove(0);
                 }
-                Err(e) => {
-                    self.refused(&e);
-                    return;
-                }
+                Err(e) => failed = Some(e),
             }
         }
-        if written > 0 || !self.acks.is_empty() {
-            self.outbox_len = self.store.outbox_len().unwrap_or(-1).max(0) as u64;
+        if written > 0 || acked > 0 {
+            self.outbox_len = store.outbox_len().unwrap_or(0).max(0) as u64;
+        }
+        if let Some(e) = failed {
+            self.refused(&e);
         }
     }
 
@@ -564,7 +598,11 @@ impl Writer<'_> {
             self.stats.health_dropped.fetch_add(1, Ordering::Relaxed);
             return;
         }
-        if let Err(e) = self.store.record_health(h) {
+        let Some(store) = self.store.as_mut() else {
+            self.stats.health_dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        };
+        if let Err(e) = store.record_health(h) {
             self.stats.health_dropped.fetch_add(1, Ordering::Relaxed);
             self.refused(&e);
         }
@@ -576,8 +614,11 @@ impl Writer<'_> {
         }
         self.next_retention =
             Instant::now() + Duration::from_secs(self.site.storage.retention_interval_s);
+        let Some(store) = self.store.as_mut() else {
+            return;
+        };
         self.stats.retention_runs.fetch_add(1, Ordering::Relaxed);
-        match self.store.apply_retention(now_ns()) {
+        match store.apply_retention(now_ns()) {
             Ok(out) => {
                 self.db_bytes = out.bytes_after;
                 let deleted = out.passes_deleted_by_age + out.passes_deleted_by_size;
@@ -653,7 +694,7 @@ impl Writer<'_> {
         self.last_state = state;
         self.last_health = Instant::now();
         if self.refusal.is_none()
-            && let Ok(b) = self.store.database_bytes()
+            && let Some(Ok(b)) = self.store.as_ref().map(Store::database_bytes)
         {
             self.db_bytes = b;
         }
@@ -668,6 +709,7 @@ impl Writer<'_> {
             outbox_len: self.outbox_len,
             database_bytes: self.db_bytes,
             write_errors: self.stats.write_errors.load(Ordering::Relaxed),
+            disk_free_bytes: free_bytes(&self.site.storage.data_dir).unwrap_or(u64::MAX),
         };
         if let Some(p) = &self.health_pub
             && let Ok(s) = p.loan_uninit()
@@ -692,7 +734,14 @@ pub fn run(
     stats: Arc<StorageStats>,
     stop: Arc<AtomicBool>,
 ) -> Result<(), StorageStageError> {
-    let store = Store::open(site)?;
+    // A database that cannot be opened for a reason that may pass (a full
+    // disk, an I/O error) is opened later: results are held meanwhile. One
+    // that is too new, not WAL, or corrupt stops the stage with its error.
+    let (store, open_error) = match Store::open(site) {
+        Ok(s) => (Some(s), None),
+        Err(e) if e.is_transient() => (None, Some(e)),
+        Err(e) => return Err(e.into()),
+    };
     let node = services::create_node(&options.namespace, "storage")?;
     let results_svc = services::open_edge::<ResultMessage>(&node, &RESULTS)?;
     let acks_svc = services::open_edge::<OutboxAck>(&node, &OUTBOX_ACKS)?;
@@ -744,7 +793,7 @@ pub fn run(
             });
         }
     }
-    tracing::info!(db = %store.path().display(), "storage started");
+    tracing::info!(db = %site.storage.database_path().display(), "storage started");
 
     let mut w = Writer {
         site,
@@ -767,8 +816,13 @@ pub fn run(
         // The first run soon after start, then at the configured interval.
         next_retention: Instant::now() + Duration::from_secs(5),
     };
-    w.outbox_len = w.store.outbox_len().unwrap_or(0).max(0) as u64;
-    w.publish_health(true);
+    if let Some(Ok(n)) = w.store.as_ref().map(Store::outbox_len) {
+        w.outbox_len = n.max(0) as u64;
+    }
+    match open_error {
+        Some(e) => w.refused(&e),
+        None => w.publish_health(true),
+    }
     let transport = |service: &'static str| {
         move |e: String| StorageStageError::Transport { service, detail: e }
     };

@@ -596,4 +596,6 @@ pub struct StorageHealth {
     pub database_bytes: u64,
     /// Failed write attempts since the stage started.
     pub write_errors: u64,
+    /// Bytes free on the data directory's file system (`u64::MAX`: unknown).
+    pub disk_free_bytes: u64,
 }
