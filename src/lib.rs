@@ -5,5 +5,7 @@
 
 pub mod accuracy;
 pub mod broker;
+pub mod export;
 pub mod pipeline;
+pub mod plot;
 pub mod summary;

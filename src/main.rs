@@ -8,11 +8,12 @@ use std::time::Duration;
 use anyhow::{Context as _, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use wayside::broker::EmbeddedBroker;
+use wayside::export::{WheelFormat, export_wheels, parse_time};
 use wayside::pipeline::{self, Input, PipelineConfig, STAGES};
 use wayside::summary::train_summary;
 use wayside_acquisition::{LoadedSite, Pace, SiteLoadError};
 use wayside_sim_rig::{LogSink, Scenario, SiteModel, generate_into};
-use wayside_storage::Reader;
+use wayside_storage::{PassFilter, Reader};
 use wayside_types::REFERENCE_SITE_TOML;
 
 /// Prints to stdout; a closed pipe (`wayside passes | head`) ends the
@@ -99,7 +100,7 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// List the passes stored in a database.
+    /// List the passes stored in a database, or export their wheel results.
     Passes {
         #[arg(long)]
         db: PathBuf,
@@ -109,7 +110,50 @@ enum Command {
         /// Site configuration used to name rails and sides.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Passes that started at or after this time (YYYY-MM-DD or RFC 3339).
+        #[arg(long)]
+        since: Option<String>,
+        /// Passes that started before this time.
+        #[arg(long)]
+        until: Option<String>,
+        /// Passes of this train number (as in timetables, e.g. 1234M).
+        #[arg(long)]
+        train: Option<String>,
+        /// Only passes that raised an alarm.
+        #[arg(long)]
+        alarms_only: bool,
+        /// One pass: its ID or a unique prefix of it.
+        #[arg(long)]
+        pass: Option<String>,
+        /// Export the selected passes' wheel results (one row per wheel).
+        #[arg(long, value_enum)]
+        export: Option<ExportFormat>,
+        /// Write the export to this file instead of standard output.
+        #[arg(long, requires = "export")]
+        out: Option<PathBuf>,
     },
+    /// Draw a stored pass: bridge signals with the detected axles, wheel
+    /// loads and Q/P against their limits, alarms, raw samples of alarmed
+    /// wheels. SVG or PNG by the output's extension.
+    Plot {
+        #[arg(long)]
+        db: PathBuf,
+        /// The pass: its ID or a unique prefix of it.
+        #[arg(long)]
+        pass: String,
+        /// Output file, .svg or .png.
+        #[arg(long)]
+        out: PathBuf,
+        /// Site configuration (limits, channel positions; default: the reference site).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ExportFormat {
+    Csv,
+    Json,
 }
 
 #[derive(Args, Clone)]
@@ -176,6 +220,7 @@ fn main() -> ExitCode {
     let default_logs = match cli.command {
         Command::Demo { .. }
         | Command::Passes { .. }
+        | Command::Plot { .. }
         | Command::Config(_)
         | Command::Accuracy { .. } => "warn,rumqttd=off",
         _ => "info,rumqttd=warn",
@@ -341,10 +386,59 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             }
             Ok(0)
         }
-        Command::Passes { db, json, config } => {
+        Command::Passes {
+            db,
+            json,
+            config,
+            since,
+            until,
+            train,
+            alarms_only,
+            pass,
+            export,
+            out,
+        } => {
             let site = LoadedSite::from_file_or_reference(config.as_deref())?;
             let reader = Reader::open(&db)?;
-            let passes = reader.passes()?;
+            let filter = PassFilter {
+                since_ns: since
+                    .as_deref()
+                    .map(parse_time)
+                    .transpose()
+                    .context("--since")?,
+                until_ns: until
+                    .as_deref()
+                    .map(parse_time)
+                    .transpose()
+                    .context("--until")?,
+                train,
+                alarms_only,
+                pass_id: pass,
+            };
+            if let Some(format) = export {
+                let format = match format {
+                    ExportFormat::Csv => WheelFormat::Csv,
+                    ExportFormat::Json => WheelFormat::Json,
+                };
+                return match out {
+                    Some(path) => {
+                        let mut f = BufWriter::new(
+                            std::fs::File::create(&path)
+                                .with_context(|| format!("cannot create {}", path.display()))?,
+                        );
+                        let n = export_wheels(&reader, &filter, format, &mut f)
+                            .with_context(|| format!("{}", path.display()))?;
+                        eprintln!("wrote {n} wheel results to {}", path.display());
+                        Ok(0)
+                    }
+                    None => {
+                        let mut stdout = std::io::stdout().lock();
+                        export_wheels(&reader, &filter, format, &mut stdout)?;
+                        Ok(0)
+                    }
+                };
+            }
+            let passes = reader.passes_filtered(&filter)?;
             if json {
                 let mut reports = Vec::new();
                 for p in &passes {
@@ -353,18 +447,19 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
                 outln!("{}", serde_json::to_string_pretty(&reports)?);
             } else {
                 outln!(
-                    "{:<36}  {:<27}  {:<8}  {:>5}  {:>7}  {:>9}  {:<10} uplink",
+                    "{:<36}  {:<27}  {:<8}  {:>5}  {:>7}  {:>9}  {:<10} {:>6}  uplink",
                     "pass",
                     "start",
                     "train",
                     "axles",
                     "km/h",
                     "mass t",
-                    "direction"
+                    "direction",
+                    "alarms"
                 );
                 for p in &passes {
                     outln!(
-                        "{:<36}  {:<27}  {:<8}  {:>5}  {:>7.1}  {:>9.2}  {:<10} {}",
+                        "{:<36}  {:<27}  {:<8}  {:>5}  {:>7.1}  {:>9.2}  {:<10} {:>6}  {}",
                         p.pass_id,
                         p.start.as_deref().unwrap_or("?"),
                         p.train_number.as_deref().unwrap_or("-"),
@@ -372,6 +467,7 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
                         p.speed_kmh.unwrap_or(f64::NAN),
                         p.mass_t.unwrap_or(f64::NAN),
                         p.direction.as_deref().unwrap_or("?"),
+                        p.alarm_count,
                         if p.status != "complete" {
                             "incomplete"
                         } else if p.uplink_pending {
@@ -383,6 +479,27 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
                 }
                 outln!("{} passes", passes.len());
             }
+            Ok(0)
+        }
+        Command::Plot {
+            db,
+            pass,
+            out,
+            config,
+        } => {
+            let site = LoadedSite::from_file_or_reference(config.as_deref())?;
+            let reader = Reader::open(&db)?;
+            let p = wayside::plot::plot_pass(&reader, &site.site, &pass, &out)
+                .with_context(|| format!("{}", db.display()))?;
+            outln!(
+                "{}: pass {}: {} bridge traces, {} axles, {} alarms, {} raw windows",
+                out.display(),
+                p.pass_id,
+                p.traces,
+                p.axles,
+                p.alarms,
+                p.raw_windows
+            );
             Ok(0)
         }
     }

@@ -1,0 +1,164 @@
+//! `wayside passes`: the filters of the command line, and the export of
+//! wheel results as CSV or JSON.
+
+use std::io::Write;
+
+use anyhow::{Context as _, bail};
+use wayside_storage::{PassFilter, Reader, WheelExportRow};
+
+/// Parses a time given on the command line: `YYYY-MM-DD` (midnight UTC), or
+/// `YYYY-MM-DDTHH:MM[:SS[.fff]]` followed by `Z` or an offset `±HH:MM`.
+/// Returns ns since the UNIX epoch.
+pub fn parse_time(text: &str) -> anyhow::Result<i64> {
+    let bad = || {
+        anyhow::anyhow!(
+            "{text:?} is not a time: use YYYY-MM-DD or YYYY-MM-DDTHH:MM:SSZ (or an offset like +09:00)"
+        )
+    };
+    let t = text.trim();
+    let (date, rest) = t.split_at(t.len().min(10));
+    let d: Vec<&str> = date.split('-').collect();
+    if d.len() != 3 || d[0].len() != 4 || d[1].len() != 2 || d[2].len() != 2 {
+        return Err(bad());
+    }
+    let num = |s: &str| s.parse::<i64>().map_err(|_| bad());
+    let (y, mo, day) = (num(d[0])?, num(d[1])?, num(d[2])?);
+    if !(1..=12).contains(&mo) || !(1..=days_in_month(y, mo)).contains(&day) {
+        return Err(bad());
+    }
+    let mut secs = days_from_civil(y, mo, day) * 86_400;
+    let mut nanos = 0i64;
+    if !rest.is_empty() {
+        let rest = rest.strip_prefix(['T', 't', ' ']).ok_or_else(bad)?;
+        // Split the zone off.
+        let (clock, offset_s) = if let Some(c) = rest.strip_suffix(['Z', 'z']) {
+            (c, 0)
+        } else if let Some(pos) = rest.rfind(['+', '-']) {
+            let (c, z) = rest.split_at(pos);
+            let sign = if z.starts_with('-') { -1 } else { 1 };
+            let hm: Vec<&str> = z[1..].split(':').collect();
+            if hm.len() != 2 {
+                return Err(bad());
+            }
+            (c, sign * (num(hm[0])? * 3600 + num(hm[1])? * 60))
+        } else {
+            return Err(bad());
+        };
+        let parts: Vec<&str> = clock.split(':').collect();
+        if !(2..=3).contains(&parts.len()) {
+            return Err(bad());
+        }
+        let (h, mi) = (num(parts[0])?, num(parts[1])?);
+        let (s, frac) = match parts.get(2) {
+            Some(sec) => match sec.split_once('.') {
+                Some((s, f)) => {
+                    if f.is_empty() || f.len() > 9 || !f.bytes().all(|b| b.is_ascii_digit()) {
+                        return Err(bad());
+                    }
+                    (num(s)?, num(f)? * 10i64.pow(9 - f.len() as u32))
+                }
+                None => (num(sec)?, 0),
+            },
+            None => (0, 0),
+        };
+        if h > 23 || mi > 59 || s > 60 {
+            return Err(bad());
+        }
+        secs += h * 3600 + mi * 60 + s - offset_s;
+        nanos = frac;
+    }
+    Ok(secs * 1_000_000_000 + nanos)
+}
+
+fn is_leap(y: i64) -> bool {
+    (y % 4 == 0 && y % 100 != 0) || y % 400 == 0
+}
+
+fn days_in_month(y: i64, m: i64) -> i64 {
+    match m {
+        2 if is_leap(y) => 29,
+        2 => 28,
+        4 | 6 | 9 | 11 => 30,
+        _ => 31,
+    }
+}
+
+/// Days since 1970-01-01 of a proleptic Gregorian date.
+fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+    // Count from 0000-03-01 so that the leap day ends the year.
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+/// Export formats of wheel results.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WheelFormat {
+    Csv,
+    Json,
+}
+
+/// Writes the wheel results of the passes a filter selects; returns how many
+/// rows were written. An empty selection is an error (a typo in a train
+/// number should not look like an empty export).
+pub fn export_wheels(
+    reader: &Reader,
+    filter: &PassFilter,
+    format: WheelFormat,
+    out: &mut dyn Write,
+) -> anyhow::Result<usize> {
+    let rows: Vec<WheelExportRow> = reader.wheel_rows(filter)?;
+    if rows.is_empty() {
+        bail!("no wheel results match the filter");
+    }
+    match format {
+        WheelFormat::Csv => {
+            writeln!(out, "{}", WheelExportRow::CSV_HEADER).context("cannot write the export")?;
+            for r in &rows {
+                writeln!(out, "{}", r.csv_line()).context("cannot write the export")?;
+            }
+        }
+        WheelFormat::Json => {
+            serde_json::to_writer_pretty(&mut *out, &rows).context("cannot write the export")?;
+            writeln!(out).context("cannot write the export")?;
+        }
+    }
+    out.flush().context("cannot write the export")?;
+    Ok(rows.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn times_parse_in_utc_and_with_offsets() {
+        assert_eq!(parse_time("1970-01-01").ok(), Some(0));
+        assert_eq!(
+            parse_time("2026-12-13T02:05:00Z").ok(),
+            Some(1_797_127_500 * 1_000_000_000)
+        );
+        assert_eq!(
+            parse_time("2026-12-13T11:05:00+09:00").ok(),
+            parse_time("2026-12-13T02:05Z").ok()
+        );
+        assert_eq!(
+            parse_time("2024-02-29T00:00:00.25Z").ok(),
+            Some(1_709_164_800 * 1_000_000_000 + 250_000_000)
+        );
+        for bad in [
+            "2026-13-01",
+            "2023-02-29",
+            "yesterday",
+            "2026-12-13T25:00Z",
+            "2026-12-13T10:00",
+        ] {
+            let e = parse_time(bad).expect_err(bad);
+            assert!(e.to_string().contains("YYYY-MM-DD"), "{e}");
+        }
+    }
+}
