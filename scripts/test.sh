@@ -2,11 +2,14 @@
 # The whole test suite, as CI runs it (.ci/run calls this script).
 # Needs the Rust toolchain; SQLite is bundled and the MQTT broker used by the
 # tests is embedded (rumqttd). The vcan rig installs QEMU, a Debian kernel,
-# can-utils and virtme-ng itself (scripts/install-vcan-deps.sh, as root).
+# can-utils and virtme-ng itself (scripts/install-vcan-deps.sh, as root);
+# fontconfig, FreeType and fonts for `wayside plot`'s PNG output come from
+# scripts/install-build-deps.sh (a no-op where they are installed).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 start=$(date +%s)
+./scripts/install-build-deps.sh
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy -D warnings"
