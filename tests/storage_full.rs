@@ -241,3 +241,110 @@ fn a_full_disk_holds_results_raises_a_health_alarm_and_resumes_into_the_outbox_w
     uplink.join().expect("no panic").expect("uplink ran");
     drop(reader);
 }
+
+#[test]
+fn storage_started_on_a_full_disk_opens_the_database_when_space_returns() {
+    use wayside_types::payload::{ResultKind, ResultMessage};
+    use wayside_types::services::{DropCounter, RESULTS};
+
+    let tmp = tempfile::tempdir().expect("tmp");
+    let mnt = Tmpfs::mount(&tmp.path().join("data"), "2m");
+    let ns = unique_namespace("fullstart");
+    let mut site = LoadedSite::reference().expect("site");
+    site.site.override_data_dir(mnt.dir.clone());
+    // The database exists (an earlier run); then the disk fills up.
+    drop(wayside_storage::Store::open(&site.site).expect("create"));
+    let filler = fill(&mnt.dir);
+
+    let cfg = PipelineConfig {
+        site,
+        namespace: ns.clone(),
+        input: Input::Live,
+        exit_on_end_of_stream: true,
+    };
+    let counters = Counters::default();
+    let stop = Arc::new(AtomicBool::new(false));
+    let storage = pipeline::spawn_stage("storage", &cfg, &counters, stop.clone()).expect("storage");
+
+    let node = services::create_node(&ns, "test-analyzers").expect("node");
+    let health_svc = services::open_edge::<StorageHealth>(&node, &STORAGE_HEALTH).expect("service");
+    let health = services::subscriber(&health_svc, &STORAGE_HEALTH).expect("subscriber");
+    let mut last = None;
+    wait_until(
+        "a disk-full report at start",
+        Duration::from_secs(20),
+        || {
+            while let Ok(Some(h)) = health.receive() {
+                last = Some(*h.payload());
+            }
+            last.is_some_and(|h| h.state == storage_state::DISK_FULL)
+        },
+    );
+    assert!(
+        !storage.is_finished(),
+        "storage must wait for space, not exit"
+    );
+
+    // The analysers' results keep coming; storage holds them.
+    let svc = services::open_edge::<ResultMessage>(&node, &RESULTS).expect("results");
+    let publisher = services::publisher(
+        &svc,
+        &RESULTS,
+        stop.clone(),
+        Arc::new(DropCounter::default()),
+    )
+    .expect("publisher");
+    let flag = AtomicBool::new(false);
+    assert_eq!(
+        services::wait_for_subscribers(&node, &svc, 1, Duration::from_secs(10), &flag),
+        1
+    );
+    let pass = [0x42u8; 16];
+    let mut results = Vec::new();
+    for i in 1..=2 {
+        let mut r = ResultMessage::new(ResultKind::Axle, pass);
+        r.axle_index = i;
+        r.t_ns = 1_000_000_000 * i as i64;
+        r.direction = 1;
+        r.speed_mps = 20.0;
+        r.wheels[0].vertical_kn = 60.0;
+        r.wheels[1].vertical_kn = 61.0;
+        results.push(r);
+    }
+    let mut p = ResultMessage::new(ResultKind::Pass, pass);
+    p.axle_count = 2;
+    p.direction = 1;
+    p.start_t_ns = 1_000_000_000;
+    p.end_t_ns = 4_000_000_000;
+    p.t_ns = p.end_t_ns;
+    results.push(p);
+    results.push(ResultMessage::new(ResultKind::EndOfStream, [0; 16]));
+    for r in results {
+        let s = publisher.loan_uninit().expect("loan");
+        s.write_payload(r).send().expect("send");
+    }
+    wait_until("the results held", Duration::from_secs(10), || {
+        counters.storage.queued.load(Ordering::Relaxed) == 4
+    });
+    assert_eq!(counters.storage.passes.load(Ordering::Relaxed), 0);
+
+    std::fs::remove_file(&filler).expect("free space");
+    wait_until("storage to drain", Duration::from_secs(30), || {
+        counters.drained.load(Ordering::SeqCst)
+    });
+    let reader = Reader::open(&mnt.dir.join("wayside.db")).expect("reader");
+    let passes = reader.passes().expect("passes");
+    assert_eq!(passes.len(), 1);
+    assert_eq!(passes[0].status, "complete");
+    assert!(passes[0].uplink_pending, "its report waits in the outbox");
+    assert_eq!(reader.outbox_len().expect("outbox"), 1);
+    assert!(
+        reader
+            .health_events(5)
+            .expect("events")
+            .iter()
+            .any(|e| e.kind == "disk_full" && e.end_ns.is_some())
+    );
+    stop.store(true, Ordering::SeqCst);
+    storage.join().expect("no panic").expect("storage ran");
+}
