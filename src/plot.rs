@@ -305,7 +305,8 @@ fn draw_signals<DB: DrawingBackend>(
             )))?;
         }
     }
-    // Alarmed axles in red.
+    // Alarmed axles in red, each label where it does not crowd the last.
+    let mut labels: Vec<f64> = Vec::new();
     for a in d
         .alarms
         .iter()
@@ -314,11 +315,14 @@ fn draw_signals<DB: DrawingBackend>(
         if let Some(ax) = d.axles.iter().find(|x| Some(x.index) == a.axle) {
             let x = secs(ax.t_ns, origin);
             chart.draw_series(LineSeries::new([(x, y0), (x, y1)], ALARM.stroke_width(2)))?;
-            chart.draw_series(std::iter::once(Text::new(
-                a.kind.clone(),
-                (x, y0 + pad * 0.5),
-                ("sans-serif", 13).into_font().color(&ALARM),
-            )))?;
+            if labels.iter().all(|&l| (x - l).abs() > (x1 - x0) * 0.08) {
+                labels.push(x);
+                chart.draw_series(std::iter::once(Text::new(
+                    a.kind.clone(),
+                    (x, y0 + pad * 0.5),
+                    ("sans-serif", 13).into_font().color(&ALARM),
+                )))?;
+            }
         }
     }
 
@@ -601,11 +605,15 @@ fn draw_raw<DB: DrawingBackend>(
         .collect();
     let pick = d.alarms.iter().find_map(|a| {
         let axle = a.axle?;
+        // The windows cut for this alarm: they start at its axle, and end
+        // there too unless it is a vehicle's alarm.
+        let vehicle_alarm = a.kind == "vehicle_imbalance";
         let ws: Vec<&StoredWindow> = d
             .windows
             .iter()
             .filter(|w| {
-                (w.window.first_axle as i64..=w.window.last_axle as i64).contains(&axle)
+                w.window.first_axle as i64 == axle
+                    && (vehicle_alarm || w.window.last_axle as i64 == axle)
                     && a.rail
                         .as_deref()
                         .is_none_or(|r| w.rail.as_deref() == Some(r))
