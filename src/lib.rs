@@ -6,5 +6,7 @@
 pub mod accuracy;
 pub mod broker;
 pub mod calibrate;
+pub mod export;
 pub mod pipeline;
+pub mod plot;
 pub mod summary;

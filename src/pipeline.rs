@@ -89,7 +89,8 @@ pub fn run_stage(
             let opts = AcquisitionOptions {
                 namespace: ns,
                 wait_for_consumers: wait,
-                expected_consumers: 2,
+                // The pass detector, the analysers and storage's sampler.
+                expected_consumers: 3,
             };
             let stats =
                 wayside_acquisition::run(cfg.site.wire.clone(), source.as_mut(), &opts, stop)?;
@@ -236,9 +237,13 @@ pub fn replay(
         Err(e) => {
             stop.store(true, Ordering::SeqCst);
             tail_stop.store(true, Ordering::SeqCst);
-            let _ = storage.join();
+            let stored = join("storage", storage);
             let _ = uplink.join();
-            return Err(e);
+            // Say why storage stopped, if it did.
+            return Err(match stored {
+                Err(cause) => cause.context(format!("{e:#}")),
+                Ok(_) => e,
+            });
         }
     };
     let db = site.site.storage.database_path();

@@ -1363,7 +1363,7 @@ mod tests {
             .map(|i| (std::f64::consts::PI / 2.0 * i as f64 + std::f64::consts::PI / 4.0).cos())
             .collect();
         let sampled = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        assert!((sampled - 0.7071).abs() < 1e-3);
+        assert!((sampled - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-3);
         let p = true_peak(&x);
         assert!(p > 0.97 && p < 1.03, "{p}");
         assert_eq!(true_peak(&[]), f64::NEG_INFINITY);

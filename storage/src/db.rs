@@ -10,12 +10,29 @@ use wayside_types::payload::{ResultMessage, result_flags, wheel_flags};
 use wayside_types::units::{Rail, Side, mps_to_kmh};
 
 use crate::report;
+use crate::samples::{ChannelTrace, RawWindow};
 
-/// Schema migrations, applied in order; `PRAGMA user_version` records how
-/// many have run. Never edit a released migration: add a new one.
-const MIGRATIONS: &[&str] = &[
+/// One schema migration: its version number and its SQL.
+#[derive(Debug, Clone, Copy)]
+struct Migration {
+    version: i64,
+    sql: &'static str,
+}
+
+const fn m(version: i64, sql: &'static str) -> Migration {
+    Migration { version, sql }
+}
+
+/// Schema migrations, applied in order of their version. Each applied version
+/// is recorded in `schema_migrations` (and the highest in `PRAGMA
+/// user_version`), so the numbers need not be contiguous: a migration merged
+/// later with a lower number than one already applied is still applied.
+/// Never edit a released migration: add a new one.
+const MIGRATIONS: &[Migration] = &[
     // 1: passes, vehicles, axles, wheels and the uplink outbox.
-    "CREATE TABLE passes (
+    m(
+        1,
+        "CREATE TABLE passes (
         pass_id TEXT PRIMARY KEY,
         site_id TEXT NOT NULL,
         status TEXT NOT NULL CHECK (status IN ('open', 'complete')),
@@ -83,17 +100,23 @@ const MIGRATIONS: &[&str] = &[
         created_ns INTEGER NOT NULL
     );
     CREATE INDEX outbox_order ON outbox(priority, seq);",
+    ),
     // 2: lateral force, derailment coefficient, axlebox temperature and
     // left/right imbalance (with the convention stored beside it).
-    "ALTER TABLE wheels ADD COLUMN lateral_kn REAL;
+    m(
+        2,
+        "ALTER TABLE wheels ADD COLUMN lateral_kn REAL;
     ALTER TABLE wheels ADD COLUMN derailment_coefficient REAL;
     ALTER TABLE wheels ADD COLUMN box_above_ambient_k REAL;
     ALTER TABLE axles ADD COLUMN imbalance_percent REAL;
     ALTER TABLE vehicles ADD COLUMN imbalance_percent REAL;
     ALTER TABLE vehicles ADD COLUMN diagonal_imbalance_percent REAL;
     ALTER TABLE vehicles ADD COLUMN imbalance_convention TEXT;",
+    ),
     // 3: alarms.
-    "CREATE TABLE alarms (
+    m(
+        3,
+        "CREATE TABLE alarms (
         message_id TEXT PRIMARY KEY,
         pass_id TEXT NOT NULL REFERENCES passes(pass_id),
         t_ns INTEGER NOT NULL,
@@ -108,10 +131,13 @@ const MIGRATIONS: &[&str] = &[
         stored_ns INTEGER NOT NULL
     );
     CREATE INDEX alarms_by_pass ON alarms(pass_id);",
+    ),
     // 4: acceleration per axle.
-    "ALTER TABLE axles ADD COLUMN acceleration_mps2 REAL;",
+    m(4, "ALTER TABLE axles ADD COLUMN acceleration_mps2 REAL;"),
     // 5: bridge health (zero, drift, noise) as the pass detector tracks it.
-    "CREATE TABLE channel_health (
+    m(
+        5,
+        "CREATE TABLE channel_health (
         t_ns INTEGER NOT NULL,
         channel_id TEXT NOT NULL,
         zero_kn REAL,
@@ -120,10 +146,13 @@ const MIGRATIONS: &[&str] = &[
         latest_sample_ns INTEGER,
         PRIMARY KEY (t_ns, channel_id)
     );",
+    ),
     // 6: impact measures, derailment-coefficient rules, coverage and
     // accelerometer evidence per wheel; unloading ratio per axle; per-bogie
     // imbalance, twist and unloading per vehicle.
-    "ALTER TABLE wheels ADD COLUMN impact_kn REAL;
+    m(
+        6,
+        "ALTER TABLE wheels ADD COLUMN impact_kn REAL;
     ALTER TABLE wheels ADD COLUMN dynamic_ratio REAL;
     ALTER TABLE wheels ADD COLUMN qp_peak REAL;
     ALTER TABLE wheels ADD COLUMN qp_event_ms REAL;
@@ -140,6 +169,61 @@ const MIGRATIONS: &[&str] = &[
     ALTER TABLE vehicles ADD COLUMN bogie2_diagonal_percent REAL;
     ALTER TABLE vehicles ADD COLUMN bogie1_unloading_ratio REAL;
     ALTER TABLE vehicles ADD COLUMN bogie2_unloading_ratio REAL;",
+    ),
+    // 7: the pass an outbox row belongs to, so that retention can tell which
+    // passes still wait for uplink without parsing payloads.
+    m(
+        7,
+        "ALTER TABLE outbox ADD COLUMN pass_id TEXT;
+    UPDATE outbox SET pass_id = json_extract(payload, '$.pass_id')
+        WHERE kind IN ('train_report', 'alarm') AND json_valid(payload);
+    CREATE INDEX outbox_by_pass ON outbox(pass_id);",
+    ),
+    // 8: raw sample windows of alarmed wheels (little-endian f32, NaN where a
+    // sample was lost) and each pass's decimated bridge trace (per bin the
+    // minimum then the maximum as little-endian i16 codes; value = code *
+    // scale; -32768 = no sample in the bin).
+    m(
+        8,
+        "CREATE TABLE raw_windows (
+        pass_id TEXT NOT NULL REFERENCES passes(pass_id),
+        channel_id TEXT NOT NULL,
+        t0_ns INTEGER NOT NULL,
+        first_axle INTEGER NOT NULL,
+        last_axle INTEGER NOT NULL,
+        rail TEXT,
+        period_ns INTEGER NOT NULL,
+        n_samples INTEGER NOT NULL,
+        samples BLOB NOT NULL,
+        PRIMARY KEY (pass_id, channel_id, t0_ns)
+    );
+    CREATE TABLE pass_traces (
+        pass_id TEXT NOT NULL REFERENCES passes(pass_id),
+        channel_id TEXT NOT NULL,
+        t0_ns INTEGER NOT NULL,
+        bin_ns INTEGER NOT NULL,
+        n_bins INTEGER NOT NULL,
+        scale REAL NOT NULL,
+        minmax BLOB NOT NULL,
+        PRIMARY KEY (pass_id, channel_id)
+    );
+    CREATE INDEX passes_by_stored ON passes(stored_ns);",
+    ),
+    // 9: health events of the appliance itself (disk full, retention).
+    m(
+        9,
+        "CREATE TABLE health_events (
+        id INTEGER PRIMARY KEY AUTOINCREMENT,
+        t_ns INTEGER NOT NULL,
+        end_ns INTEGER,
+        source TEXT NOT NULL,
+        kind TEXT NOT NULL,
+        level TEXT NOT NULL CHECK (level IN ('info', 'warning', 'alarm')),
+        detail TEXT NOT NULL,
+        value REAL
+    );
+    CREATE INDEX health_events_by_time ON health_events(t_ns);",
+    ),
 ];
 
 /// How imbalance is expressed: |ΣL − ΣR| / (ΣL + ΣR) (deviation from the
@@ -156,6 +240,36 @@ fn rail_text(rail: u8) -> Option<&'static str> {
 
 fn finite(v: f32) -> Option<f64> {
     v.is_finite().then_some(v as f64)
+}
+
+/// Bytes free for us on the file system holding `path` (None if unknown).
+pub fn free_bytes(path: &Path) -> Option<u64> {
+    let st = rustix::fs::statvfs(path).ok()?;
+    Some(st.f_bavail.saturating_mul(st.f_frsize))
+}
+
+/// Bytes of a database's live pages: (pages − free pages) × page size.
+pub(crate) fn live_bytes(conn: &Connection) -> rusqlite::Result<u64> {
+    let pages: i64 = conn.query_row("PRAGMA page_count", [], |r| r.get(0))?;
+    let free: i64 = conn.query_row("PRAGMA freelist_count", [], |r| r.get(0))?;
+    let size: i64 = conn.query_row("PRAGMA page_size", [], |r| r.get(0))?;
+    Ok(((pages - free).max(0) * size) as u64)
+}
+
+/// A health event of the appliance, as stored in `health_events`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HealthEvent {
+    /// When it began (wall clock, ns since the UNIX epoch).
+    pub t_ns: i64,
+    /// When it ended, for a condition that lasted.
+    pub end_ns: Option<i64>,
+    /// The stage that raised it.
+    pub source: String,
+    pub kind: String,
+    /// `info`, `warning` or `alarm`.
+    pub level: String,
+    pub detail: String,
+    pub value: Option<f64>,
 }
 
 /// Errors of the database.
@@ -189,12 +303,65 @@ pub enum StorageError {
     },
 }
 
+impl StorageError {
+    /// SQLite's extended result code, if SQLite raised the error.
+    pub fn sqlite_code(&self) -> Option<i32> {
+        match self {
+            StorageError::Sqlite {
+                source: rusqlite::Error::SqliteFailure(e, _),
+                ..
+            } => Some(e.extended_code),
+            _ => None,
+        }
+    }
+
+    /// Whether the failure may pass by itself (space returning, a disk
+    /// coming back): I/O errors, a full disk, a busy or unopenable file. A
+    /// database that is too new, not in WAL mode, or corrupt is not.
+    pub fn is_transient(&self) -> bool {
+        use rusqlite::ErrorCode as C;
+        match self {
+            StorageError::DataDir { .. } => true,
+            StorageError::Sqlite {
+                source: rusqlite::Error::SqliteFailure(e, _),
+                ..
+            } => matches!(
+                e.code,
+                C::DiskFull
+                    | C::SystemIoFailure
+                    | C::CannotOpen
+                    | C::DatabaseBusy
+                    | C::DatabaseLocked
+                    | C::OutOfMemory
+                    | C::ReadOnly
+            ),
+            _ => false,
+        }
+    }
+
+    /// Whether the write failed for want of space: the file system is full
+    /// (SQLite reports ENOSPC as `SQLITE_FULL`) or the database reached its
+    /// page limit.
+    pub fn is_disk_full(&self) -> bool {
+        match self {
+            StorageError::Sqlite {
+                source: rusqlite::Error::SqliteFailure(e, _),
+                ..
+            } => e.code == rusqlite::ErrorCode::DiskFull,
+            StorageError::DataDir { source, .. } => {
+                source.kind() == std::io::ErrorKind::StorageFull
+            }
+            _ => false,
+        }
+    }
+}
+
 /// The single-writer store.
 #[derive(Debug)]
 pub struct Store {
     conn: Connection,
     path: PathBuf,
-    site: SiteConfig,
+    pub(crate) site: SiteConfig,
 }
 
 fn now_ns() -> i64 {
@@ -248,6 +415,18 @@ fn open_connection(path: &Path, read_only: bool) -> Result<Connection, StorageEr
     conn.busy_timeout(std::time::Duration::from_secs(5))
         .map_err(sq)?;
     if !read_only {
+        // A new database gets incremental auto-vacuum, so that retention can
+        // hand freed pages back to the file system (it can only be chosen
+        // before the first table exists).
+        let empty: bool = conn
+            .query_row("SELECT NOT EXISTS (SELECT 1 FROM sqlite_master)", [], |r| {
+                r.get(0)
+            })
+            .map_err(sq)?;
+        if empty {
+            conn.pragma_update(None, "auto_vacuum", "INCREMENTAL")
+                .map_err(sq)?;
+        }
         let mode: String = conn
             .pragma_update_and_check(None, "journal_mode", "WAL", |r| r.get(0))
             .map_err(sq)?;
@@ -260,6 +439,10 @@ fn open_connection(path: &Path, read_only: bool) -> Result<Connection, StorageEr
         // FULL: every commit is on disk before we report it stored. Commits
         // are few (one per axle and per pass), and a trackside PC loses power.
         conn.pragma_update(None, "synchronous", "FULL")
+            .map_err(sq)?;
+        // The WAL file is cut back to this after a checkpoint instead of
+        // keeping its largest size (it matters on a nearly full disk).
+        conn.pragma_update(None, "journal_size_limit", 16 * 1024 * 1024)
             .map_err(sq)?;
     }
     conn.pragma_update(None, "foreign_keys", "ON").map_err(sq)?;
@@ -438,6 +621,16 @@ impl Store {
     /// Completes a pass and queues its train report for uplink, in one
     /// transaction. Returns the report's message ID.
     pub fn complete_pass(&mut self, r: &ResultMessage) -> Result<String, StorageError> {
+        self.complete_pass_with_trace(r, &[])
+    }
+
+    /// [`Store::complete_pass`], storing the pass's decimated bridge trace
+    /// in the same transaction.
+    pub fn complete_pass_with_trace(
+        &mut self,
+        r: &ResultMessage,
+        traces: &[ChannelTrace],
+    ) -> Result<String, StorageError> {
         let pass_id = uuid_text(&r.pass_id);
         let path = self.path.clone();
         let sq = move |source| StorageError::Sqlite {
@@ -496,11 +689,30 @@ impl Store {
             self.site.uplink.topic_prefix, self.site.site.id
         );
         tx.execute(
-            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns)
-             VALUES (?1, 'train_report', ?2, ?3, 0, ?4, ?5)",
-            params![message_id, topic, payload, PRIORITY_REPORT, now_ns()],
+            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
+             VALUES (?1, 'train_report', ?2, ?3, 0, ?4, ?5, ?6)",
+            params![message_id, topic, payload, PRIORITY_REPORT, now_ns(), pass_id],
         )
         .map_err(&sq)?;
+        for t in traces {
+            let Some(ch) = self.site.channels.get(t.channel) else {
+                continue;
+            };
+            tx.execute(
+                "INSERT OR REPLACE INTO pass_traces (pass_id, channel_id, t0_ns, bin_ns, n_bins, scale, minmax)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![
+                    pass_id,
+                    ch.id,
+                    t.t0_ns,
+                    t.bin_ns,
+                    t.n_bins() as i64,
+                    t.scale as f64,
+                    t.to_blob()
+                ],
+            )
+            .map_err(&sq)?;
+        }
         tx.commit().map_err(&sq)?;
         Ok(message_id)
     }
@@ -508,6 +720,17 @@ impl Store {
     /// Stores an alarm and queues it for uplink ahead of train reports, in one
     /// transaction. Returns its message ID.
     pub fn record_alarm(&mut self, r: &ResultMessage) -> Result<String, StorageError> {
+        self.record_alarm_with_windows(r, &[])
+    }
+
+    /// [`Store::record_alarm`], keeping the alarmed wheel's raw sample
+    /// windows in the same transaction (a window several alarms share is
+    /// kept once).
+    pub fn record_alarm_with_windows(
+        &mut self,
+        r: &ResultMessage,
+        windows: &[RawWindow],
+    ) -> Result<String, StorageError> {
         let pass_id = uuid_text(&r.pass_id);
         let path = self.path.clone();
         let sq = move |source| StorageError::Sqlite {
@@ -559,17 +782,39 @@ impl Store {
             self.site.uplink.topic_prefix, self.site.site.id
         );
         tx.execute(
-            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns)
-             VALUES (?1, 'alarm', ?2, ?3, 0, ?4, ?5)",
+            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
+             VALUES (?1, 'alarm', ?2, ?3, 0, ?4, ?5, ?6)",
             params![
                 message_id,
                 topic,
                 payload,
                 wayside_types::outbox::PRIORITY_ALARM,
-                now_ns()
+                now_ns(),
+                pass_id
             ],
         )
         .map_err(&sq)?;
+        for w in windows {
+            let Some(ch) = self.site.channels.get(w.channel) else {
+                continue;
+            };
+            tx.execute(
+                "INSERT OR IGNORE INTO raw_windows (pass_id, channel_id, t0_ns, first_axle, last_axle, rail, period_ns, n_samples, samples)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                params![
+                    pass_id,
+                    ch.id,
+                    w.t0_ns,
+                    w.first_axle,
+                    w.last_axle,
+                    ch.rail.map(|r| r.as_str()),
+                    w.period_ns,
+                    w.samples.len() as i64,
+                    w.to_blob()
+                ],
+            )
+            .map_err(&sq)?;
+        }
         tx.commit().map_err(&sq)?;
         Ok(message_id)
     }
@@ -615,6 +860,34 @@ impl Store {
         Ok(n > 0)
     }
 
+    /// Records a health event of the appliance (disk full, retention, ...).
+    pub fn record_health_event(&mut self, e: &HealthEvent) -> Result<(), StorageError> {
+        self.conn
+            .execute(
+                "INSERT INTO health_events (t_ns, end_ns, source, kind, level, detail, value)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![
+                    e.t_ns, e.end_ns, e.source, e.kind, e.level, e.detail, e.value
+                ],
+            )
+            .map_err(self.sq())?;
+        Ok(())
+    }
+
+    /// Bytes of the database's live pages (what the size limit measures).
+    pub fn database_bytes(&self) -> Result<u64, StorageError> {
+        live_bytes(&self.conn).map_err(self.sq())
+    }
+
+    /// The connection (tests and retention).
+    pub(crate) fn conn(&mut self) -> &mut Connection {
+        &mut self.conn
+    }
+
+    pub(crate) fn site(&self) -> &SiteConfig {
+        &self.site
+    }
+
     /// Messages waiting for the broker.
     pub fn outbox_len(&self) -> Result<i64, StorageError> {
         self.conn
@@ -631,7 +904,7 @@ fn migrate(conn: &mut Connection, path: &Path) -> Result<(), StorageError> {
     let version: i64 = conn
         .query_row("PRAGMA user_version", [], |r| r.get(0))
         .map_err(sq)?;
-    let known = MIGRATIONS.len() as i64;
+    let known = schema_version();
     if version > known {
         return Err(StorageError::TooNew {
             path: path.to_path_buf(),
@@ -639,19 +912,77 @@ fn migrate(conn: &mut Connection, path: &Path) -> Result<(), StorageError> {
             known,
         });
     }
-    for (i, m) in MIGRATIONS.iter().enumerate().skip(version as usize) {
+    let has_table: bool = conn
+        .query_row(
+            "SELECT EXISTS (SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'schema_migrations')",
+            [],
+            |r| r.get(0),
+        )
+        .map_err(sq)?;
+    if !has_table {
+        // Databases from before the table: `user_version` counted the
+        // contiguous migrations 1..=version.
         let tx = conn.transaction().map_err(sq)?;
-        tx.execute_batch(m).map_err(sq)?;
-        tx.pragma_update(None, "user_version", (i + 1) as i64)
+        tx.execute_batch(
+            "CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, applied_ns INTEGER NOT NULL);",
+        )
+        .map_err(sq)?;
+        for m in MIGRATIONS.iter().filter(|m| m.version <= version) {
+            tx.execute(
+                "INSERT INTO schema_migrations (version, applied_ns) VALUES (?1, ?2)",
+                params![m.version, now_ns()],
+            )
+            .map_err(sq)?;
+        }
+        tx.commit().map_err(sq)?;
+    }
+    let applied: Vec<i64> = {
+        let mut st = conn
+            .prepare("SELECT version FROM schema_migrations ORDER BY version")
+            .map_err(sq)?;
+        st.query_map([], |r| r.get(0))
+            .map_err(sq)?
+            .collect::<Result<_, _>>()
+            .map_err(sq)?
+    };
+    if let Some(&unknown) = applied
+        .iter()
+        .find(|v| !MIGRATIONS.iter().any(|m| m.version == **v))
+    {
+        return Err(StorageError::TooNew {
+            path: path.to_path_buf(),
+            found: unknown,
+            known,
+        });
+    }
+    let mut todo: Vec<&Migration> = MIGRATIONS
+        .iter()
+        .filter(|m| !applied.contains(&m.version))
+        .collect();
+    todo.sort_by_key(|m| m.version);
+    for m in todo {
+        let tx = conn.transaction().map_err(sq)?;
+        tx.execute_batch(m.sql).map_err(sq)?;
+        tx.execute(
+            "INSERT INTO schema_migrations (version, applied_ns) VALUES (?1, ?2)",
+            params![m.version, now_ns()],
+        )
+        .map_err(sq)?;
+        let highest: i64 = tx
+            .query_row("SELECT MAX(version) FROM schema_migrations", [], |r| {
+                r.get(0)
+            })
+            .map_err(sq)?;
+        tx.pragma_update(None, "user_version", highest)
             .map_err(sq)?;
         tx.commit().map_err(sq)?;
     }
     Ok(())
 }
 
-/// The schema version this build creates.
+/// The schema version this build creates (its highest migration).
 pub fn schema_version() -> i64 {
-    MIGRATIONS.len() as i64
+    MIGRATIONS.iter().map(|m| m.version).max().unwrap_or(0)
 }
 
 /// One stored pass, as listed by `wayside passes`.
@@ -672,6 +1003,8 @@ pub struct PassRow {
     pub total_load_kn: Option<f64>,
     pub mass_t: Option<f64>,
     pub uplink_pending: bool,
+    /// Alarms the pass raised.
+    pub alarm_count: i64,
 }
 
 /// A channel's newest health figures: (channel ID, zero kN, drift kN, noise kN).
@@ -680,8 +1013,8 @@ pub type HealthRow = (String, Option<f64>, Option<f64>, Option<f64>);
 /// Read-only access for queries (`wayside passes`, the demo summary, tests).
 #[derive(Debug)]
 pub struct Reader {
-    conn: Connection,
-    path: PathBuf,
+    pub(crate) conn: Connection,
+    pub(crate) path: PathBuf,
 }
 
 impl Reader {
@@ -701,7 +1034,7 @@ impl Reader {
         })
     }
 
-    fn sq(&self) -> impl Fn(rusqlite::Error) -> StorageError + '_ {
+    pub(crate) fn sq(&self) -> impl Fn(rusqlite::Error) -> StorageError + '_ {
         move |source| StorageError::Sqlite {
             path: self.path.clone(),
             source,
@@ -710,41 +1043,7 @@ impl Reader {
 
     /// Every pass, oldest first.
     pub fn passes(&self) -> Result<Vec<PassRow>, StorageError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT p.pass_id, p.site_id, p.status, p.start_ns, p.direction, p.speed_kmh, p.axle_count,
-                        p.vehicle_count, p.train_identified, p.train_number, p.operator, p.operation_number,
-                        p.total_load_kn, p.mass_t,
-                        EXISTS (SELECT 1 FROM outbox o WHERE o.kind = 'train_report'
-                                AND json_extract(o.payload, '$.pass_id') = p.pass_id)
-                 FROM passes p ORDER BY p.start_ns ASC",
-            )
-            .map_err(self.sq())?;
-        let rows = st
-            .query_map([], |r| {
-                Ok(PassRow {
-                    pass_id: r.get(0)?,
-                    site_id: r.get(1)?,
-                    status: r.get(2)?,
-                    start: r
-                        .get::<_, Option<i64>>(3)?
-                        .map(wayside_types::units::format_rfc3339_utc),
-                    direction: r.get(4)?,
-                    speed_kmh: r.get(5)?,
-                    axle_count: r.get(6)?,
-                    vehicle_count: r.get(7)?,
-                    train_identified: r.get::<_, i64>(8)? != 0,
-                    train_number: r.get(9)?,
-                    operator: r.get(10)?,
-                    operation_number: r.get(11)?,
-                    total_load_kn: r.get(12)?,
-                    mass_t: r.get(13)?,
-                    uplink_pending: r.get::<_, i64>(14)? != 0,
-                })
-            })
-            .map_err(self.sq())?;
-        rows.collect::<Result<Vec<_>, _>>().map_err(self.sq())
+        self.passes_filtered(&crate::PassFilter::default())
     }
 
     /// The train report of a stored pass, built from its rows.
@@ -837,6 +1136,121 @@ mod tests {
             .expect("v");
         assert_eq!(v, schema_version());
         drop(store);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn a_database_from_before_the_migrations_table_gets_only_the_missing_migrations() {
+        let dir = tmp("legacy");
+        let site = site_in(&dir);
+        let path = site.storage.database_path();
+        // The old runner: migrations 1..=5 in order, counted by user_version.
+        {
+            let mut c = Connection::open(&path).expect("raw");
+            for m in MIGRATIONS.iter().filter(|m| m.version <= 5) {
+                let tx = c.transaction().expect("tx");
+                tx.execute_batch(m.sql).expect("migration");
+                tx.pragma_update(None, "user_version", m.version)
+                    .expect("v");
+                tx.commit().expect("commit");
+            }
+            c.execute(
+                "INSERT INTO outbox (message_id, kind, topic, payload, priority, created_ns)
+                 VALUES ('m1', 'alarm', 't', '{\"pass_id\": \"p1\"}', 0, 1)",
+                [],
+            )
+            .expect("legacy outbox row");
+        }
+        let mut store = Store::open(&site).expect("migrates");
+        let applied: Vec<i64> = {
+            let mut st = store
+                .conn()
+                .prepare("SELECT version FROM schema_migrations ORDER BY version")
+                .expect("prepare");
+            st.query_map([], |r| r.get(0))
+                .expect("query")
+                .collect::<Result<_, _>>()
+                .expect("rows")
+        };
+        let all: Vec<i64> = MIGRATIONS.iter().map(|m| m.version).collect();
+        assert_eq!(applied, all);
+        // Migration 7 filled the new column from the payload.
+        let pass: Option<String> = store
+            .conn()
+            .query_row(
+                "SELECT pass_id FROM outbox WHERE message_id = 'm1'",
+                [],
+                |r| r.get(0),
+            )
+            .expect("row");
+        assert_eq!(pass.as_deref(), Some("p1"));
+        drop(store);
+        // A version this build does not know is refused, whatever the gap.
+        let c = Connection::open(&path).expect("raw");
+        c.execute("INSERT INTO schema_migrations VALUES (6000, 0)", [])
+            .expect("unknown version");
+        drop(c);
+        let err = Store::open(&site).expect_err("refused");
+        assert!(
+            matches!(err, StorageError::TooNew { found: 6000, .. }),
+            "{err}"
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn a_full_database_reports_disk_full_and_takes_writes_again_when_space_returns() {
+        let dir = tmp("full");
+        let site = site_in(&dir);
+        let mut store = Store::open(&site).expect("open");
+        let pages: i64 = store
+            .conn
+            .query_row("PRAGMA page_count", [], |r| r.get(0))
+            .expect("pages");
+        // SQLite's page limit stands in for the file system here; the
+        // end-to-end test fills a real tmpfs.
+        let _: i64 = store
+            .conn
+            .query_row(&format!("PRAGMA max_page_count = {}", pages + 3), [], |r| {
+                r.get(0)
+            })
+            .expect("limit");
+        let pass = [9u8; 16];
+        let mut err = None;
+        for i in 1..=2000 {
+            if let Err(e) = store.record_axle(&axle(pass, i, 60.0)) {
+                err = Some((i, e));
+                break;
+            }
+        }
+        let (failed_at, err) = err.expect("the database filled up");
+        assert!(err.is_disk_full(), "{err}");
+        assert_eq!(
+            err.sqlite_code().map(|c| c & 0xff),
+            Some(rusqlite::ffi::SQLITE_FULL)
+        );
+        let text = err.to_string();
+        assert!(
+            text.contains("wayside.db") && text.contains("full"),
+            "{text}"
+        );
+        // The failed axle left nothing behind (its transaction rolled back).
+        let n: i64 = store
+            .conn
+            .query_row(
+                "SELECT COUNT(*) FROM axles WHERE axle_index = ?1",
+                [failed_at],
+                |r| r.get(0),
+            )
+            .expect("count");
+        assert_eq!(n, 0);
+        let _: i64 = store
+            .conn
+            .query_row("PRAGMA max_page_count = 1000000", [], |r| r.get(0))
+            .expect("limit");
+        store
+            .record_axle(&axle(pass, failed_at, 60.0))
+            .expect("space returned");
         let _ = std::fs::remove_dir_all(dir);
     }
 
