@@ -90,6 +90,8 @@ pub struct VehicleReport {
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct BogieReport {
+    /// Summed quasi-static wheel loads of the bogie's axles, kN.
+    pub load_kn: Option<f64>,
     /// Left/right imbalance of the bogie, percent, in the vehicle's convention.
     pub imbalance_percent: Option<f64>,
     /// Diagonal (twist) imbalance, percent of the bogie load.
@@ -251,11 +253,13 @@ pub fn train_report(
                 unloading_ratio: r.get(10)?,
                 bogies: vec![
                     BogieReport {
+                        load_kn: None,
                         imbalance_percent: r.get(11)?,
                         diagonal_imbalance_percent: r.get(12)?,
                         unloading_ratio: r.get(13)?,
                     },
                     BogieReport {
+                        load_kn: None,
                         imbalance_percent: r.get(14)?,
                         diagonal_imbalance_percent: r.get(15)?,
                         unloading_ratio: r.get(16)?,
@@ -337,6 +341,25 @@ pub fn train_report(
             valid: (aflags as u32) & invalid == 0,
             wheels,
         });
+    }
+    // Bogie loads: the vehicle's leading and trailing halves of its axles
+    // (the analysers' bogie split).
+    let mut vehicles = vehicles;
+    for v in &mut vehicles {
+        let mine: Vec<&AxleReport> = axles
+            .iter()
+            .filter(|a| a.index >= v.first_axle && a.index < v.first_axle + v.axle_count)
+            .collect();
+        let half = mine.len() / 2;
+        if half >= 1 && v.bogies.len() == 2 {
+            for (k, bogie) in [&mine[..half], &mine[half..]].into_iter().enumerate() {
+                let loads: Option<Vec<f64>> = bogie
+                    .iter()
+                    .flat_map(|a| a.wheels.iter().map(|w| w.vertical_kn))
+                    .collect();
+                v.bogies[k].load_kn = loads.map(|l| l.iter().sum());
+            }
+        }
     }
     let invalid =
         result_flags::LOW_SPEED | result_flags::TRUNCATED | result_flags::DIRECTION_UNKNOWN;
