@@ -5,7 +5,9 @@ use std::time::Duration;
 
 use wayside::broker::EmbeddedBroker;
 
-use crate::common::{Subscriber, assert_matches_schema, repo, simulate, unique_namespace};
+use crate::common::{
+    Subscriber, assert_matches_schema, assert_valid_message, repo, simulate, unique_namespace,
+};
 
 fn wayside() -> Command {
     Command::new(env!("CARGO_BIN_EXE_wayside"))
@@ -291,10 +293,6 @@ fn a_wheel_flat_alarm_reaches_the_broker_before_the_train_report() {
     assert_eq!(alarm["side"], wheel.side.as_str());
     assert_eq!(alarm["train"]["train_number"], "8103");
     for (t, m) in &msgs {
-        if t.ends_with("/pass") {
-            assert_matches_schema("train-report.v1.schema.json", m);
-        } else {
-            assert_matches_schema("alarm.v1.schema.json", m);
-        }
+        assert_valid_message(t, m);
     }
 }

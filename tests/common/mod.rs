@@ -1,9 +1,10 @@
 //! Helpers shared by the end-to-end tests.
 
+use std::collections::HashMap;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
@@ -122,10 +123,24 @@ impl Subscriber {
 
 /// Asserts that a message validates against its JSON Schema in `schemas/`.
 pub fn assert_matches_schema(schema_file: &str, message: &serde_json::Value) {
-    let text =
-        std::fs::read_to_string(repo().join("schemas").join(schema_file)).expect("schema file");
-    let schema: serde_json::Value = serde_json::from_str(&text).expect("schema is JSON");
-    let validator = jsonschema::validator_for(&schema).expect("schema compiles");
+    static VALIDATORS: OnceLock<Mutex<HashMap<String, Arc<jsonschema::Validator>>>> =
+        OnceLock::new();
+    let validator = {
+        let mut cache = VALIDATORS
+            .get_or_init(Default::default)
+            .lock()
+            .expect("lock");
+        cache
+            .entry(schema_file.to_string())
+            .or_insert_with(|| {
+                let text = std::fs::read_to_string(repo().join("schemas").join(schema_file))
+                    .expect("schema file");
+                let schema: serde_json::Value =
+                    serde_json::from_str(&text).expect("schema is JSON");
+                Arc::new(jsonschema::validator_for(&schema).expect("schema compiles"))
+            })
+            .clone()
+    };
     let errors: Vec<String> = validator
         .iter_errors(message)
         .map(|e| format!("{} at {}", e, e.instance_path()))
@@ -134,4 +149,21 @@ pub fn assert_matches_schema(schema_file: &str, message: &serde_json::Value) {
         errors.is_empty(),
         "{schema_file}: {errors:#?}\nmessage: {message:#}"
     );
+}
+
+/// The schema file of an uplinked message, from its topic (and, on the
+/// health topic, its `schema` field).
+pub fn schema_file(topic: &str, message: &serde_json::Value) -> &'static str {
+    match (topic.rsplit('/').next(), message["schema"].as_str()) {
+        (Some("pass"), _) => "train-report.v1.schema.json",
+        (Some("alarm"), _) => "alarm.v1.schema.json",
+        (Some("health"), Some("wayside/status/v1")) => "status.v1.schema.json",
+        (Some("health"), _) => "health.v1.schema.json",
+        _ => panic!("a message on an unexpected topic {topic}: {message}"),
+    }
+}
+
+/// Asserts that an uplinked message validates against the schema of its kind.
+pub fn assert_valid_message(topic: &str, message: &serde_json::Value) {
+    assert_matches_schema(schema_file(topic, message), message);
 }

@@ -358,7 +358,7 @@ fn default_retention() -> u32 {
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawUplink {
-    /// `mqtt://HOST:PORT` (or `mqtts://` once TLS is configured).
+    /// `mqtt://HOST:PORT`, or `mqtts://HOST:PORT` for TLS (needs `ca_file`).
     pub broker: String,
     #[serde(default = "default_topic_prefix")]
     pub topic_prefix: String,
@@ -371,6 +371,27 @@ pub struct RawUplink {
     /// File with `username = ...` and `password = ...`, outside the site config.
     #[serde(default)]
     pub credentials_file: Option<String>,
+    /// PEM file of the certificate authorities that sign the broker's
+    /// certificate; required for an `mqtts://` broker.
+    #[serde(default)]
+    pub ca_file: Option<String>,
+    /// PEM client certificate (chain) for brokers that authenticate clients
+    /// by certificate; needs `client_key_file`.
+    #[serde(default)]
+    pub client_cert_file: Option<String>,
+    /// PEM private key (PKCS#8, PKCS#1 or SEC1) of `client_cert_file`.
+    #[serde(default)]
+    pub client_key_file: Option<String>,
+    /// First wait before reconnecting to an unreachable broker; doubled on
+    /// every failure (with random jitter of ±25 %) up to `reconnect_max_ms`.
+    #[serde(default = "default_reconnect_min")]
+    pub reconnect_min_ms: u64,
+    #[serde(default = "default_reconnect_max")]
+    pub reconnect_max_ms: u64,
+    /// A connection whose oldest unacknowledged message has waited this long
+    /// is dropped and made again (everything unacknowledged is sent again).
+    #[serde(default = "default_ack_timeout")]
+    pub ack_timeout_s: u64,
 }
 
 fn default_topic_prefix() -> String {
@@ -381,6 +402,15 @@ fn default_keep_alive() -> u64 {
 }
 fn default_inflight() -> u16 {
     32
+}
+fn default_reconnect_min() -> u64 {
+    500
+}
+fn default_reconnect_max() -> u64 {
+    60_000
+}
+fn default_ack_timeout() -> u64 {
+    30
 }
 
 // ---------------------------------------------------------------------------
@@ -628,11 +658,26 @@ impl Storage {
 pub struct Uplink {
     pub host: String,
     pub port: u16,
+    /// The broker is `mqtts://` (TLS with `ca_file`).
+    pub tls: bool,
     pub topic_prefix: String,
     pub client_id: Option<String>,
     pub keep_alive_s: u64,
     pub max_inflight: u16,
     pub credentials_file: Option<PathBuf>,
+    pub ca_file: Option<PathBuf>,
+    pub client_cert_file: Option<PathBuf>,
+    pub client_key_file: Option<PathBuf>,
+    pub reconnect_min_ms: u64,
+    pub reconnect_max_ms: u64,
+    pub ack_timeout_s: u64,
+}
+
+impl Uplink {
+    /// `wayside/<site>/<kind>` with the configured prefix.
+    pub fn topic(&self, site_id: &str, kind: &str) -> String {
+        format!("{}/{site_id}/{kind}", self.topic_prefix)
+    }
 }
 
 /// The validated site configuration every stage runs from.
@@ -738,22 +783,51 @@ fn parse_direction(s: &str) -> Option<TravelDirection> {
 
 /// Splits `mqtt://host:port` into host and port.
 pub fn parse_broker_url(url: &str) -> Result<(String, u16), String> {
-    let rest = url
+    parse_broker(url).map(|b| (b.host, b.port))
+}
+
+/// A broker address: `mqtt://HOST[:PORT]` (default 1883) or
+/// `mqtts://HOST[:PORT]` (TLS, default 8883).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BrokerAddress {
+    pub host: String,
+    pub port: u16,
+    pub tls: bool,
+}
+
+/// Parses a broker URL (`mqtt://`, `tcp://`, `mqtts://` or `ssl://`).
+pub fn parse_broker(url: &str) -> Result<BrokerAddress, String> {
+    let (rest, tls) = if let Some(r) = url
         .strip_prefix("mqtt://")
         .or_else(|| url.strip_prefix("tcp://"))
-        .ok_or_else(|| format!("expected mqtt://HOST:PORT, got {url:?}"))?;
+    {
+        (r, false)
+    } else if let Some(r) = url
+        .strip_prefix("mqtts://")
+        .or_else(|| url.strip_prefix("ssl://"))
+    {
+        (r, true)
+    } else {
+        return Err(format!(
+            "expected mqtt://HOST:PORT or mqtts://HOST:PORT, got {url:?}"
+        ));
+    };
     let (host, port) = match rest.rsplit_once(':') {
-        Some((h, p)) => (
+        Some((h, p)) if !h.ends_with(':') => (
             h,
             p.parse::<u16>()
                 .map_err(|_| format!("bad port {p:?} in {url:?}"))?,
         ),
-        None => (rest, 1883),
+        _ => (rest, if tls { 8883 } else { 1883 }),
     };
     if host.is_empty() {
         return Err(format!("no host in {url:?}"));
     }
-    Ok((host.trim_matches(['[', ']']).to_string(), port))
+    Ok(BrokerAddress {
+        host: host.trim_matches(['[', ']']).to_string(),
+        port,
+        tls,
+    })
 }
 
 impl SiteConfig {
@@ -786,9 +860,15 @@ impl SiteConfig {
 
     /// Rewrites the broker (CLI `--broker`).
     pub fn override_broker(&mut self, url: &str) -> Result<(), String> {
-        let (host, port) = parse_broker_url(url)?;
-        self.uplink.host = host;
-        self.uplink.port = port;
+        let b = parse_broker(url)?;
+        if b.tls && self.uplink.ca_file.is_none() {
+            return Err(format!(
+                "{url}: an mqtts:// broker needs uplink.ca_file in the site configuration"
+            ));
+        }
+        self.uplink.host = b.host;
+        self.uplink.port = b.port;
+        self.uplink.tls = b.tls;
         Ok(())
     }
 }
@@ -1254,13 +1334,39 @@ impl RawSiteConfig {
         }
 
         // uplink
-        let (host, port) = match parse_broker_url(&self.uplink.broker) {
-            Ok(hp) => hp,
+        let u = &self.uplink;
+        let broker = match parse_broker(&u.broker) {
+            Ok(b) => b,
             Err(e) => {
                 p.push("uplink.broker", e);
-                (String::new(), 0)
+                BrokerAddress {
+                    host: String::new(),
+                    port: 0,
+                    tls: false,
+                }
             }
         };
+        if broker.tls && u.ca_file.is_none() {
+            p.push("uplink.ca_file", "required for an mqtts:// broker");
+        }
+        if u.client_cert_file.is_some() != u.client_key_file.is_some() {
+            p.push(
+                "uplink.client_cert_file",
+                "client_cert_file and client_key_file go together",
+            );
+        }
+        if u.reconnect_min_ms < 10 {
+            p.push("uplink.reconnect_min_ms", "must be at least 10 ms");
+        }
+        if u.reconnect_max_ms < u.reconnect_min_ms {
+            p.push(
+                "uplink.reconnect_max_ms",
+                "must not be less than reconnect_min_ms",
+            );
+        }
+        if u.ack_timeout_s == 0 {
+            p.push("uplink.ack_timeout_s", "must be at least 1 s");
+        }
         if self.uplink.topic_prefix.is_empty() || self.uplink.topic_prefix.contains(['+', '#']) {
             p.push(
                 "uplink.topic_prefix",
@@ -1343,13 +1449,20 @@ impl RawSiteConfig {
             },
             crosstalk: self.crosstalk,
             uplink: Uplink {
-                host,
-                port,
+                host: broker.host,
+                port: broker.port,
+                tls: broker.tls,
                 topic_prefix: self.uplink.topic_prefix.clone(),
                 client_id: self.uplink.client_id.clone(),
                 keep_alive_s: self.uplink.keep_alive_s,
                 max_inflight: self.uplink.max_inflight,
                 credentials_file: self.uplink.credentials_file.as_deref().map(resolve),
+                ca_file: self.uplink.ca_file.as_deref().map(resolve),
+                client_cert_file: self.uplink.client_cert_file.as_deref().map(resolve),
+                client_key_file: self.uplink.client_key_file.as_deref().map(resolve),
+                reconnect_min_ms: self.uplink.reconnect_min_ms,
+                reconnect_max_ms: self.uplink.reconnect_max_ms,
+                ack_timeout_s: self.uplink.ack_timeout_s,
             },
         })
     }
@@ -1447,5 +1560,48 @@ mod tests {
         assert!(parse_broker_url("depot:1883").is_err());
         assert!(parse_broker_url("mqtt://:1883").is_err());
         assert!(parse_broker_url("mqtt://h:99999").is_err());
+        assert_eq!(
+            parse_broker("mqtts://depot.example"),
+            Ok(BrokerAddress {
+                host: "depot.example".into(),
+                port: 8883,
+                tls: true
+            })
+        );
+        assert_eq!(
+            parse_broker("mqtt://[::1]:1884"),
+            Ok(BrokerAddress {
+                host: "::1".into(),
+                port: 1884,
+                tls: false
+            })
+        );
+    }
+
+    #[test]
+    fn tls_settings_are_checked() {
+        let tls = REFERENCE_SITE_TOML.replace(
+            "broker = \"mqtt://127.0.0.1:1883\"",
+            "broker = \"mqtts://depot:8883\"\nclient_key_file = \"site.key\"\nreconnect_min_ms = 1",
+        );
+        let keys: Vec<String> = problems(&tls).into_iter().map(|p| p.key).collect();
+        for k in [
+            "uplink.ca_file",
+            "uplink.client_cert_file",
+            "uplink.reconnect_min_ms",
+        ] {
+            assert!(keys.iter().any(|x| x == k), "{k} missing from {keys:?}");
+        }
+        let ok = REFERENCE_SITE_TOML.replace(
+            "broker = \"mqtt://127.0.0.1:1883\"",
+            "broker = \"mqtts://depot\"\nca_file = \"ca.pem\"",
+        );
+        let s = parse(&ok).expect("valid");
+        assert!(s.uplink.tls);
+        assert_eq!(s.uplink.port, 8883);
+        assert_eq!(
+            s.uplink.ca_file.as_deref(),
+            Some(Path::new("/etc/wayside/ca.pem"))
+        );
     }
 }

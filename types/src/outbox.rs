@@ -18,3 +18,14 @@ pub const PRIORITY_ALARM: i64 = 0;
 pub const PRIORITY_REPORT: i64 = 1;
 /// Priority of health messages.
 pub const PRIORITY_HEALTH: i64 = 2;
+
+/// IDs of pending messages in send order (as [`SELECT_PENDING`], without the
+/// payloads). Parameter 1: the maximum number of rows.
+pub const SELECT_PENDING_IDS: &str = "SELECT message_id FROM outbox \
+     ORDER BY priority ASC, seq ASC LIMIT ?1";
+
+/// One pending message by ID: topic, payload, retain. Parameter 1: the ID.
+pub const SELECT_MESSAGE: &str = "SELECT topic, payload, retain FROM outbox WHERE message_id = ?1";
+
+/// Whether a message is still pending (1 row) or gone (none). Parameter 1: the ID.
+pub const MESSAGE_PENDING: &str = "SELECT 1 FROM outbox WHERE message_id = ?1";

@@ -1,25 +1,59 @@
 //! Uplink: the SQLite outbox published to the depot's MQTT broker.
 //!
-//! Messages are read from the outbox (read-only; storage is the only writer),
-//! published with QoS 1 in outbox order (alarms first), and reported back to
-//! storage over iceoryx2 when the broker's PUBACK arrives; storage then
-//! deletes the row. The MQTT client's in-memory queue is never trusted as
-//! storage: after a reconnect without a resumed session, everything not yet
-//! acknowledged is simply read from the outbox and sent again (the depot
-//! de-duplicates by message ID).
+//! Messages are read from the outbox (read-only; storage is the only writer)
+//! and published with QoS 1 in outbox order: alarms before train reports,
+//! oldest first, at most `max_inflight` unacknowledged at a time. When the
+//! broker's PUBACK for a message arrives, uplink reports it to storage over
+//! iceoryx2 and storage deletes the row; until then the row *is* the message.
+//!
+//! The MQTT client's in-memory queue is never trusted as storage. Every
+//! connection gets a fresh rumqttc event loop, and when a connection ends
+//! everything it had not acknowledged is simply read from the outbox and sent
+//! again on the next one (the same message ID each time, so the depot
+//! de-duplicates). Reconnects back off exponentially with random jitter; a
+//! connection whose oldest message waits longer than `ack_timeout_s` for its
+//! PUBACK is dropped and made again. The session is persistent (clean
+//! session off, a stable client ID).
+//!
+//! The site's health goes to `wayside/<site>/health`, retained: the newest
+//! bridge-health snapshot of the pass detector (`wayside/health/v1`), or an
+//! `online` status (`wayside/status/v1`) on connecting before the first
+//! snapshot, and `offline` when the uplink stops. The broker publishes the
+//! last will, an `offline` status, when the connection is lost.
 
-use std::collections::{HashMap, HashSet, VecDeque};
-use std::path::{Path, PathBuf};
+mod messages;
+mod security;
+mod tracker;
+
+use std::collections::HashSet;
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use rumqttc::{AsyncClient, Event, MqttOptions, Outgoing, Packet, QoS};
-use rusqlite::{Connection, OpenFlags};
+use rumqttc::{
+    AsyncClient, Event, LastWill, MqttOptions, Outgoing, Packet, QoS, TlsConfiguration, Transport,
+};
+use rusqlite::{Connection, OpenFlags, OptionalExtension as _};
+use tokio::sync::{mpsc, watch};
 use wayside_types::config::SiteConfig;
-use wayside_types::outbox::SELECT_PENDING;
-use wayside_types::payload::OutboxAck;
-use wayside_types::services::{self, AckPublisher, DropCounter, OUTBOX_ACKS, PortError};
+use wayside_types::outbox::{COUNT_PENDING, MESSAGE_PENDING, SELECT_MESSAGE, SELECT_PENDING_IDS};
+use wayside_types::payload::{ChannelHealth, OutboxAck};
+use wayside_types::services::{
+    self, AckPublisher, DropCounter, HEALTH, HealthSubscriber, OUTBOX_ACKS, PortError,
+};
+
+pub use messages::{
+    ChannelHealthReport, HEALTH_SCHEMA, HealthMessage, STATUS_SCHEMA, StatusMessage, StatusReason,
+    health_message, status_message,
+};
+pub use security::{Credentials, SecurityError, TlsFiles, tls_client_config};
+
+use tracker::{Item, Tracker};
+
+/// Largest message uplink publishes (train reports are far smaller); a
+/// larger one stays in the outbox and is reported.
+pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
 /// How the stage runs.
 #[derive(Debug, Clone)]
@@ -27,27 +61,37 @@ pub struct UplinkOptions {
     pub namespace: String,
     /// How often the outbox is read for new messages.
     pub poll_interval: Duration,
-    /// An unacknowledged message is published again after this long.
-    pub resend_after: Duration,
 }
 
 impl UplinkOptions {
     pub fn new(namespace: &str) -> UplinkOptions {
         UplinkOptions {
             namespace: namespace.to_string(),
-            poll_interval: Duration::from_millis(50),
-            resend_after: Duration::from_secs(30),
+            poll_interval: Duration::from_millis(20),
         }
     }
 }
 
-/// Counters for health reporting.
+/// Counters for health reporting and tests.
 #[derive(Debug, Default)]
 pub struct UplinkStats {
+    /// Outbox messages handed to the MQTT client (including re-sends).
     pub published: AtomicU64,
+    /// Outbox messages published again (their first attempt was not acknowledged).
+    pub resent: AtomicU64,
+    /// Outbox messages acknowledged by the broker (PUBACK).
     pub acknowledged: AtomicU64,
+    /// Health and status messages acknowledged by the broker.
+    pub health_acknowledged: AtomicU64,
     pub connects: AtomicU64,
     pub connection_errors: AtomicU64,
+    /// Connections dropped because a PUBACK took longer than `ack_timeout_s`.
+    pub ack_timeouts: AtomicU64,
+    /// Outbox messages larger than [`MAX_MESSAGE_BYTES`] (kept, not sent).
+    pub oversized: AtomicU64,
+    /// Sum and maximum of publish-to-PUBACK times, µs.
+    pub ack_latency_us_sum: AtomicU64,
+    pub ack_latency_us_max: AtomicU64,
     pub connected: AtomicBool,
 }
 
@@ -58,28 +102,13 @@ pub enum UplinkError {
     Port(#[from] PortError),
     #[error("cannot start the uplink runtime: {0}")]
     Runtime(std::io::Error),
-    #[error("cannot read the credentials file {path}: {detail}")]
-    Credentials { path: PathBuf, detail: String },
-}
-
-struct Pending {
-    message_id: String,
-    topic: String,
-    payload: String,
-    retain: bool,
-}
-
-fn read_outbox(conn: &Connection, limit: usize) -> rusqlite::Result<Vec<Pending>> {
-    let mut st = conn.prepare_cached(SELECT_PENDING)?;
-    let rows = st.query_map([limit as i64], |r| {
-        Ok(Pending {
-            message_id: r.get(0)?,
-            topic: r.get(1)?,
-            payload: r.get(2)?,
-            retain: r.get::<_, i64>(3)? != 0,
-        })
-    })?;
-    rows.collect()
+    #[error(transparent)]
+    Security(#[from] SecurityError),
+    #[error("iceoryx2 {service}: {detail}")]
+    Transport {
+        service: &'static str,
+        detail: String,
+    },
 }
 
 fn open_outbox(path: &Path) -> Option<Connection> {
@@ -93,83 +122,36 @@ fn open_outbox(path: &Path) -> Option<Connection> {
     .ok()?;
     conn.busy_timeout(Duration::from_secs(2)).ok()?;
     // The outbox table exists once storage has migrated the database.
-    conn.prepare(SELECT_PENDING).ok()?;
+    conn.prepare(SELECT_PENDING_IDS).ok()?;
     Some(conn)
 }
 
-/// Reads `username = "..."` and `password = "..."` from a credentials file.
-fn read_credentials(path: &Path) -> Result<(String, String), UplinkError> {
-    let err = |detail: String| UplinkError::Credentials {
-        path: path.to_path_buf(),
-        detail,
-    };
-    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-    let value: toml_lite::Table = toml_lite::parse(&text).map_err(err)?;
-    let get = |k: &str| {
-        value
-            .get(k)
-            .cloned()
-            .ok_or_else(|| err(format!("key `{k}` is missing")))
-    };
-    Ok((get("username")?, get("password")?))
+fn pending_ids(conn: &Connection, limit: usize) -> rusqlite::Result<Vec<String>> {
+    let mut st = conn.prepare_cached(SELECT_PENDING_IDS)?;
+    let rows = st.query_map([limit as i64], |r| r.get(0))?;
+    rows.collect()
 }
 
-/// A minimal `key = "value"` reader for the credentials file, so that the
-/// secret never passes through the site configuration's parser or logs.
-mod toml_lite {
-    pub type Table = std::collections::HashMap<String, String>;
-    pub fn parse(text: &str) -> Result<Table, String> {
-        let mut t = Table::new();
-        for (n, line) in text.lines().enumerate() {
-            let line = line.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
-            }
-            let (k, v) = line
-                .split_once('=')
-                .ok_or_else(|| format!("line {}: expected key = \"value\"", n + 1))?;
-            let v = v.trim();
-            let v = v
-                .strip_prefix('"')
-                .and_then(|v| v.strip_suffix('"'))
-                .ok_or_else(|| format!("line {}: the value must be in double quotes", n + 1))?;
-            t.insert(k.trim().to_string(), v.to_string());
-        }
-        Ok(t)
-    }
+/// Topic, payload and retain flag of a pending message (None: gone).
+fn pending_message(
+    conn: &Connection,
+    id: &str,
+) -> rusqlite::Result<Option<(String, String, bool)>> {
+    let mut st = conn.prepare_cached(SELECT_MESSAGE)?;
+    st.query_row([id], |r| {
+        Ok((r.get(0)?, r.get(1)?, r.get::<_, i64>(2)? != 0))
+    })
+    .optional()
 }
 
-fn jitter_fraction() -> f64 {
-    let n = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    (n % 1000) as f64 / 1000.0
+fn still_pending(conn: &Connection, id: &str) -> rusqlite::Result<bool> {
+    let mut st = conn.prepare_cached(MESSAGE_PENDING)?;
+    Ok(st.query_row([id], |_| Ok(())).optional()?.is_some())
 }
 
-struct Tracker {
-    /// Published, waiting for a packet id (FIFO as the event loop assigns them).
-    awaiting_pkid: VecDeque<String>,
-    by_pkid: HashMap<u16, String>,
-    sent_at: HashMap<String, Instant>,
-    /// Acknowledged by the broker, not yet removed by storage.
-    acked: HashMap<String, Instant>,
-}
-
-impl Tracker {
-    fn new() -> Tracker {
-        Tracker {
-            awaiting_pkid: VecDeque::new(),
-            by_pkid: HashMap::new(),
-            sent_at: HashMap::new(),
-            acked: HashMap::new(),
-        }
-    }
-    fn forget_in_flight(&mut self) {
-        self.awaiting_pkid.clear();
-        self.by_pkid.clear();
-        self.sent_at.clear();
-    }
+/// `base` ± 25 %.
+fn jittered(base: Duration) -> Duration {
+    base.mul_f64(0.75 + 0.5 * rand::random::<f64>())
 }
 
 fn send_ack(acks: &AckPublisher, message_id: &str) {
@@ -194,22 +176,427 @@ fn send_ack(acks: &AckPublisher, message_id: &str) {
     }
 }
 
-/// Runs the uplink until `stop`.
-pub fn run(
-    site: &SiteConfig,
-    options: &UplinkOptions,
-    stats: Arc<UplinkStats>,
-    stop: Arc<AtomicBool>,
-) -> Result<(), UplinkError> {
-    let node = services::create_node(&options.namespace, "uplink")?;
-    let acks_svc = services::open_edge::<OutboxAck>(&node, &OUTBOX_ACKS)?;
-    let acks = services::publisher(
-        &acks_svc,
-        &OUTBOX_ACKS,
-        stop.clone(),
-        Arc::new(DropCounter::default()),
-    )?;
+/// What the connection task reports.
+enum Link {
+    /// A new connection attempt with its client.
+    Up {
+        epoch: u64,
+        client: AsyncClient,
+    },
+    Event {
+        epoch: u64,
+        event: Event,
+    },
+    /// The attempt or connection ended.
+    Down {
+        epoch: u64,
+        error: String,
+        was_connected: bool,
+    },
+}
 
+/// Everything the connection task needs to make connections.
+struct Connector {
+    base: MqttOptions,
+    site: SiteConfig,
+    health_topic: String,
+    request_capacity: usize,
+    min_backoff: Duration,
+    max_backoff: Duration,
+}
+
+impl Connector {
+    fn options(&self) -> MqttOptions {
+        let mut opts = self.base.clone();
+        // A fresh will (and so a fresh message ID) for every connection.
+        let will = status_message(&self.site, false, StatusReason::ConnectionLost);
+        let payload = serde_json::to_vec(&will).unwrap_or_default();
+        opts.set_last_will(LastWill::new(
+            self.health_topic.clone(),
+            payload,
+            QoS::AtLeastOnce,
+            true,
+        ));
+        opts
+    }
+}
+
+/// Owns the rumqttc event loop of each connection; polls it without ever
+/// being cancelled mid-packet by the stage's other work.
+async fn drive(
+    conn: Connector,
+    tx: mpsc::UnboundedSender<Link>,
+    mut shutdown: watch::Receiver<bool>,
+    mut reconnect: watch::Receiver<u64>,
+) {
+    let mut backoff = conn.min_backoff;
+    let mut epoch = 0u64;
+    while !*shutdown.borrow() {
+        epoch += 1;
+        let (client, mut eventloop) = AsyncClient::new(conn.options(), conn.request_capacity);
+        if tx.send(Link::Up { epoch, client }).is_err() {
+            return;
+        }
+        let mut was_connected = false;
+        let error = loop {
+            tokio::select! {
+                ev = eventloop.poll() => match ev {
+                    Ok(event) => {
+                        if matches!(event, Event::Incoming(Packet::ConnAck(_))) {
+                            was_connected = true;
+                            backoff = conn.min_backoff;
+                        }
+                        if tx.send(Link::Event { epoch, event }).is_err() {
+                            return;
+                        }
+                    }
+                    Err(e) => break e.to_string(),
+                },
+                r = reconnect.changed() => {
+                    if r.is_err() {
+                        break "stopping".to_string();
+                    }
+                    if *reconnect.borrow_and_update() == epoch {
+                        break "no acknowledgement in time".to_string();
+                    }
+                }
+                _ = shutdown.changed() => break "stopping".to_string(),
+            }
+        };
+        drop(eventloop);
+        if tx
+            .send(Link::Down {
+                epoch,
+                error,
+                was_connected,
+            })
+            .is_err()
+        {
+            return;
+        }
+        let wait = jittered(backoff);
+        backoff = (backoff * 2).min(conn.max_backoff);
+        tokio::select! {
+            _ = tokio::time::sleep(wait) => {}
+            _ = shutdown.changed() => return,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Delivery {
+    Unsent,
+    InFlight,
+    Acked,
+}
+
+/// The newest health snapshot as a message.
+struct Health {
+    id: String,
+    payload: String,
+    state: Delivery,
+}
+
+struct Uplink<'a> {
+    site: &'a SiteConfig,
+    stats: &'a UplinkStats,
+    acks: &'a AckPublisher,
+    health_topic: String,
+    db_path: std::path::PathBuf,
+    outbox: Option<Connection>,
+    tracker: Tracker,
+    /// Outbox IDs published at least once and not yet removed (to count re-sends).
+    ever_sent: HashSet<String>,
+    epoch: u64,
+    client: Option<AsyncClient>,
+    connected: bool,
+    health: Option<Health>,
+    /// An `online` status to announce on this connection (no snapshot yet).
+    announce: bool,
+    /// ID of the `offline` status sent on stopping, and whether it was acknowledged.
+    farewell: Option<(String, bool)>,
+    outbox_warned: bool,
+    last_housekeeping: Instant,
+}
+
+impl Uplink<'_> {
+    fn on_link(&mut self, link: Link) {
+        match link {
+            Link::Up { epoch, client } => {
+                self.epoch = epoch;
+                self.client = Some(client);
+                self.connected = false;
+            }
+            Link::Event { epoch, event } if epoch == self.epoch => self.on_event(event),
+            Link::Down {
+                epoch,
+                error,
+                was_connected,
+            } if epoch == self.epoch => {
+                if was_connected {
+                    tracing::warn!(%error, in_flight = self.tracker.in_flight(), "broker connection lost; unacknowledged messages will be sent again");
+                } else {
+                    tracing::info!(%error, "broker not reachable");
+                }
+                self.connected = false;
+                self.client = None;
+                self.tracker.connection_lost();
+                self.stats.connected.store(false, Ordering::Relaxed);
+                self.stats.connection_errors.fetch_add(1, Ordering::Relaxed);
+                if let Some(h) = &mut self.health
+                    && h.state == Delivery::InFlight
+                {
+                    h.state = Delivery::Unsent;
+                }
+            }
+            _ => {} // a connection that is already gone
+        }
+    }
+
+    fn on_event(&mut self, event: Event) {
+        match event {
+            Event::Incoming(Packet::ConnAck(ack)) => {
+                self.connected = true;
+                self.stats.connected.store(true, Ordering::Relaxed);
+                self.stats.connects.fetch_add(1, Ordering::Relaxed);
+                // The broker may have restarted without its state: say again
+                // that the site is online (the retained health).
+                match &mut self.health {
+                    Some(h) => h.state = Delivery::Unsent,
+                    None => self.announce = true,
+                }
+                tracing::info!(
+                    session_present = ack.session_present,
+                    "connected to the broker"
+                );
+            }
+            Event::Outgoing(Outgoing::Publish(pkid)) => self.tracker.on_publish(pkid),
+            Event::Outgoing(Outgoing::AwaitAck(pkid)) => self.tracker.on_await_ack(pkid),
+            Event::Incoming(Packet::PubAck(ack)) => {
+                let Some(done) = self.tracker.on_puback(ack.pkid, Instant::now()) else {
+                    return;
+                };
+                let us = done.latency.as_micros() as u64;
+                self.stats
+                    .ack_latency_us_sum
+                    .fetch_add(us, Ordering::Relaxed);
+                self.stats
+                    .ack_latency_us_max
+                    .fetch_max(us, Ordering::Relaxed);
+                match done.item {
+                    Item::Outbox(id) => {
+                        send_ack(self.acks, &id);
+                        self.stats.acknowledged.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Item::Health(id) => {
+                        self.stats
+                            .health_acknowledged
+                            .fetch_add(1, Ordering::Relaxed);
+                        if let Some(h) = &mut self.health
+                            && h.id == id
+                            && h.state == Delivery::InFlight
+                        {
+                            h.state = Delivery::Acked;
+                        }
+                        if let Some((fid, acked)) = &mut self.farewell
+                            && *fid == id
+                        {
+                            *acked = true;
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn publish(&mut self, item: Item, topic: &str, retain: bool, payload: Vec<u8>) -> bool {
+        let Some(client) = &self.client else {
+            return false;
+        };
+        match client.try_publish(topic, QoS::AtLeastOnce, retain, payload) {
+            Ok(()) => {
+                self.tracker.sent(item, Instant::now());
+                true
+            }
+            Err(e) => {
+                tracing::debug!(error = %e, "the MQTT client's request queue is full");
+                false
+            }
+        }
+    }
+
+    /// Takes the newest health snapshot, if the detector sent one.
+    fn take_health(&mut self, sub: &HealthSubscriber) {
+        let mut newest: Option<ChannelHealth> = None;
+        loop {
+            match sub.receive() {
+                Ok(Some(s)) => newest = Some(*s.payload()),
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "cannot receive health snapshots");
+                    break;
+                }
+            }
+        }
+        let Some(h) = newest else { return };
+        let pending = self
+            .outbox
+            .as_ref()
+            .and_then(|c| c.query_row(COUNT_PENDING, [], |r| r.get::<_, i64>(0)).ok())
+            .unwrap_or(0);
+        let msg = health_message(self.site, &h, pending);
+        match serde_json::to_string(&msg) {
+            Ok(payload) => {
+                self.health = Some(Health {
+                    id: msg.message_id,
+                    payload,
+                    state: Delivery::Unsent,
+                });
+                self.announce = false;
+            }
+            Err(e) => tracing::warn!(error = %e, "cannot encode a health message"),
+        }
+    }
+
+    /// Publishes what the window has room for: health first (small, and
+    /// says the site is online), then the outbox in its order.
+    fn pump(&mut self) {
+        if !self.connected {
+            return;
+        }
+        let topic = self.health_topic.clone();
+        if self.announce && self.tracker.has_room() {
+            let msg = status_message(self.site, true, StatusReason::Connected);
+            let payload = serde_json::to_vec(&msg).unwrap_or_default();
+            if self.publish(Item::Health(msg.message_id), &topic, true, payload) {
+                self.announce = false;
+            }
+        }
+        if let Some(h) = &self.health
+            && h.state == Delivery::Unsent
+            && self.tracker.has_room()
+        {
+            let (id, payload) = (h.id.clone(), h.payload.clone().into_bytes());
+            if self.publish(Item::Health(id), &topic, true, payload)
+                && let Some(h) = &mut self.health
+            {
+                h.state = Delivery::InFlight;
+            }
+        }
+        if !self.tracker.has_room() {
+            return;
+        }
+        if self.outbox.is_none() {
+            self.outbox = open_outbox(&self.db_path);
+        }
+        let Some(conn) = self.outbox.take() else {
+            return;
+        };
+        let keep = self.pump_outbox(&conn);
+        if keep {
+            self.outbox = Some(conn);
+        }
+    }
+
+    /// Returns false if the connection failed and must be reopened.
+    fn pump_outbox(&mut self, conn: &Connection) -> bool {
+        let limit = self.tracker.in_flight() + self.tracker.acked_ids().len() + 64;
+        let ids = match pending_ids(conn, limit) {
+            Ok(ids) => ids,
+            Err(e) => return self.outbox_error(e),
+        };
+        for id in ids {
+            if !self.tracker.has_room() {
+                break;
+            }
+            if self.tracker.is_busy(&id) {
+                continue;
+            }
+            let (topic, payload, retain) = match pending_message(conn, &id) {
+                Ok(Some(m)) => m,
+                Ok(None) => continue, // removed meanwhile
+                Err(e) => return self.outbox_error(e),
+            };
+            if payload.len() > MAX_MESSAGE_BYTES {
+                if self.ever_sent.insert(id.clone()) {
+                    self.stats.oversized.fetch_add(1, Ordering::Relaxed);
+                    tracing::error!(message_id = %id, bytes = payload.len(), limit = MAX_MESSAGE_BYTES, "outbox message too large to publish; it stays in the outbox");
+                }
+                continue;
+            }
+            if !self.publish(
+                Item::Outbox(id.clone()),
+                &topic,
+                retain,
+                payload.into_bytes(),
+            ) {
+                break;
+            }
+            self.stats.published.fetch_add(1, Ordering::Relaxed);
+            if !self.ever_sent.insert(id) {
+                self.stats.resent.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        self.outbox_warned = false;
+        true
+    }
+
+    fn outbox_error(&mut self, e: rusqlite::Error) -> bool {
+        if !self.outbox_warned {
+            tracing::warn!(error = %e, db = %self.db_path.display(), "cannot read the outbox; retrying");
+            self.outbox_warned = true;
+        }
+        false
+    }
+
+    /// Repeats acknowledgements storage may have missed, forgets removed
+    /// messages, and drops a connection whose PUBACKs stopped coming.
+    fn housekeeping(&mut self, ack_timeout: Duration, reconnect: &watch::Sender<u64>) {
+        let now = Instant::now();
+        if now.duration_since(self.last_housekeeping) < Duration::from_millis(500) {
+            return;
+        }
+        self.last_housekeeping = now;
+        if let Some(conn) = self.outbox.take() {
+            let mut ok = true;
+            for id in self.tracker.acked_ids() {
+                match still_pending(&conn, &id) {
+                    Ok(false) => {
+                        self.tracker.removed(&id);
+                        self.ever_sent.remove(&id);
+                    }
+                    Ok(true) => {
+                        if self.tracker.ack_due_again(&id, now, Duration::from_secs(2)) {
+                            send_ack(self.acks, &id);
+                        }
+                    }
+                    Err(e) => {
+                        ok = self.outbox_error(e);
+                        break;
+                    }
+                }
+            }
+            if ok {
+                self.outbox = Some(conn);
+            }
+        }
+        if self.connected
+            && let Some(oldest) = self.tracker.oldest_in_flight()
+            && now.duration_since(oldest) > ack_timeout
+        {
+            tracing::warn!(
+                waited_s = now.duration_since(oldest).as_secs(),
+                "no PUBACK from the broker in time; reconnecting"
+            );
+            self.stats.ack_timeouts.fetch_add(1, Ordering::Relaxed);
+            self.connected = false;
+            let _ = reconnect.send(self.epoch);
+        }
+    }
+}
+
+fn mqtt_options(site: &SiteConfig) -> Result<MqttOptions, UplinkError> {
     let u = &site.uplink;
     let client_id = u
         .client_id
@@ -219,132 +606,134 @@ pub fn run(
     mqtt.set_keep_alive(Duration::from_secs(u.keep_alive_s))
         .set_clean_session(false)
         .set_inflight(u.max_inflight)
-        .set_max_packet_size(4 << 20, 4 << 20);
+        .set_max_packet_size(MAX_MESSAGE_BYTES + 4096, MAX_MESSAGE_BYTES + 4096);
     if let Some(path) = &u.credentials_file {
-        let (user, pass) = read_credentials(path)?;
-        mqtt.set_credentials(user, pass);
+        let c = Credentials::from_file(path)?;
+        mqtt.set_credentials(c.username, c.password);
     }
-    let (client, mut eventloop) = AsyncClient::new(mqtt, 16);
-    let db_path = site.storage.database_path();
+    if u.tls {
+        let files = TlsFiles {
+            ca_file: u.ca_file.clone().unwrap_or_default(),
+            client: u.client_cert_file.clone().zip(u.client_key_file.clone()),
+        };
+        let config = tls_client_config(&files)?;
+        mqtt.set_transport(Transport::tls_with_config(TlsConfiguration::Rustls(config)));
+    }
+    Ok(mqtt)
+}
+
+/// Runs the uplink until `stop` (or SIGINT/SIGTERM).
+pub fn run(
+    site: &SiteConfig,
+    options: &UplinkOptions,
+    stats: Arc<UplinkStats>,
+    stop: Arc<AtomicBool>,
+) -> Result<(), UplinkError> {
+    let base = mqtt_options(site)?;
+    let node = services::create_node(&options.namespace, "uplink")?;
+    let acks_svc = services::open_edge::<OutboxAck>(&node, &OUTBOX_ACKS)?;
+    let acks = services::publisher(
+        &acks_svc,
+        &OUTBOX_ACKS,
+        stop.clone(),
+        Arc::new(DropCounter::default()),
+    )?;
+    let health_svc = services::open_edge::<ChannelHealth>(&node, &HEALTH)?;
+    let health_sub = services::subscriber(&health_svc, &HEALTH)?;
+
+    let u = &site.uplink;
+    let health_topic = u.topic(&site.site.id, "health");
+    let connector = Connector {
+        base,
+        site: site.clone(),
+        health_topic: health_topic.clone(),
+        request_capacity: u.max_inflight as usize + 16,
+        min_backoff: Duration::from_millis(u.reconnect_min_ms),
+        max_backoff: Duration::from_millis(u.reconnect_max_ms),
+    };
+    let ack_timeout = Duration::from_secs(u.ack_timeout_s);
 
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .map_err(UplinkError::Runtime)?;
-    tracing::info!(broker = %format!("{}:{}", u.host, u.port), "uplink started");
+    tracing::info!(broker = %format!("{}://{}:{}", if u.tls { "mqtts" } else { "mqtt" }, u.host, u.port), "uplink started");
     rt.block_on(async {
-        let mut tracker = Tracker::new();
-        let mut outbox: Option<Connection> = None;
-        let mut connected = false;
-        let mut backoff = Duration::from_millis(250);
+        let (tx, mut rx) = mpsc::unbounded_channel();
+        let (shutdown_tx, shutdown_rx) = watch::channel(false);
+        let (reconnect_tx, reconnect_rx) = watch::channel(0u64);
+        let driver = tokio::spawn(drive(connector, tx, shutdown_rx, reconnect_rx));
+        let mut up = Uplink {
+            site,
+            stats: &stats,
+            acks: &acks,
+            health_topic,
+            db_path: site.storage.database_path(),
+            outbox: None,
+            tracker: Tracker::new(u.max_inflight as usize),
+            ever_sent: HashSet::new(),
+            epoch: 0,
+            client: None,
+            connected: false,
+            health: None,
+            announce: false,
+            farewell: None,
+            outbox_warned: false,
+            last_housekeeping: Instant::now(),
+        };
         let mut tick = tokio::time::interval(options.poll_interval);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
-            if stop.load(Ordering::Relaxed) || node.wait(Duration::ZERO).is_err() {
-                break;
-            }
             tokio::select! {
-                ev = eventloop.poll() => match ev {
-                    Ok(Event::Incoming(Packet::ConnAck(ack))) => {
-                        connected = true;
-                        backoff = Duration::from_millis(250);
-                        stats.connected.store(true, Ordering::Relaxed);
-                        stats.connects.fetch_add(1, Ordering::Relaxed);
-                        if !ack.session_present {
-                            // rumqttc dropped its in-flight queue: the outbox
-                            // has everything; send it again.
-                            tracker.forget_in_flight();
-                        }
-                        tracing::info!(session_present = ack.session_present, "connected to the broker");
-                    }
-                    Ok(Event::Outgoing(Outgoing::Publish(pkid))) => {
-                        if pkid != 0 && !tracker.by_pkid.contains_key(&pkid)
-                            && let Some(id) = tracker.awaiting_pkid.pop_front()
-                        {
-                            tracker.by_pkid.insert(pkid, id);
-                        }
-                    }
-                    Ok(Event::Incoming(Packet::PubAck(ack))) => {
-                        if let Some(id) = tracker.by_pkid.remove(&ack.pkid) {
-                            tracker.sent_at.remove(&id);
-                            send_ack(&acks, &id);
-                            tracker.acked.insert(id, Instant::now());
-                            stats.acknowledged.fetch_add(1, Ordering::Relaxed);
-                        }
-                    }
-                    Ok(_) => {}
-                    Err(e) => {
-                        if connected {
-                            tracing::warn!(error = %e, "broker connection lost");
-                        } else {
-                            tracing::debug!(error = %e, "broker not reachable");
-                        }
-                        connected = false;
-                        stats.connected.store(false, Ordering::Relaxed);
-                        stats.connection_errors.fetch_add(1, Ordering::Relaxed);
-                        let wait = backoff.mul_f64(0.75 + 0.5 * jitter_fraction());
-                        backoff = (backoff * 2).min(Duration::from_secs(30));
-                        let deadline = Instant::now() + wait;
-                        while Instant::now() < deadline && !stop.load(Ordering::Relaxed) {
-                            tokio::time::sleep(Duration::from_millis(50)).await;
-                        }
-                    }
+                link = rx.recv() => match link {
+                    Some(l) => up.on_link(l),
+                    None => break,
                 },
                 _ = tick.tick() => {
-                    if outbox.is_none() {
-                        outbox = open_outbox(&db_path);
+                    if stop.load(Ordering::Relaxed) || node.wait(Duration::ZERO).is_err() {
+                        break;
                     }
-                    let Some(conn) = &outbox else { continue };
-                    let rows = match read_outbox(conn, 256) {
-                        Ok(r) => r,
-                        Err(e) => {
-                            tracing::warn!(error = %e, "cannot read the outbox");
-                            outbox = None;
-                            continue;
-                        }
-                    };
-                    let present: HashSet<&str> = rows.iter().map(|r| r.message_id.as_str()).collect();
-                    tracker.acked.retain(|id, _| present.contains(id.as_str()));
-                    // Storage may have missed an acknowledgement: repeat it.
-                    for (id, at) in tracker.acked.iter_mut() {
-                        if at.elapsed() > Duration::from_secs(2) {
-                            send_ack(&acks, id);
-                            *at = Instant::now();
-                        }
+                    up.take_health(&health_sub);
+                    up.pump();
+                    up.housekeeping(ack_timeout, &reconnect_tx);
+                }
+            }
+        }
+        // Say goodbye: a retained `offline` (a clean disconnect suppresses
+        // the last will), then DISCONNECT; both bounded in time.
+        if up.connected {
+            let msg = status_message(site, false, StatusReason::Shutdown);
+            let payload = serde_json::to_vec(&msg).unwrap_or_default();
+            up.farewell = Some((msg.message_id.clone(), false));
+            let topic = up.health_topic.clone();
+            if up.publish(Item::Health(msg.message_id), &topic, true, payload) {
+                let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
+                while up.connected && !up.farewell.as_ref().is_some_and(|f| f.1) {
+                    match tokio::time::timeout_at(deadline, rx.recv()).await {
+                        Ok(Some(l)) => up.on_link(l),
+                        _ => break,
                     }
-                    // Messages that waited too long for an ack go out again.
-                    let stale: Vec<String> = tracker
-                        .sent_at
-                        .iter()
-                        .filter(|(_, at)| at.elapsed() > options.resend_after)
-                        .map(|(id, _)| id.clone())
-                        .collect();
-                    for id in stale {
-                        tracker.sent_at.remove(&id);
-                        tracker.by_pkid.retain(|_, v| *v != id);
-                    }
-                    if !connected {
-                        continue;
-                    }
-                    for row in rows {
-                        if tracker.sent_at.contains_key(&row.message_id) || tracker.acked.contains_key(&row.message_id) {
-                            continue;
-                        }
-                        if tracker.sent_at.len() >= site.uplink.max_inflight as usize {
-                            break;
-                        }
-                        match client.try_publish(&row.topic, QoS::AtLeastOnce, row.retain, row.payload.into_bytes()) {
-                            Ok(()) => {
-                                stats.published.fetch_add(1, Ordering::Relaxed);
-                                tracker.sent_at.insert(row.message_id.clone(), Instant::now());
-                                tracker.awaiting_pkid.push_back(row.message_id);
-                            }
-                            Err(_) => break, // request queue full: next tick
-                        }
+                }
+            }
+            if let Some(c) = &up.client
+                && c.try_disconnect().is_ok()
+            {
+                let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+                while let Ok(Some(l)) = tokio::time::timeout_at(deadline, rx.recv()).await {
+                    if matches!(
+                        l,
+                        Link::Event {
+                            event: Event::Outgoing(Outgoing::Disconnect),
+                            ..
+                        } | Link::Down { .. }
+                    ) {
+                        break;
                     }
                 }
             }
         }
+        let _ = shutdown_tx.send(true);
+        let _ = tokio::time::timeout(Duration::from_secs(2), driver).await;
     });
     stats.connected.store(false, Ordering::Relaxed);
     tracing::info!("uplink stopped");
