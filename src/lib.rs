@@ -5,5 +5,6 @@
 
 pub mod accuracy;
 pub mod broker;
+pub mod depot;
 pub mod pipeline;
 pub mod summary;

@@ -110,6 +110,65 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// The depot consumer: subscribe to every site, de-duplicate by message
+    /// ID and store into a database of its own (`depot report` summarises it).
+    Depot(DepotArgs),
+    /// A local MQTT broker (the embedded rumqttd) on 127.0.0.1, for demos and
+    /// tests, until killed.
+    Broker {
+        /// Port to listen on (0: a free one, printed).
+        #[arg(long, default_value_t = 1883)]
+        port: u16,
+    },
+}
+
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct DepotArgs {
+    #[command(subcommand)]
+    command: Option<DepotCommand>,
+    /// The broker (mqtt://HOST:PORT or mqtts://HOST:PORT).
+    #[arg(long, required = true)]
+    broker: Option<String>,
+    /// The depot's SQLite database (created if missing).
+    #[arg(long, required = true)]
+    db: Option<PathBuf>,
+    /// Client ID of the depot's persistent session.
+    #[arg(long, default_value = "wayside-depot")]
+    client_id: String,
+    /// Topic filter.
+    #[arg(long, default_value = "wayside/+/#")]
+    topic: String,
+    /// Larger messages are rejected (and counted).
+    #[arg(long, default_value_t = wayside::depot::DEFAULT_MAX_MESSAGE_BYTES)]
+    max_message_bytes: usize,
+    /// File with username = "..." and password = "...".
+    #[arg(long)]
+    credentials: Option<PathBuf>,
+    /// CA certificates (PEM) of an mqtts:// broker.
+    #[arg(long)]
+    ca_file: Option<PathBuf>,
+    /// Client certificate (PEM), with --key.
+    #[arg(long, requires = "key")]
+    cert: Option<PathBuf>,
+    /// Private key (PEM) of --cert.
+    #[arg(long, requires = "cert")]
+    key: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum DepotCommand {
+    /// Per-site pass counts, alarms, status and the latest trains.
+    Report {
+        #[arg(long)]
+        db: PathBuf,
+        /// Trains listed per site.
+        #[arg(long, default_value_t = 5)]
+        latest: usize,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Args, Clone)]
@@ -177,7 +236,10 @@ fn main() -> ExitCode {
         Command::Demo { .. }
         | Command::Passes { .. }
         | Command::Config(_)
-        | Command::Accuracy { .. } => "warn,rumqttd=off",
+        | Command::Accuracy { .. }
+        | Command::Depot(DepotArgs {
+            command: Some(_), ..
+        }) => "warn,rumqttd=off",
         _ => "info,rumqttd=warn",
     };
     init_logs(default_logs);
@@ -385,7 +447,79 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             }
             Ok(0)
         }
+        Command::Depot(args) => depot(args),
+        Command::Broker { port } => {
+            let b = if port == 0 {
+                EmbeddedBroker::start()?
+            } else {
+                EmbeddedBroker::start_on(port)?
+            };
+            outln!("MQTT broker listening on {}", b.url());
+            loop {
+                std::thread::park();
+            }
+        }
     }
+}
+
+/// Raises `stop` on SIGINT or SIGTERM.
+fn stop_on_signal() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            rt.block_on(async {
+                use tokio::signal::unix::{SignalKind, signal};
+                let Ok(mut term) = signal(SignalKind::terminate()) else {
+                    return;
+                };
+                tokio::select! {
+                    _ = term.recv() => {}
+                    _ = tokio::signal::ctrl_c() => {}
+                }
+                flag.store(true, Ordering::SeqCst);
+            })
+        })?;
+    Ok(stop)
+}
+
+fn depot(args: DepotArgs) -> anyhow::Result<u8> {
+    use wayside::depot::{DepotOptions, DepotStats, report, report_text};
+    if let Some(DepotCommand::Report { db, latest, json }) = args.command {
+        let r = report(&db, latest)?;
+        if json {
+            outln!("{}", serde_json::to_string_pretty(&r)?);
+        } else {
+            out!("{}", report_text(&r));
+        }
+        return Ok(0);
+    }
+    let (Some(url), Some(db)) = (args.broker, args.db) else {
+        bail!("--broker and --db are required");
+    };
+    let broker =
+        wayside_types::config::parse_broker(&url).map_err(|e| anyhow::anyhow!("--broker: {e}"))?;
+    let mut o = DepotOptions::new(broker, db);
+    o.client_id = args.client_id;
+    o.topic_filter = args.topic;
+    o.max_message_bytes = args.max_message_bytes;
+    if let Some(path) = &args.credentials {
+        o.credentials = Some(wayside_uplink::Credentials::from_file(path)?);
+    }
+    if let Some(ca_file) = args.ca_file {
+        o.tls = Some(wayside_uplink::TlsFiles {
+            ca_file,
+            client: args.cert.zip(args.key),
+        });
+    }
+    let stop = stop_on_signal()?;
+    wayside::depot::run(&o, std::sync::Arc::new(DepotStats::default()), stop)?;
+    Ok(0)
 }
 
 /// Scenarios the demo runs, embedded so that the binary runs anywhere.
