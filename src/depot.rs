@@ -686,7 +686,10 @@ pub struct SiteSummary {
     pub alarms: i64,
     /// Alarms by level name.
     pub alarms_by_level: Vec<(String, i64)>,
+    /// `online` or `offline` (the newest health or status message).
     pub status: Option<String>,
+    /// Why offline: `shutdown` or `connection_lost` (the last will).
+    pub status_reason: Option<String>,
     pub status_time: Option<String>,
     pub outbox_pending: Option<i64>,
     pub latest_trains: Vec<TrainRow>,
@@ -744,11 +747,11 @@ pub fn report(db: &Path, latest: usize) -> Result<DepotReport, DepotError> {
             "SELECT level_name, COUNT(*) FROM alarms WHERE site_id = ?1 GROUP BY level ORDER BY level",
             Some(&site),
         )?;
-        let status: Option<(String, String, Option<i64>)> = conn
+        let status: Option<(String, Option<String>, String, Option<i64>)> = conn
             .query_row(
-                "SELECT status, time, outbox_pending FROM site_status WHERE site_id = ?1",
+                "SELECT status, reason, time, outbox_pending FROM site_status WHERE site_id = ?1",
                 [&site],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
             )
             .optional()
             .map_err(e)?;
@@ -776,9 +779,9 @@ pub fn report(db: &Path, latest: usize) -> Result<DepotReport, DepotError> {
             .map_err(e)?
             .collect::<Result<Vec<_>, _>>()
             .map_err(e)?;
-        let (status, status_time, outbox_pending) = match status {
-            Some((s, t, p)) => (Some(s), Some(t), p),
-            None => (None, None, None),
+        let (status, status_reason, status_time, outbox_pending) = match status {
+            Some((s, why, t, p)) => (Some(s), why, Some(t), p),
+            None => (None, None, None, None),
         };
         sites.push(SiteSummary {
             site_id: site,
@@ -787,6 +790,7 @@ pub fn report(db: &Path, latest: usize) -> Result<DepotReport, DepotError> {
             alarms,
             alarms_by_level,
             status,
+            status_reason,
             status_time,
             outbox_pending,
             latest_trains,
@@ -840,7 +844,13 @@ pub fn report_text(r: &DepotReport) -> String {
             );
         }
         if let (Some(st), Some(t)) = (&s.status, &s.status_time) {
-            let _ = write!(out, "  status: {st} as of {t}");
+            let _ = write!(out, "  status: {st}");
+            if let Some(why) = &s.status_reason
+                && st == "offline"
+            {
+                let _ = write!(out, " ({})", why.replace('_', " "));
+            }
+            let _ = write!(out, " as of {t}");
             if let Some(p) = s.outbox_pending {
                 let _ = write!(out, ", {p} messages waiting at the site");
             }

@@ -153,9 +153,28 @@ pub fn run_all(cfg: &PipelineConfig) -> anyhow::Result<()> {
         handles.push((name, spawn_stage(name, cfg, &counters, stop.clone())?));
     }
     let mut first_error = None;
-    // Any stage ending (a signal reaches all of them) stops the rest.
-    while !handles.iter().any(|(_, h)| h.is_finished()) {
-        std::thread::sleep(Duration::from_millis(50));
+    // Any stage ending (a signal reaches all of them) stops the rest, except
+    // acquisition at the end of a log: the others go on (storing, and
+    // uplinking what the outbox holds) until they are stopped.
+    let log_input = matches!(cfg.input, Input::Log { .. });
+    loop {
+        let Some(i) = handles.iter().position(|(_, h)| h.is_finished()) else {
+            std::thread::sleep(Duration::from_millis(50));
+            continue;
+        };
+        let (name, h) = handles.remove(i);
+        match join(name, h) {
+            Ok(_) if name == "acquisition" && log_input && !handles.is_empty() => {
+                tracing::info!("end of the log; the other stages run on until stopped");
+                continue;
+            }
+            Ok(_) => {}
+            Err(e) => {
+                tracing::error!("{e:#}");
+                first_error.get_or_insert(e);
+            }
+        }
+        break;
     }
     stop.store(true, Ordering::SeqCst);
     for (name, h) in handles {

@@ -11,6 +11,10 @@ mod analysis;
 mod cli;
 /// The stage cores chained without iceoryx2, checked against simulator truth.
 mod core_pipeline;
+/// Every result reaches the depot exactly once: broker down, daemon killed, broker restarted.
+mod delivery;
+/// The depot consumer: hostile messages, a depot that was away, its report.
+mod depot;
 /// Pass detection over the scenario library against the ground truth.
 mod detection;
 /// Random consists, speeds, noise and reversals through the detector.

@@ -11,6 +11,8 @@ use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
 use wayside_acquisition::LoadedSite;
 use wayside_sim_rig::{Scenario, Truth, generate};
 
+pub mod mqtt;
+
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
