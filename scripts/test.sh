@@ -15,6 +15,11 @@ echo "== cargo doc"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 echo "== cargo test"
 cargo test --workspace --locked
+echo "== delivery and depot tests against mosquitto"
+if [ ! -x /usr/sbin/mosquitto ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mosquitto
+fi
+WAYSIDE_TEST_MOSQUITTO=/usr/sbin/mosquitto cargo test --locked --test tests -- delivery:: depot::
 echo "== vcan rig (real SocketCAN in a QEMU guest)"
 ./scripts/vcan-rig.sh
 echo "== test suite took $(( $(date +%s) - start )) s"

@@ -4,11 +4,9 @@
 use std::process::Command;
 use std::time::Duration;
 
-use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
-use wayside::broker::EmbeddedBroker;
-
-use crate::common::mqtt::{Depot, site_config, wait_until};
+use crate::common::mqtt::{BrokerProcess, Depot, site_config, wait_until};
 use crate::common::{simulate, unique_namespace};
+use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
 
 /// Publishes raw payloads (QoS 1, each acknowledged) from a client of its own.
 fn publish_raw(port: u16, messages: Vec<(String, Vec<u8>)>) {
@@ -61,7 +59,7 @@ fn valid_alarm(site: &str, id: &str) -> Vec<u8> {
 #[test]
 fn malformed_and_oversized_messages_are_counted_and_never_stop_the_depot() {
     let dir = tempfile::tempdir().expect("tmp");
-    let broker = EmbeddedBroker::start().expect("broker");
+    let broker = BrokerProcess::start(dir.path());
     let depot = Depot::start(broker.port, &dir.path().join("depot.db"));
     let mut wrong_level: serde_json::Value =
         serde_json::from_slice(&valid_alarm("K1", "01a26d00-0000-7000-8000-000000000002"))
@@ -161,7 +159,7 @@ fn malformed_and_oversized_messages_are_counted_and_never_stop_the_depot() {
 fn a_depot_that_was_away_gets_what_the_broker_kept_for_its_session() {
     let dir = tempfile::tempdir().expect("tmp");
     let (log, truth) = simulate("flat-50mm-60kmh.toml", dir.path());
-    let broker = EmbeddedBroker::start().expect("broker");
+    let broker = BrokerProcess::start(dir.path());
     let db = dir.path().join("depot.db");
     let mut depot = Depot::start(broker.port, &db);
     let client_id = depot.client_id.clone();
