@@ -39,6 +39,27 @@ impl EmbeddedBroker {
 
     /// Starts a broker on a given loopback port.
     pub fn start_on(port: u16) -> Result<EmbeddedBroker, BrokerError> {
+        EmbeddedBroker::start_with(port, None)
+    }
+
+    /// Starts a broker on a free loopback port that admits only these
+    /// (username, password) logins.
+    pub fn start_with_logins(logins: &[(&str, &str)]) -> Result<EmbeddedBroker, BrokerError> {
+        let port = TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map_err(BrokerError::Port)?
+            .port();
+        let auth = logins
+            .iter()
+            .map(|(u, p)| (u.to_string(), p.to_string()))
+            .collect();
+        EmbeddedBroker::start_with(port, Some(auth))
+    }
+
+    fn start_with(
+        port: u16,
+        auth: Option<HashMap<String, String>>,
+    ) -> Result<EmbeddedBroker, BrokerError> {
         let listen = SocketAddr::from(([127, 0, 0, 1], port));
         let server = ServerSettings {
             name: "v4".into(),
@@ -49,7 +70,7 @@ impl EmbeddedBroker {
                 connection_timeout_ms: 60_000,
                 max_payload_size: 4 << 20,
                 max_inflight_count: 256,
-                auth: None,
+                auth,
                 external_auth: None,
                 dynamic_filters: true,
             },

@@ -4,7 +4,7 @@
 use std::process::Command;
 use std::time::Duration;
 
-use crate::common::mqtt::{BrokerProcess, Depot, site_config, wait_until};
+use crate::common::mqtt::{BrokerProcess, Depot, output_within, site_config, wait_until};
 use crate::common::{simulate, unique_namespace};
 use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
 
@@ -167,7 +167,8 @@ fn a_depot_that_was_away_gets_what_the_broker_kept_for_its_session() {
 
     // The site uplinks a train (and its alarm) while the depot is away.
     let config = site_config(dir.path(), &[]);
-    let out = Command::new(env!("CARGO_BIN_EXE_wayside"))
+    let mut replay = Command::new(env!("CARGO_BIN_EXE_wayside"));
+    replay
         .args(["replay", "--config"])
         .arg(&config)
         .arg(&log)
@@ -178,9 +179,8 @@ fn a_depot_that_was_away_gets_what_the_broker_kept_for_its_session() {
             &unique_namespace("away"),
         ])
         .arg("--data-dir")
-        .arg(dir.path().join("data"))
-        .output()
-        .expect("replay");
+        .arg(dir.path().join("data"));
+    let out = output_within(&mut replay, Duration::from_secs(120));
     assert!(
         out.status.success(),
         "{}",

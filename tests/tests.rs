@@ -21,3 +21,5 @@ mod detection;
 mod detection_properties;
 /// The stages as separate processes over iceoryx2, to SQLite and a broker.
 mod end_to_end;
+/// The uplink over TLS with a client certificate and a credentials file.
+mod uplink_tls;
