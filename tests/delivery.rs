@@ -18,7 +18,7 @@ use wayside_storage::Reader;
 use crate::common::mqtt::{
     BrokerProcess, Daemon, Depot, Link, busy_stream, site_config, wait_until,
 };
-use crate::common::{assert_valid_message, simulate, unique_namespace};
+use crate::common::{Subscriber, assert_valid_message, simulate, unique_namespace};
 
 /// What the site has accepted: complete passes and alarm message IDs.
 struct SiteResults {
@@ -210,6 +210,13 @@ fn broker_down_while_twenty_trains_pass_then_back_everything_arrives_once() {
         .query_row("SELECT MAX(received_ns) FROM alarms", [], |r| r.get(0))
         .expect("last alarm");
     assert!(last_alarm <= first_report, "alarms after a train report");
+    // The site's health is retained: a client that subscribes now gets it.
+    let late = Subscriber::start(broker.port, "wayside/+/health");
+    let health = late.wait_for(1, Duration::from_secs(10));
+    assert_eq!(health.len(), 1, "one retained health message");
+    assert_eq!(health[0].0, "wayside/REF-K12/health");
+    assert_eq!(health[0].1["status"], "online");
+    assert_valid_message(&health[0].0, &health[0].1);
     eprintln!(
         "delivery[{}]: broker down for 20 trains: {} reports + {} alarms ({} messages) at the depot {:.2} s after the link returned; {} duplicates received and ignored",
         broker.name,
