@@ -108,15 +108,17 @@ fn malformed_and_oversized_messages_are_counted_and_never_stop_the_depot() {
     publish_raw(broker.port, all);
 
     wait_until("every message handled", Duration::from_secs(20), || {
-        depot
-            .stats
-            .received
-            .load(std::sync::atomic::Ordering::SeqCst)
-            >= n_hostile + 2
+        let s = &depot.stats;
+        let done: u64 = [&s.rejected, &s.stored, &s.duplicates]
+            .iter()
+            .map(|c| c.load(std::sync::atomic::Ordering::SeqCst))
+            .sum();
+        done >= n_hostile + 2
     });
     assert!(depot.is_running(), "the depot consumer survived");
     let s = &depot.stats;
     use std::sync::atomic::Ordering::SeqCst;
+    assert_eq!(s.received.load(SeqCst), n_hostile + 2);
     assert_eq!(s.rejected.load(SeqCst), n_hostile);
     assert_eq!(s.stored.load(SeqCst), 1);
     assert_eq!(s.duplicates.load(SeqCst), 1);
