@@ -10,6 +10,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use rusqlite::{Connection, OpenFlags};
@@ -330,15 +331,27 @@ fn broker_restarted_without_state_during_in_flight_publishes_loses_nothing() {
     wait_until("uplink under way", Duration::from_secs(180), || {
         depot.report().sites.first().is_some_and(|s| s.passes >= 3)
     });
-    // The broker stops answering while the stream goes on, so that the
-    // uplink's window fills with unacknowledged publishes; then it dies
-    // with all of them.
-    broker.freeze();
+    // The site's publishes stop reaching the broker while the stream goes
+    // on, so that the uplink's window holds unacknowledged publishes; once
+    // the broker has acknowledged all it got and the depot has it all, the
+    // broker dies with those publishes still in flight.
+    link.stall();
     let stored_before = complete_passes(&db);
     wait_until(
-        "a pass stored while the broker hangs",
+        "a pass stored while the link stalls",
         Duration::from_secs(60),
         || complete_passes(&db) > stored_before,
+    );
+    wait_until(
+        "the broker acknowledged what it got",
+        Duration::from_secs(10),
+        || link.pubacks.load(Ordering::SeqCst) == link.publishes.load(Ordering::SeqCst),
+    );
+    let acked = link.pubacks.load(Ordering::SeqCst);
+    wait_until(
+        "the depot has what the broker acknowledged",
+        Duration::from_secs(10),
+        || depot.stats.received.load(Ordering::SeqCst) >= acked,
     );
     let pending_at_kill = outbox_len(&db);
     broker.kill();
@@ -359,9 +372,10 @@ fn broker_restarted_without_state_during_in_flight_publishes_loses_nothing() {
     let got = depot_results(&depot);
     assert_exactly_once(&site, &got);
     eprintln!(
-        "delivery[{}]: broker frozen then killed with {} messages unacknowledged at the site; restarted empty: {} reports + {} alarms at the depot, each once; {} duplicates received and ignored",
+        "delivery[{}]: broker killed with {} messages unacknowledged at the site ({} acknowledged before); restarted empty: {} reports + {} alarms at the depot, each once; {} duplicates received and ignored",
         broker.name,
         pending_at_kill,
+        acked,
         got.passes.len(),
         got.alarms.len(),
         duplicates(&depot)

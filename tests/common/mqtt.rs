@@ -10,7 +10,7 @@ use std::io::{BufWriter, Read as _, Write as _};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -127,15 +127,6 @@ impl BrokerProcess {
         }
     }
 
-    /// SIGSTOP: the broker holds its connections but answers nothing.
-    pub fn freeze(&self) {
-        if let Some(c) = &self.child {
-            let _ = Command::new("kill")
-                .args(["-STOP", &c.id().to_string()])
-                .status();
-        }
-    }
-
     /// A fresh broker, empty, on the same port.
     pub fn restart(&mut self) {
         self.kill();
@@ -149,26 +140,100 @@ impl Drop for BrokerProcess {
     }
 }
 
+/// Counts MQTT control packets of one type in a byte stream (fixed header:
+/// type in the high nibble, then the remaining length as a varint).
+struct PacketCounter {
+    kind: u8,
+    count: Arc<AtomicU64>,
+    header: Option<u8>,
+    len: usize,
+    shift: u32,
+    body: usize,
+}
+
+impl PacketCounter {
+    fn new(kind: u8, count: Arc<AtomicU64>) -> PacketCounter {
+        PacketCounter {
+            kind,
+            count,
+            header: None,
+            len: 0,
+            shift: 0,
+            body: 0,
+        }
+    }
+
+    fn feed(&mut self, mut bytes: &[u8]) {
+        while !bytes.is_empty() {
+            if self.body > 0 {
+                let n = self.body.min(bytes.len());
+                self.body -= n;
+                bytes = &bytes[n..];
+                continue;
+            }
+            let b = bytes[0];
+            bytes = &bytes[1..];
+            match self.header {
+                None => {
+                    self.header = Some(b >> 4);
+                    self.len = 0;
+                    self.shift = 0;
+                }
+                Some(kind) => {
+                    self.len |= ((b & 0x7f) as usize) << self.shift;
+                    self.shift += 7;
+                    if b & 0x80 == 0 {
+                        if kind == self.kind {
+                            self.count.fetch_add(1, Ordering::SeqCst);
+                        }
+                        self.body = self.len;
+                        self.header = None;
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// The site's link to the broker: a TCP relay the test can cut (every
-/// connection dropped, new ones refused) and restore.
+/// connection dropped, new ones refused), stall (the site's bytes held back,
+/// the connection kept) and restore. It counts the PUBLISH packets it
+/// passed to the broker and the PUBACKs it passed back.
 pub struct Link {
     pub port: u16,
     open: Arc<AtomicBool>,
+    stalled: Arc<AtomicBool>,
+    /// PUBLISH packets passed from the site to the broker.
+    pub publishes: Arc<AtomicU64>,
+    /// PUBACK packets passed from the broker to the site.
+    pub pubacks: Arc<AtomicU64>,
     conns: Arc<Mutex<Vec<TcpStream>>>,
     stop: Arc<AtomicBool>,
     accept: Option<JoinHandle<()>>,
 }
 
-fn relay(mut from: TcpStream, mut to: TcpStream) {
+fn relay(
+    mut from: TcpStream,
+    mut to: TcpStream,
+    stalled: Option<Arc<AtomicBool>>,
+    mut counter: PacketCounter,
+) {
     let mut buf = [0u8; 16 * 1024];
-    loop {
-        match from.read(&mut buf) {
+    'outer: loop {
+        let n = match from.read(&mut buf) {
             Ok(0) | Err(_) => break,
-            Ok(n) => {
-                if to.write_all(&buf[..n]).is_err() {
-                    break;
-                }
+            Ok(n) => n,
+        };
+        // Bytes read while stalled are held until the stall ends.
+        while stalled.as_ref().is_some_and(|s| s.load(Ordering::SeqCst)) {
+            if from.peer_addr().is_err() || to.peer_addr().is_err() {
+                break 'outer;
             }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        counter.feed(&buf[..n]);
+        if to.write_all(&buf[..n]).is_err() {
+            break;
         }
     }
     let _ = to.shutdown(Shutdown::Both);
@@ -180,9 +245,13 @@ impl Link {
         let listener = TcpListener::bind("127.0.0.1:0").expect("bind link");
         let port = listener.local_addr().expect("addr").port();
         let open = Arc::new(AtomicBool::new(true));
+        let stalled = Arc::new(AtomicBool::new(false));
+        let publishes = Arc::new(AtomicU64::new(0));
+        let pubacks = Arc::new(AtomicU64::new(0));
         let conns = Arc::new(Mutex::new(Vec::<TcpStream>::new()));
         let stop = Arc::new(AtomicBool::new(false));
-        let (o, c, s) = (open.clone(), conns.clone(), stop.clone());
+        let (o, st, c, s) = (open.clone(), stalled.clone(), conns.clone(), stop.clone());
+        let (np, na) = (publishes.clone(), pubacks.clone());
         let accept = std::thread::spawn(move || {
             for client in listener.incoming() {
                 if s.load(Ordering::SeqCst) {
@@ -207,13 +276,17 @@ impl Link {
                         all.push(b);
                     }
                 }
-                std::thread::spawn(move || relay(client, s2));
-                std::thread::spawn(move || relay(server, c2));
+                let (st, np, na) = (st.clone(), np.clone(), na.clone());
+                std::thread::spawn(move || relay(client, s2, Some(st), PacketCounter::new(3, np)));
+                std::thread::spawn(move || relay(server, c2, None, PacketCounter::new(4, na)));
             }
         });
         Link {
             port,
             open,
+            stalled,
+            publishes,
+            pubacks,
             conns,
             stop,
             accept: Some(accept),
@@ -232,7 +305,13 @@ impl Link {
         }
     }
 
+    /// Holds back whatever the site sends, keeping the connection.
+    pub fn stall(&self) {
+        self.stalled.store(true, Ordering::SeqCst);
+    }
+
     pub fn restore(&self) {
+        self.stalled.store(false, Ordering::SeqCst);
         self.open.store(true, Ordering::SeqCst);
     }
 }
@@ -241,6 +320,7 @@ impl Drop for Link {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::SeqCst);
         self.cut();
+        self.stalled.store(false, Ordering::SeqCst);
         let _ = TcpStream::connect(("127.0.0.1", self.port));
         if let Some(h) = self.accept.take() {
             let _ = h.join();
