@@ -172,10 +172,22 @@ fn a_full_disk_holds_results_raises_a_health_alarm_and_resumes_into_the_outbox_w
     assert_eq!(st.passes.load(Ordering::Relaxed), 0);
     assert!(!counters.drained.load(Ordering::SeqCst));
     assert!(!storage.is_finished(), "storage gave up");
-    let delivered_while_full = sub.messages.lock().expect("lock").len();
-    assert_eq!(
-        delivered_while_full, 0,
-        "nothing was stored, so nothing uplinked"
+    // Nothing was stored, so no report or alarm went up; the health alarm
+    // did, on the retained health topic, straight from storage's report.
+    let health_alarm = wait_for_health(&sub, "disk_full");
+    assert!(health_alarm["storage"]["refused_since"].is_string());
+    assert!(health_alarm["storage"]["sqlite_code"].is_i64());
+    let delivered_while_full: Vec<String> = sub
+        .messages
+        .lock()
+        .expect("lock")
+        .iter()
+        .map(|(t, _)| t.clone())
+        .filter(|t| !t.ends_with("/health"))
+        .collect();
+    assert!(
+        delivered_while_full.is_empty(),
+        "nothing was stored, so nothing uplinked: {delivered_while_full:?}"
     );
 
     // Space returns: storage writes what it held, in order, and uplink
@@ -188,7 +200,7 @@ fn a_full_disk_holds_results_raises_a_health_alarm_and_resumes_into_the_outbox_w
     wait_until("the outbox to empty", Duration::from_secs(30), || {
         reader.outbox_len().expect("outbox") == 0
     });
-    let msgs = sub.wait_for(2, Duration::from_secs(10));
+    let msgs = sub.wait_for(3, Duration::from_secs(10));
     let reports_up: Vec<_> = msgs.iter().filter(|(t, _)| t.ends_with("/pass")).collect();
     let alarms_up: Vec<_> = msgs.iter().filter(|(t, _)| t.ends_with("/alarm")).collect();
     assert_eq!(reports_up.len(), 1, "one train report");
@@ -235,6 +247,8 @@ fn a_full_disk_holds_results_raises_a_health_alarm_and_resumes_into_the_outbox_w
                 .is_some_and(|h| h.state == storage_state::OK && h.queued_results == 0)
         },
     );
+
+    wait_for_health(&sub, "ok");
 
     tail_stop.store(true, Ordering::SeqCst);
     storage.join().expect("no panic").expect("storage ran");
@@ -347,4 +361,29 @@ fn storage_started_on_a_full_disk_opens_the_database_when_space_returns() {
     );
     stop.store(true, Ordering::SeqCst);
     storage.join().expect("no panic").expect("storage ran");
+}
+
+/// Waits for a health message whose storage state is `state`, checks it
+/// against its schema and returns it.
+fn wait_for_health(sub: &Subscriber, state: &str) -> serde_json::Value {
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let found = sub
+            .messages
+            .lock()
+            .expect("lock")
+            .iter()
+            .filter(|(t, _)| t.ends_with("/health"))
+            .filter_map(|(_, m)| serde_json::from_slice::<serde_json::Value>(m).ok())
+            .find(|m| m["storage"]["state"] == state);
+        if let Some(m) = found {
+            assert_matches_schema("health.v1.schema.json", &m);
+            return m;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no health message with storage state {state}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }

@@ -13,6 +13,10 @@ mod calibration;
 mod cli;
 /// The stage cores chained without iceoryx2, checked against simulator truth.
 mod core_pipeline;
+/// Every result reaches the depot exactly once: broker down, daemon killed, broker restarted.
+mod delivery;
+/// The depot consumer: hostile messages, a depot that was away, its report.
+mod depot;
 /// Pass detection over the scenario library against the ground truth.
 mod detection;
 /// Random consists, speeds, noise and reversals through the detector.
@@ -23,3 +27,5 @@ mod end_to_end;
 mod query_plot;
 /// The database on a file system that fills up, and space returning.
 mod storage_full;
+/// The uplink over TLS with a client certificate and a credentials file.
+mod uplink_tls;
