@@ -1580,10 +1580,12 @@ mod tests {
 
     #[test]
     fn tls_settings_are_checked() {
-        let tls = REFERENCE_SITE_TOML.replace(
-            "broker = \"mqtt://127.0.0.1:1883\"",
-            "broker = \"mqtts://depot:8883\"\nclient_key_file = \"site.key\"\nreconnect_min_ms = 1",
-        );
+        let tls = REFERENCE_SITE_TOML
+            .replace(
+                "broker = \"mqtt://127.0.0.1:1883\"",
+                "broker = \"mqtts://depot:8883\"\nclient_key_file = \"site.key\"",
+            )
+            .replace("reconnect_min_ms = 500", "reconnect_min_ms = 1");
         let keys: Vec<String> = problems(&tls).into_iter().map(|p| p.key).collect();
         for k in [
             "uplink.ca_file",
