@@ -305,7 +305,7 @@ fn daemon_killed_mid_stream_and_restarted_every_stored_pass_arrives_once() {
     // A clean stop says so itself (the will is only for a lost connection).
     wait_until(
         "the shutdown status reaches the depot",
-        Duration::from_secs(10),
+        Duration::from_secs(20),
         || status(&depot) == (Some("offline".into()), Some("shutdown".into())),
     );
 }

@@ -130,6 +130,9 @@ const CAPTURE_WAIT: Duration = Duration::from_secs(2);
 /// Acknowledgements held while the database refuses writes; beyond, they are
 /// dropped (uplink sends the message again and the depot de-duplicates).
 const MAX_QUEUED_ACKS: usize = 65_536;
+/// Results written per pass of the stage's loop.
+const WRITE_BATCH: usize = 64;
+
 /// Retry back-off while the database refuses writes.
 const RETRY_MIN: Duration = Duration::from_millis(250);
 const RETRY_MAX: Duration = Duration::from_secs(5);
@@ -523,7 +526,10 @@ impl Writer<'_> {
         let mut written = 0;
         let mut failed = None;
         while let Some(q) = self.queue.front() {
-            if q.capture.is_some() {
+            // A bounded batch, so that acknowledgements (and new results)
+            // are taken between batches in a busy stream: an acknowledged
+            // row left in the outbox is sent again after a crash.
+            if q.capture.is_some() || written >= WRITE_BATCH {
                 break;
             }
             match write_one(store, q, &self.stats) {

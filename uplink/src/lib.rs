@@ -750,7 +750,8 @@ pub fn run(
             up.farewell = Some((msg.message_id.clone(), false));
             let topic = up.health_topic.clone();
             if up.publish(Item::Health(msg.message_id), &topic, true, payload) {
-                let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
+                // A loaded broker may take a while to acknowledge.
+                let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
                 while up.connected && !up.farewell.as_ref().is_some_and(|f| f.1) {
                     match tokio::time::timeout_at(deadline, rx.recv()).await {
                         Ok(Some(l)) => up.on_link(l),
