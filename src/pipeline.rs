@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, anyhow, bail};
 use wayside_acquisition::{
-    AcquisitionOptions, AcquisitionStats, CandumpSource, FrameSource, LoadedSite, Pace,
-    SocketCanSource,
+    AcquisitionOptions, AcquisitionStats, CandumpSource, FrameSource, IioSource, LoadedSite,
+    MergedSource, Pace, SocketCanSource,
 };
 use wayside_storage::{Reader, StorageStats};
 use wayside_uplink::{UplinkOptions, UplinkStats};
@@ -83,7 +83,7 @@ pub fn run_stage(
     match name {
         "acquisition" => {
             let mut source: Box<dyn FrameSource> = match &cfg.input {
-                Input::Live => Box::new(SocketCanSource::open(site)?),
+                Input::Live => live_source(&cfg.site)?,
                 Input::Log { path, pace } => Box::new(CandumpSource::open(path, site, *pace)?),
             };
             let opts = AcquisitionOptions {
@@ -135,6 +135,24 @@ pub fn run_stage(
             STAGES.join(", ")
         ),
     }
+}
+
+/// The site's live inputs: its CAN buses, its IIO devices, or both.
+fn live_source(site: &LoadedSite) -> anyhow::Result<Box<dyn FrameSource>> {
+    let wire = &site.wire;
+    let can = !wire.groups.is_empty() || wire.beacon.is_some();
+    let iio = !wire.iio_groups.is_empty();
+    let open_can = || SocketCanSource::open(&site.site);
+    // A recorded capture named as the character device replays at its pace.
+    let open_iio = || IioSource::open(&site.site, wire, Pace::RealTime);
+    Ok(match (can, iio) {
+        (true, true) => Box::new(MergedSource::new(vec![
+            Box::new(open_can()?),
+            Box::new(open_iio()?),
+        ])),
+        (false, true) => Box::new(open_iio()?),
+        _ => Box::new(open_can()?),
+    })
 }
 
 fn join(name: &str, h: JoinHandle<StageResult>) -> StageResult {

@@ -8,11 +8,12 @@
 use std::time::Instant;
 
 use serde::Serialize;
+use wayside_types::config::Calibration;
 use wayside_types::payload::{
-    BLOCK_CAPACITY, BeaconEvent, SampleBlock, TrainId, block_flags, status,
+    BLOCK_CAPACITY, BeaconEvent, MAX_BLOCK_CHANNELS, SampleBlock, TrainId, block_flags, status,
 };
 
-use crate::codec::{FrameGroup, Target, WireFormat};
+use crate::codec::{Target, WireFormat};
 use crate::frame::FrameRecord;
 
 /// A block is closed when full or when it spans this long, whichever is first,
@@ -50,19 +51,51 @@ pub struct AcquisitionStats {
     pub saturated_samples: u64,
     pub blocks: u64,
     pub beacon_frames: u64,
+    /// IIO scans taken (they count in `frames` and `decoded_frames` too).
+    pub scans: u64,
     /// Log lines that were not frames (counted by the log source).
     pub bad_lines: u64,
+    /// Partial scans (the end of an IIO capture cut mid-scan).
+    pub bad_scans: u64,
     /// Frames whose interface is not a configured bus (log source).
     pub unknown_bus_frames: u64,
     /// Blocks the publisher could not deliver (counted by the stage).
     pub dropped_blocks: u64,
 }
 
+/// What the block builder needs to know about a group, CAN or IIO.
+#[derive(Debug, Clone)]
+struct GroupMeta {
+    index: u16,
+    period_ns: i64,
+    channels: Vec<u16>,
+    calibrations: Vec<Calibration>,
+    /// Modulus of the frames' sequence counter (`None`: lost samples are
+    /// told by the timestamps alone, as for IIO scans).
+    seq_modulus: Option<u64>,
+}
+
 #[derive(Debug)]
 struct GroupState {
+    meta: GroupMeta,
     block: Box<SampleBlock>,
+    /// The previous sample: its counter (CAN) and its time.
     last_seq: Option<u64>,
+    started: bool,
     last_t_ns: i64,
+}
+
+/// One sample instant of an IIO group: physical values (before the site's
+/// calibration) in column order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScanRecord {
+    /// Sample time, ns since the UNIX epoch (the device's timestamp).
+    pub t_ns: i64,
+    /// The group's index (see [`IioGroup`](crate::IioGroup)).
+    pub group: u16,
+    pub values: [f64; MAX_BLOCK_CHANNELS],
+    /// Bit per column: the raw value sat at the end of its range.
+    pub saturated: u8,
 }
 
 /// Frames → blocks.
@@ -77,12 +110,27 @@ pub struct Assembler {
 
 impl Assembler {
     pub fn new(wire: WireFormat) -> Assembler {
-        let groups = wire
-            .groups
-            .iter()
-            .map(|g| GroupState {
-                block: new_block(g),
+        let can = wire.groups.iter().map(|g| GroupMeta {
+            index: g.index,
+            period_ns: g.period_ns() as i64,
+            channels: g.columns.iter().map(|c| c.channel.get()).collect(),
+            calibrations: g.columns.iter().map(|c| c.calibration).collect(),
+            seq_modulus: Some(g.seq_modulus()),
+        });
+        let iio = wire.iio_groups.iter().map(|g| GroupMeta {
+            index: g.index,
+            period_ns: g.period_ns() as i64,
+            channels: g.columns.iter().map(|c| c.channel.get()).collect(),
+            calibrations: g.columns.iter().map(|c| c.calibration).collect(),
+            seq_modulus: None,
+        });
+        let groups = can
+            .chain(iio)
+            .map(|meta| GroupState {
+                block: new_block(&meta),
+                meta,
                 last_seq: None,
+                started: false,
                 last_t_ns: 0,
             })
             .collect();
@@ -114,7 +162,27 @@ impl Assembler {
             None => self.stats.unknown_id_frames += 1,
             Some(Target::Beacon) => self.push_beacon(f, out),
             Some(Target::Consist) => self.push_consist(f, out),
-            Some(Target::Group(g)) => self.push_group(g as usize, f, out),
+            Some(Target::Group(g)) => self.push_frame(g as usize, f, out),
+        }
+    }
+
+    /// Takes one IIO scan.
+    pub fn push_scan(&mut self, s: &ScanRecord, out: &mut Vec<Output>) {
+        self.stats.frames += 1;
+        self.stats.scans += 1;
+        let gi = s.group as usize;
+        let Some(state) = self.groups.get(gi).filter(|g| g.meta.seq_modulus.is_none()) else {
+            self.stats.unknown_id_frames += 1;
+            return;
+        };
+        let mut values = [f32::NAN; MAX_BLOCK_CHANNELS];
+        let n = state.meta.calibrations.len();
+        for (c, cal) in state.meta.calibrations.iter().enumerate() {
+            values[c] = cal.apply(s.values[c]) as f32;
+        }
+        let sat = s.saturated & ((1u16 << n) - 1) as u8;
+        if self.push_sample(gi, s.t_ns, None, &values, sat, out) {
+            self.stats.saturated_samples += u64::from(sat.count_ones());
         }
     }
 
@@ -173,55 +241,101 @@ impl Assembler {
         }));
     }
 
-    fn push_group(&mut self, gi: usize, f: &FrameRecord, out: &mut Vec<Output>) {
+    fn push_frame(&mut self, gi: usize, f: &FrameRecord, out: &mut Vec<Output>) {
         let group = &self.wire.groups[gi];
         let d = f.payload();
         let Some(seq) = group.seq.decode(d) else {
             self.stats.short_frames += 1;
             return;
         };
-        let seq = seq.raw as u64;
-        let period = group.period_ns() as i64;
-        let modulus = group.seq_modulus();
-        let state = &mut self.groups[gi];
+        let mut values = [f32::NAN; MAX_BLOCK_CHANNELS];
+        let mut sat = 0u8;
+        for (c, col) in group.columns.iter().enumerate() {
+            match col.signal.decode(d) {
+                Some(v) => {
+                    values[c] = col.calibration.apply(v.physical) as f32;
+                    if v.saturated {
+                        sat |= 1 << c;
+                    }
+                }
+                None => values[c] = f32::NAN,
+            }
+        }
+        if self.push_sample(gi, f.t_ns, Some(seq.raw as u64), &values, sat, out) {
+            self.stats.saturated_samples += u64::from(sat.count_ones());
+        }
+    }
 
-        // How many frames are missing before this one?
+    /// One sample instant of group `gi` received at `t_ns`. Returns whether
+    /// it was taken (not a duplicate or late arrival).
+    fn push_sample(
+        &mut self,
+        gi: usize,
+        t_ns: i64,
+        seq: Option<u64>,
+        values: &[f32; MAX_BLOCK_CHANNELS],
+        sat: u8,
+        out: &mut Vec<Output>,
+    ) -> bool {
+        let state = &mut self.groups[gi];
+        let period = state.meta.period_ns;
+
+        // How many samples are missing before this one?
         let mut missing = 0i64;
         let mut restarted = false;
-        if let Some(last) = state.last_seq {
-            let delta = (seq + modulus - last) % modulus;
-            if delta == 0 {
-                self.stats.duplicate_frames += 1;
-                return;
-            }
-            let dt = f.t_ns - state.last_t_ns;
-            if delta > modulus / 2 && dt < (modulus as i64 / 2) * period {
-                // A frame from the past (reordered on the way): its slot is
-                // already filled or published.
-                self.stats.late_frames += 1;
-                return;
-            }
-            if !(0..=MAX_FILL_NS).contains(&dt) {
-                close(
-                    state,
-                    group,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    out,
-                );
-                state.block.t0_ns = f.t_ns;
-                restarted = true;
-                self.stats.timeline_restarts += 1;
-                self.stats.gaps += 1;
-            } else {
-                // The counter wraps; the timestamps say how many laps.
-                let by_time = (dt as f64 / period as f64).round() as i64 - 1;
-                let by_seq = delta as i64 - 1;
-                let laps = ((by_time - by_seq) as f64 / modulus as f64)
-                    .round()
-                    .max(0.0) as i64;
-                missing = by_seq + laps * modulus as i64;
+        if state.started {
+            let dt = t_ns.saturating_sub(state.last_t_ns);
+            let step = match (seq, state.last_seq, state.meta.seq_modulus) {
+                (Some(seq), Some(last), Some(modulus)) => {
+                    let delta = (seq + modulus - last) % modulus;
+                    if delta == 0 {
+                        Step::Duplicate
+                    } else if delta > modulus / 2 && dt < (modulus as i64 / 2) * period {
+                        // A frame from the past (reordered on the way): its
+                        // slot is already filled or published.
+                        Step::Late
+                    } else {
+                        Step::Ahead {
+                            by_seq: Some((delta as i64 - 1, modulus)),
+                        }
+                    }
+                }
+                // No counter: the timestamps alone tell duplicates (the same
+                // instant) and late arrivals (an earlier one).
+                _ if dt <= -(period / 2) => Step::Late,
+                _ if dt < period / 2 => Step::Duplicate,
+                _ => Step::Ahead { by_seq: None },
+            };
+            match step {
+                Step::Duplicate => {
+                    self.stats.duplicate_frames += 1;
+                    return false;
+                }
+                Step::Late => {
+                    self.stats.late_frames += 1;
+                    return false;
+                }
+                Step::Ahead { by_seq } => {
+                    if !(0..=MAX_FILL_NS).contains(&dt) {
+                        close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                        state.block.t0_ns = t_ns;
+                        restarted = true;
+                        self.stats.timeline_restarts += 1;
+                        self.stats.gaps += 1;
+                    } else {
+                        let by_time = (dt as f64 / period as f64).round() as i64 - 1;
+                        missing = match by_seq {
+                            // The counter wraps; the timestamps say how many laps.
+                            Some((by_seq, modulus)) => {
+                                let laps = ((by_time - by_seq) as f64 / modulus as f64)
+                                    .round()
+                                    .max(0.0) as i64;
+                                by_seq + laps * modulus as i64
+                            }
+                            None => by_time.max(0),
+                        };
+                    }
+                }
             }
         }
         if missing > 0 {
@@ -229,16 +343,9 @@ impl Assembler {
             self.stats.lost_frames += missing as u64;
             for _ in 0..missing {
                 let state = &mut self.groups[gi];
-                append(state, group, None, period);
+                append(state, None, period);
                 if state.block.n_samples as usize == BLOCK_CAPACITY {
-                    close(
-                        state,
-                        group,
-                        &mut self.next_seq,
-                        &mut self.stats,
-                        &self.clock,
-                        out,
-                    );
+                    close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
                 }
             }
         }
@@ -247,82 +354,49 @@ impl Assembler {
         // sample's time plus one period, pulled only slowly towards the
         // receive time. Receive timestamps jitter with bus arbitration and
         // driver latency; the samples were taken on the converter's clock.
-        let t_sample = if state.last_seq.is_some() && !restarted {
-            let predicted = state.last_t_ns + period;
-            let err = f.t_ns - predicted;
+        let t_sample = if state.started && !restarted {
+            let predicted = state.last_t_ns.saturating_add(period);
+            let err = t_ns.saturating_sub(predicted);
             if err.abs() > MAX_CLOCK_SKEW_NS {
-                f.t_ns
+                t_ns
             } else {
                 predicted + err / CLOCK_FOLLOW
             }
         } else {
-            f.t_ns
+            t_ns
         };
         if state.block.n_samples == 0 {
             state.block.t0_ns = t_sample;
         }
-        let mut values = [f32::NAN; wayside_types::payload::MAX_BLOCK_CHANNELS];
-        let mut sat = 0u8;
-        for (c, col) in group.columns.iter().enumerate() {
-            match col.signal.decode(d) {
-                Some(v) => {
-                    values[c] = col.calibration.apply(v.physical) as f32;
-                    if v.saturated {
-                        sat |= 1 << c;
-                        self.stats.saturated_samples += 1;
-                    }
-                }
-                None => values[c] = f32::NAN,
-            }
-        }
-        append(state, group, Some((&values, sat)), period);
-        state.last_seq = Some(seq);
+        append(state, Some((values, sat)), period);
+        state.last_seq = seq;
+        state.started = true;
         state.last_t_ns = t_sample;
         self.stats.decoded_frames += 1;
-        let span = t_sample - state.block.t0_ns;
+        let span = t_sample.saturating_sub(state.block.t0_ns);
         if state.block.n_samples as usize == BLOCK_CAPACITY || span >= MAX_BLOCK_SPAN_NS {
-            close(
-                state,
-                group,
-                &mut self.next_seq,
-                &mut self.stats,
-                &self.clock,
-                out,
-            );
+            close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
         }
+        true
     }
 
     /// Closes every block whose newest sample is older than `now_ns` minus the
     /// block span (for a group that has gone quiet).
     pub fn flush_older_than(&mut self, now_ns: i64, out: &mut Vec<Output>) {
-        for (gi, group) in self.wire.groups.iter().enumerate() {
-            let state = &mut self.groups[gi];
-            if state.block.n_samples > 0 && now_ns - state.last_t_ns > MAX_BLOCK_SPAN_NS {
-                close(
-                    state,
-                    group,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    out,
-                );
+        for state in &mut self.groups {
+            if state.block.n_samples > 0
+                && now_ns.saturating_sub(state.last_t_ns) > MAX_BLOCK_SPAN_NS
+            {
+                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
             }
         }
     }
 
     /// Closes every open block.
     pub fn flush(&mut self, out: &mut Vec<Output>) {
-        for (gi, group) in self.wire.groups.iter().enumerate() {
-            let state = &mut self.groups[gi];
+        for state in &mut self.groups {
             if state.block.n_samples > 0 {
-                close(
-                    state,
-                    group,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    out,
-                );
+                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
             }
         }
     }
@@ -341,26 +415,36 @@ impl Assembler {
     }
 }
 
-fn new_block(g: &FrameGroup) -> Box<SampleBlock> {
+enum Step {
+    Duplicate,
+    Late,
+    /// Forward; with a counter, how many it says are missing (and its modulus).
+    Ahead {
+        by_seq: Option<(i64, u64)>,
+    },
+}
+
+fn new_block(g: &GroupMeta) -> Box<SampleBlock> {
     let mut b = Box::new(SampleBlock::empty());
     b.group = g.index;
-    b.period_ns = g.period_ns();
-    b.n_channels = g.columns.len() as u16;
-    for (c, col) in g.columns.iter().enumerate() {
-        b.channels[c] = col.channel.get();
+    b.period_ns = g.period_ns as u64;
+    b.n_channels = g.channels.len() as u16;
+    for (c, ch) in g.channels.iter().enumerate() {
+        b.channels[c] = *ch;
     }
     b
 }
 
-fn append(state: &mut GroupState, g: &FrameGroup, values: Option<(&[f32; 8], u8)>, period: i64) {
+fn append(state: &mut GroupState, values: Option<(&[f32; MAX_BLOCK_CHANNELS], u8)>, period: i64) {
+    let n_cols = state.meta.channels.len();
     let b = &mut state.block;
     let i = b.n_samples as usize;
     if i == 0 && values.is_none() {
         // A block that starts with lost frames: its first sample is one
         // period after the last one received.
-        b.t0_ns = state.last_t_ns + period;
+        b.t0_ns = state.last_t_ns.saturating_add(period);
     }
-    for c in 0..g.columns.len() {
+    for c in 0..n_cols {
         match values {
             Some((v, sat)) => {
                 b.samples[c][i] = v[c];
@@ -379,19 +463,18 @@ fn append(state: &mut GroupState, g: &FrameGroup, values: Option<(&[f32; 8], u8)
     }
     b.n_samples += 1;
     if values.is_none() {
-        state.last_t_ns += period;
+        state.last_t_ns = state.last_t_ns.saturating_add(period);
     }
 }
 
 fn close(
     state: &mut GroupState,
-    g: &FrameGroup,
     next_seq: &mut u64,
     stats: &mut AcquisitionStats,
     clock: &Instant,
     out: &mut Vec<Output>,
 ) {
-    let mut fresh = new_block(g);
+    let mut fresh = new_block(&state.meta);
     std::mem::swap(&mut state.block, &mut fresh);
     if fresh.n_samples == 0 {
         return;

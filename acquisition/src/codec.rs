@@ -12,6 +12,8 @@ use wayside_types::ChannelIndex;
 use wayside_types::config::{Calibration, ChannelKind, SiteConfig};
 use wayside_types::payload::MAX_BLOCK_CHANNELS;
 
+use crate::iio::IioGroup;
+
 /// Name of the sequence-counter signal every sampled message carries.
 pub const SEQ_SIGNAL: &str = "Seq";
 
@@ -307,6 +309,8 @@ pub struct BusLoad {
 #[derive(Debug, Clone)]
 pub struct WireFormat {
     pub groups: Vec<FrameGroup>,
+    /// Groups read from IIO devices, numbered after the CAN groups.
+    pub iio_groups: Vec<IioGroup>,
     pub beacon: Option<BeaconSpec>,
     pub consist: Option<ConsistSpec>,
     by_id: HashMap<(usize, CanId), Target>,
@@ -416,7 +420,8 @@ impl WireFormat {
         let mut beacon = None;
         let mut consist = None;
 
-        for ch in &site.channels {
+        // IIO channels are read from their device, not decoded from frames.
+        for ch in site.channels.iter().filter(|c| c.iio.is_none()) {
             let i = ch.index.as_usize();
             let bus_fd = site.buses.get(ch.bus).is_some_and(|b| b.fd);
             let Some(msg) = find_message(&dbc, &ch.message) else {
@@ -601,8 +606,10 @@ impl WireFormat {
                 format!("the consist telegram's CAN ID {} is already used", c.id),
             );
         }
+        let iio_groups = IioGroup::from_site(site, groups.len() as u16);
         let wire = WireFormat {
             groups,
+            iio_groups,
             beacon,
             consist,
             by_id,

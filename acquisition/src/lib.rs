@@ -19,19 +19,28 @@
 mod assembler;
 mod codec;
 mod frame;
+mod iio;
+mod iio_source;
 mod site;
 mod source;
 mod stage;
+#[doc(hidden)]
+pub mod testing;
 
-pub use assembler::{AcquisitionStats, Assembler, MAX_BLOCK_SPAN_NS, Output};
+pub use assembler::{AcquisitionStats, Assembler, MAX_BLOCK_SPAN_NS, Output, ScanRecord};
 pub use codec::{
     BEACON_SIGNALS, BeaconSpec, BusLoad, CONSIST_SIGNALS, CanId, Column, ConsistSpec, Decoded,
     FrameGroup, SEQ_SIGNAL, SignalSpec, Target, WireError, WireFormat, WireProblem, frame_time_s,
 };
 pub use frame::{FrameRecord, LineError, LogLine, MAX_PAYLOAD, parse_candump_line};
+pub use iio::{
+    ElementInfo, IioColumn, IioDeviceDir, IioError, IioGroup, RawSample, SampleFormat, ScanElement,
+    ScanLayout, ScanType, ScanTypeError,
+};
+pub use iio_source::{BadScan, IioSource};
 pub use site::{LoadedSite, SiteLoadError};
 pub use source::{
-    BadLine, CandumpSource, FrameSource, Pace, SocketCanSource, SourceError, SourceEvent,
-    SourceStats,
+    BadLine, CandumpSource, FrameSource, MergedSource, Pace, SocketCanSource, SourceError,
+    SourceEvent, SourceStats,
 };
-pub use stage::{AcquisitionError, AcquisitionOptions, run};
+pub use stage::{AcquisitionError, AcquisitionOptions, Driver, run};

@@ -15,13 +15,17 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use wayside_types::config::SiteConfig;
 
+use crate::assembler::ScanRecord;
 use crate::codec::CanId;
 use crate::frame::{FrameRecord, LineError, parse_candump_line};
+use crate::iio::IioError;
 
 /// What a source produced.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum SourceEvent {
     Frame(FrameRecord),
+    /// One sample instant of an IIO device.
+    Scan(ScanRecord),
     /// Nothing arrived within the timeout.
     Idle,
     /// The source has ended (end of the log). Live sources never end.
@@ -39,6 +43,8 @@ pub struct SourceStats {
     pub error_frames: u64,
     /// Read errors (interface down, …) that the source recovered from.
     pub read_errors: u64,
+    /// Partial scans at the end of an IIO capture.
+    pub bad_scans: u64,
 }
 
 /// Why a source failed for good.
@@ -58,9 +64,11 @@ pub enum SourceError {
     },
     #[error("cannot start the SocketCAN reader: {0}")]
     Runtime(std::io::Error),
+    #[error(transparent)]
+    Iio(#[from] IioError),
 }
 
-/// A source of CAN frames.
+/// A source of samples: CAN frames or IIO scans.
 pub trait FrameSource {
     /// Waits at most `timeout` for the next frame.
     fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError>;
@@ -77,6 +85,39 @@ pub enum Pace {
     AsFastAsPossible,
     /// At the recorded pace (frame times relative to the first frame).
     RealTime,
+}
+
+/// Holds recorded samples back until their time has come (relative to the
+/// first one).
+#[derive(Debug)]
+pub(crate) struct Pacer {
+    pace: Pace,
+    start: Option<(Instant, i64)>,
+}
+
+impl Pacer {
+    pub(crate) fn new(pace: Pace) -> Pacer {
+        Pacer { pace, start: None }
+    }
+
+    /// Waits until `t_ns` is due, at most `timeout`; false if it is not due yet.
+    pub(crate) fn wait(&mut self, t_ns: i64, timeout: Duration) -> bool {
+        if self.pace != Pace::RealTime {
+            return true;
+        }
+        let (t0, first) = *self.start.get_or_insert((Instant::now(), t_ns));
+        let due = t0 + Duration::from_nanos(t_ns.saturating_sub(first).max(0) as u64);
+        let now = Instant::now();
+        if due > now {
+            let wait = due - now;
+            if wait > timeout {
+                std::thread::sleep(timeout);
+                return false;
+            }
+            std::thread::sleep(wait);
+        }
+        true
+    }
 }
 
 fn bus_lookup(site: &SiteConfig) -> HashMap<String, usize> {
@@ -101,11 +142,10 @@ pub struct CandumpSource {
     path: PathBuf,
     reader: BufReader<File>,
     buses: HashMap<String, usize>,
-    pace: Pace,
+    pacer: Pacer,
     line_no: u64,
     buf: Vec<u8>,
     pending: Option<FrameRecord>,
-    start: Option<(Instant, i64)>,
     stats: SourceStats,
     /// The first bad lines, with their numbers.
     pub first_bad_lines: Vec<BadLine>,
@@ -121,11 +161,10 @@ impl CandumpSource {
             path: path.to_path_buf(),
             reader: BufReader::with_capacity(1 << 16, file),
             buses: bus_lookup(site),
-            pace,
+            pacer: Pacer::new(pace),
             line_no: 0,
             buf: Vec::new(),
             pending: None,
-            start: None,
             stats: SourceStats::default(),
             first_bad_lines: Vec::new(),
         })
@@ -194,19 +233,9 @@ impl FrameSource for CandumpSource {
                 None => return Ok(SourceEvent::End),
             },
         };
-        if self.pace == Pace::RealTime {
-            let (t0, first) = *self.start.get_or_insert((Instant::now(), frame.t_ns));
-            let due = t0 + Duration::from_nanos((frame.t_ns - first).max(0) as u64);
-            let now = Instant::now();
-            if due > now {
-                let wait = due - now;
-                if wait > timeout {
-                    std::thread::sleep(timeout);
-                    self.pending = Some(frame);
-                    return Ok(SourceEvent::Idle);
-                }
-                std::thread::sleep(wait);
-            }
+        if !self.pacer.wait(frame.t_ns, timeout) {
+            self.pending = Some(frame);
+            return Ok(SourceEvent::Idle);
         }
         Ok(SourceEvent::Frame(frame))
     }
@@ -395,6 +424,77 @@ impl FrameSource for SocketCanSource {
     }
 }
 
+/// Several sources read as one (a site with CAN buses and IIO devices).
+#[derive(Debug)]
+pub struct MergedSource {
+    sources: Vec<Box<dyn FrameSource + Send>>,
+    ended: Vec<bool>,
+    next: usize,
+}
+
+impl std::fmt::Debug for dyn FrameSource + Send {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.describe())
+    }
+}
+
+impl MergedSource {
+    pub fn new(sources: Vec<Box<dyn FrameSource + Send>>) -> MergedSource {
+        let ended = vec![false; sources.len()];
+        MergedSource {
+            sources,
+            ended,
+            next: 0,
+        }
+    }
+}
+
+impl FrameSource for MergedSource {
+    fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError> {
+        let n = self.sources.len();
+        let live = self.ended.iter().filter(|e| !**e).count().max(1) as u32;
+        // First whatever is ready, then a share of the timeout each.
+        for wait in [Duration::ZERO, timeout / live] {
+            for k in 0..n {
+                let i = (self.next + k) % n;
+                if self.ended[i] {
+                    continue;
+                }
+                match self.sources[i].next_event(wait)? {
+                    SourceEvent::End => self.ended[i] = true,
+                    SourceEvent::Idle => {}
+                    ev => {
+                        self.next = (i + 1) % n;
+                        return Ok(ev);
+                    }
+                }
+            }
+            if self.ended.iter().all(|e| *e) {
+                return Ok(SourceEvent::End);
+            }
+        }
+        Ok(SourceEvent::Idle)
+    }
+
+    fn stats(&self) -> SourceStats {
+        let mut s = SourceStats::default();
+        for src in &self.sources {
+            let t = src.stats();
+            s.bad_lines += t.bad_lines;
+            s.unknown_bus_frames += t.unknown_bus_frames;
+            s.error_frames += t.error_frames;
+            s.read_errors += t.read_errors;
+            s.bad_scans += t.bad_scans;
+        }
+        s
+    }
+
+    fn describe(&self) -> String {
+        let d: Vec<String> = self.sources.iter().map(|s| s.describe()).collect();
+        d.join(" + ")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -416,7 +516,7 @@ mod tests {
         loop {
             match src.next_event(Duration::from_millis(10)).expect("read") {
                 SourceEvent::Frame(f) => frames.push(f),
-                SourceEvent::Idle => {}
+                SourceEvent::Scan(_) | SourceEvent::Idle => {}
                 SourceEvent::End => break,
             }
         }

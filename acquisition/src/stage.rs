@@ -73,9 +73,8 @@ pub fn run(
     let _ = beacons.update_connections();
 
     tracing::info!(source = %source.describe(), "acquisition started");
-    let mut asm = Assembler::new(wire);
+    let mut driver = Driver::new(wire);
     let mut out = Vec::with_capacity(16);
-    let mut latest_ns = i64::MIN;
     let mut last_check = Instant::now();
     let started = Instant::now();
 
@@ -123,37 +122,21 @@ pub fn run(
             }
         }
         if stop.load(Ordering::Relaxed) {
-            asm.flush(&mut out);
+            driver.stop(&mut out);
             publish(&mut out)?;
             break;
         }
-        match source.next_event(Duration::from_millis(50))? {
-            SourceEvent::Frame(f) => {
-                latest_ns = latest_ns.max(f.t_ns);
-                asm.push(&f, &mut out);
-            }
-            SourceEvent::Idle => {
-                if latest_ns != i64::MIN {
-                    asm.flush_older_than(latest_ns, &mut out);
-                }
-            }
-            SourceEvent::End => {
-                asm.finish(&mut out);
-                publish(&mut out)?;
-                break;
-            }
-        }
+        let more = driver.step(source, Duration::from_millis(50), &mut out)?;
         if !out.is_empty() {
             publish(&mut out)?;
         }
+        if !more {
+            break;
+        }
     }
 
-    let src = source.stats();
-    let stats = asm.stats_mut();
-    stats.bad_lines = src.bad_lines;
-    stats.unknown_bus_frames = src.unknown_bus_frames;
+    let mut stats = driver.stats(source);
     stats.dropped_blocks = drops.dropped.load(Ordering::Relaxed);
-    let stats = stats.clone();
     tracing::info!(
         frames = stats.frames,
         blocks = stats.blocks,
@@ -165,4 +148,80 @@ pub fn run(
         "acquisition finished"
     );
     Ok(stats)
+}
+
+/// The stage's loop without its transport: a source read into an
+/// [`Assembler`]. The stage publishes what [`Driver::step`] produces; tests
+/// and tools collect it.
+#[derive(Debug)]
+pub struct Driver {
+    asm: Assembler,
+    latest_ns: i64,
+}
+
+impl Driver {
+    pub fn new(wire: WireFormat) -> Driver {
+        Driver {
+            asm: Assembler::new(wire),
+            latest_ns: i64::MIN,
+        }
+    }
+
+    /// Takes the source's next event (waiting at most `timeout`) and appends
+    /// what it completes to `out`. Returns false once the source has ended
+    /// (the end-of-stream marker is then in `out`).
+    pub fn step(
+        &mut self,
+        source: &mut dyn FrameSource,
+        timeout: Duration,
+        out: &mut Vec<Output>,
+    ) -> Result<bool, SourceError> {
+        match source.next_event(timeout)? {
+            SourceEvent::Frame(f) => {
+                self.latest_ns = self.latest_ns.max(f.t_ns);
+                self.asm.push(&f, out);
+            }
+            SourceEvent::Scan(s) => {
+                self.latest_ns = self.latest_ns.max(s.t_ns);
+                self.asm.push_scan(&s, out);
+            }
+            SourceEvent::Idle => {
+                if self.latest_ns != i64::MIN {
+                    self.asm.flush_older_than(self.latest_ns, out);
+                }
+            }
+            SourceEvent::End => {
+                self.asm.finish(out);
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    }
+
+    /// Closes the open blocks (on stop).
+    pub fn stop(&mut self, out: &mut Vec<Output>) {
+        self.asm.flush(out);
+    }
+
+    /// The assembler's counters with the source's.
+    pub fn stats(&self, source: &dyn FrameSource) -> AcquisitionStats {
+        let src = source.stats();
+        let mut stats = self.asm.stats().clone();
+        stats.bad_lines = src.bad_lines;
+        stats.bad_scans = src.bad_scans;
+        stats.unknown_bus_frames = src.unknown_bus_frames;
+        stats
+    }
+
+    /// Reads a source that ends (a log, a capture) to its end.
+    pub fn collect(
+        wire: WireFormat,
+        source: &mut dyn FrameSource,
+    ) -> Result<(Vec<Output>, AcquisitionStats), SourceError> {
+        let mut d = Driver::new(wire);
+        let mut out = Vec::new();
+        while d.step(source, Duration::from_millis(50), &mut out)? {}
+        let stats = d.stats(source);
+        Ok((out, stats))
+    }
 }

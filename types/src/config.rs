@@ -39,6 +39,11 @@ pub struct RawSiteConfig {
     pub can: RawCan,
     #[serde(rename = "bus", default)]
     pub buses: Vec<RawBus>,
+    /// Where the Linux IIO devices are found (defaults: the kernel's paths).
+    #[serde(default)]
+    pub iio: RawIio,
+    #[serde(rename = "iio_device", default)]
+    pub iio_devices: Vec<RawIioDevice>,
     #[serde(rename = "channel", default)]
     pub channels: Vec<RawChannel>,
     pub detection: RawDetection,
@@ -146,13 +151,86 @@ fn default_silence_ms() -> u64 {
     500
 }
 
+/// Paths of the Linux IIO subsystem (tests point them at recorded trees).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawIio {
+    /// Directory holding the `iio:deviceN` sysfs directories.
+    #[serde(default = "default_iio_sysfs")]
+    pub sysfs_root: String,
+    /// Directory holding the `iio:deviceN` character devices.
+    #[serde(default = "default_iio_dev")]
+    pub dev_root: String,
+}
+
+impl Default for RawIio {
+    fn default() -> Self {
+        RawIio {
+            sysfs_root: default_iio_sysfs(),
+            dev_root: default_iio_dev(),
+        }
+    }
+}
+
+fn default_iio_sysfs() -> String {
+    "/sys/bus/iio/devices".into()
+}
+fn default_iio_dev() -> String {
+    "/dev".into()
+}
+
+/// An IIO ADC read through its buffered-capture interface: all its
+/// channels are sampled together, one scan per sample instant.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawIioDevice {
+    /// Name used by channels (`iio = { device = NAME, ... }`).
+    pub name: String,
+    /// The kernel's device: its `name` attribute (`ads8688`) or its
+    /// directory (`iio:device0`).
+    pub device: String,
+    /// Scans per second (written to the device's `sampling_frequency`).
+    pub sample_rate_hz: f64,
+    /// Kernel buffer length in scans (default: half a second).
+    #[serde(default)]
+    pub buffer_scans: Option<u32>,
+    /// Enable the scan elements and the buffer at start (false: the device
+    /// is set up by someone else and only read).
+    #[serde(default = "default_true")]
+    pub configure: bool,
+    /// A device that delivers nothing this long is a health fault.
+    #[serde(default = "default_silence_ms")]
+    pub silence_fault_ms: u64,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+/// A channel read from an IIO device instead of a CAN message.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawIioChannel {
+    /// An `[[iio_device]]` name.
+    pub device: String,
+    /// The scan element, as in sysfs without `in_` (`voltage0`,
+    /// `voltage0-voltage1`, `temp`).
+    pub channel: String,
+}
+
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawChannel {
     pub id: String,
     pub kind: String,
+    /// CAN channels: the bus and DBC message (left out for an IIO channel).
+    #[serde(default)]
     pub bus: String,
+    #[serde(default)]
     pub message: String,
+    /// IIO channels: the device and scan element (instead of bus/message/signal).
+    #[serde(default)]
+    pub iio: Option<RawIioChannel>,
     #[serde(default)]
     pub signal: Option<String>,
     #[serde(default)]
@@ -547,13 +625,41 @@ pub struct Bus {
     pub silence_fault_ms: u64,
 }
 
+/// Paths of the IIO subsystem.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IioPaths {
+    pub sysfs_root: PathBuf,
+    pub dev_root: PathBuf,
+}
+
+/// A configured IIO ADC.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IioDevice {
+    pub name: String,
+    /// The kernel's `name` attribute or `iio:deviceN` directory.
+    pub device: String,
+    pub sample_rate_hz: f64,
+    pub buffer_scans: u32,
+    pub configure: bool,
+    pub silence_fault_ms: u64,
+}
+
+/// Where an IIO channel's samples come from.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct IioInput {
+    /// Index into [`SiteConfig::iio_devices`].
+    pub device: usize,
+    /// Scan element name (`voltage0`).
+    pub channel: String,
+}
+
 /// One configured measuring channel.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Channel {
     pub index: ChannelIndex,
     pub id: String,
     pub kind: ChannelKind,
-    /// Index into [`SiteConfig::buses`].
+    /// Index into [`SiteConfig::buses`] (meaningless for an IIO channel).
     pub bus: usize,
     pub message: String,
     pub signal: Option<String>,
@@ -564,6 +670,8 @@ pub struct Channel {
     pub calibration: Calibration,
     /// Beacon only: the consist telegram's DBC message.
     pub consist_message: Option<String>,
+    /// Read from an IIO device (then `bus` and `message` mean nothing).
+    pub iio: Option<IioInput>,
 }
 
 /// A measuring station: all vertical crib bridges at one track position.
@@ -642,6 +750,8 @@ pub struct SiteConfig {
     pub track: Track,
     pub dbc_file: PathBuf,
     pub buses: Vec<Bus>,
+    pub iio: IioPaths,
+    pub iio_devices: Vec<IioDevice>,
     pub channels: Vec<Channel>,
     /// Vertical-bridge stations ordered by increasing position.
     pub stations: Vec<Station>,
@@ -907,9 +1017,56 @@ impl RawSiteConfig {
                 silence_fault_ms: b.silence_fault_ms,
             });
         }
-        if self.buses.is_empty() {
-            p.push("bus", "at least one [[bus]] is required");
+        // IIO devices
+        let mut iio_index = BTreeMap::new();
+        let mut iio_devices = Vec::new();
+        for (i, d) in self.iio_devices.iter().enumerate() {
+            let key = |f: &str| format!("iio_device[{i}].{f}");
+            if !valid_identifier(&d.name) {
+                p.push(key("name"), format!("invalid device name {:?}", d.name));
+            }
+            if iio_index.insert(d.name.clone(), i).is_some() {
+                p.push(
+                    key("name"),
+                    format!("IIO device {:?} is defined twice", d.name),
+                );
+            }
+            if d.device.is_empty() || d.device.contains('/') || d.device.len() > 64 {
+                p.push(
+                    key("device"),
+                    "must be the device's `name` attribute or its `iio:deviceN` directory",
+                );
+            }
+            if !(d.sample_rate_hz.is_finite() && d.sample_rate_hz > 0.0 && d.sample_rate_hz <= 1e6)
+            {
+                p.push(
+                    key("sample_rate_hz"),
+                    format!("must be within (0, 1000000], got {}", d.sample_rate_hz),
+                );
+            }
+            let buffer_scans = d
+                .buffer_scans
+                .unwrap_or_else(|| ((d.sample_rate_hz / 2.0).ceil() as u32).max(64));
+            if buffer_scans < 2 {
+                p.push(key("buffer_scans"), "must be at least 2");
+            }
+            iio_devices.push(IioDevice {
+                name: d.name.clone(),
+                device: d.device.clone(),
+                sample_rate_hz: d.sample_rate_hz,
+                buffer_scans,
+                configure: d.configure,
+                silence_fault_ms: d.silence_fault_ms,
+            });
         }
+        if self.buses.is_empty() && self.iio_devices.is_empty() {
+            p.push(
+                "bus",
+                "at least one [[bus]] (or [[iio_device]]) is required",
+            );
+        }
+        let mut iio_channels: BTreeMap<(usize, String), usize> = BTreeMap::new();
+        let mut iio_columns: BTreeMap<usize, usize> = BTreeMap::new();
 
         // channels
         if self.channels.len() > MAX_SITE_CHANNELS {
@@ -944,14 +1101,86 @@ impl RawSiteConfig {
                 );
                 ChannelKind::AmbientTemperature
             });
-            let bus = match bus_index.get(&c.bus) {
-                Some(&b) => b,
-                None => {
-                    p.push(key("bus"), format!("no [[bus]] named {:?}", c.bus));
-                    0
+            let iio = match &c.iio {
+                Some(io) => {
+                    if !c.bus.is_empty() || !c.message.is_empty() || c.signal.is_some() {
+                        p.push(
+                            key("iio"),
+                            "an IIO channel has no bus, message or signal; give either `iio` or `bus`/`message`/`signal`",
+                        );
+                    }
+                    if kind == ChannelKind::Beacon {
+                        p.push(
+                            key("iio"),
+                            "a beacon reader is a CAN device, not an IIO channel",
+                        );
+                    }
+                    if io.channel.is_empty()
+                        || io.channel.len() > 64
+                        || !io
+                            .channel
+                            .chars()
+                            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
+                    {
+                        p.push(
+                            key("iio.channel"),
+                            format!(
+                                "must be a scan element name such as \"voltage0\", got {:?}",
+                                io.channel
+                            ),
+                        );
+                    }
+                    match iio_index.get(&io.device) {
+                        Some(&d) => {
+                            if let Some(first) = iio_channels.insert((d, io.channel.clone()), i) {
+                                p.push(
+                                    key("iio.channel"),
+                                    format!(
+                                        "{}/{} is already read by channel[{first}]",
+                                        io.device, io.channel
+                                    ),
+                                );
+                            }
+                            let n = iio_columns.entry(d).or_insert(0);
+                            *n += 1;
+                            if *n == crate::payload::MAX_BLOCK_CHANNELS + 1 {
+                                p.push(
+                                    key("iio.device"),
+                                    format!(
+                                        "IIO device {:?} has more than {} channels",
+                                        io.device,
+                                        crate::payload::MAX_BLOCK_CHANNELS
+                                    ),
+                                );
+                            }
+                            Some(IioInput {
+                                device: d,
+                                channel: io.channel.clone(),
+                            })
+                        }
+                        None => {
+                            p.push(
+                                key("iio.device"),
+                                format!("no [[iio_device]] named {:?}", io.device),
+                            );
+                            None
+                        }
+                    }
+                }
+                None => None,
+            };
+            let bus = if c.iio.is_some() {
+                0
+            } else {
+                match bus_index.get(&c.bus) {
+                    Some(&b) => b,
+                    None => {
+                        p.push(key("bus"), format!("no [[bus]] named {:?}", c.bus));
+                        0
+                    }
                 }
             };
-            if c.message.is_empty() {
+            if c.iio.is_none() && c.message.is_empty() {
                 p.push(key("message"), "must name a DBC message");
             }
             let signal = match (&c.signal, kind) {
@@ -963,6 +1192,7 @@ impl RawSiteConfig {
                     None
                 }
                 (None, ChannelKind::Beacon) => None,
+                (None, _) if c.iio.is_some() => None,
                 (None, _) => {
                     p.push(key("signal"), "required for this kind of channel");
                     None
@@ -1002,7 +1232,19 @@ impl RawSiteConfig {
                 }
                 (x, false) => x,
             };
+            let device_rate = iio.as_ref().map(|io| iio_devices[io.device].sample_rate_hz);
             let sample_rate_hz = match (c.sample_rate_hz, kind) {
+                (Some(r), _) if device_rate.is_some_and(|d| d != r) => {
+                    p.push(
+                        key("sample_rate_hz"),
+                        format!(
+                            "an IIO channel samples at its device's rate ({} Hz), got {r}",
+                            device_rate.unwrap_or_default()
+                        ),
+                    );
+                    r
+                }
+                (None, _) if device_rate.is_some() => device_rate.unwrap_or_default(),
                 (None, ChannelKind::Beacon) => 0.0,
                 (Some(_), ChannelKind::Beacon) => {
                     p.push(key("sample_rate_hz"), "a beacon sends events, not samples");
@@ -1022,7 +1264,7 @@ impl RawSiteConfig {
                     1.0
                 }
             };
-            if kind != ChannelKind::Beacon {
+            if kind != ChannelKind::Beacon && c.iio.is_none() {
                 match message_rates.get(&(bus, c.message.clone())) {
                     Some(&(rate, first)) if rate != sample_rate_hz => p.push(
                         key("sample_rate_hz"),
@@ -1120,7 +1362,16 @@ impl RawSiteConfig {
                 sample_rate_hz,
                 crib_length_m,
                 calibration,
+                iio,
             });
+        }
+        for (i, d) in self.iio_devices.iter().enumerate() {
+            if !iio_columns.contains_key(&i) {
+                p.push(
+                    format!("iio_device[{i}]"),
+                    format!("no channel reads IIO device {:?}", d.name),
+                );
+            }
         }
         if channels
             .iter()
@@ -1308,6 +1559,11 @@ impl RawSiteConfig {
             },
             dbc_file: resolve(&self.can.dbc_file),
             buses,
+            iio: IioPaths {
+                sysfs_root: resolve(&self.iio.sysfs_root),
+                dev_root: resolve(&self.iio.dev_root),
+            },
+            iio_devices,
             channels,
             stations,
             detection: Detection {
@@ -1432,6 +1688,74 @@ mod tests {
                     || p.key == "channel[0].sample_rate_hz"),
             "{p:?}"
         );
+    }
+
+    /// The reference site with rail A's vertical bridges moved to an IIO ADC.
+    fn iio_site(extra_channel: &str) -> String {
+        let mut text = REFERENCE_SITE_TOML.to_string();
+        for v in 1..=4 {
+            let can = format!("bus = \"can0\"\nmessage = \"RAIL_A_VERT\"\nsignal = \"V{v}\"\n");
+            let iio = format!(
+                "iio = {{ device = \"adc-a\", channel = \"voltage{}\" }}\n",
+                v - 1
+            );
+            assert!(text.contains(&can), "{can}");
+            text = text.replacen(&can, &iio, 1);
+        }
+        text.replacen(
+            "[[channel]]",
+            &format!(
+                "[[iio_device]]\nname = \"adc-a\"\ndevice = \"ads8688\"\nsample_rate_hz = 2000\n\n{extra_channel}[[channel]]"
+            ),
+            1,
+        )
+    }
+
+    #[test]
+    fn iio_channels_take_their_device_and_rate() {
+        let s = parse(&iio_site("")).expect("valid");
+        assert_eq!(s.iio_devices.len(), 1);
+        assert_eq!(s.iio_devices[0].buffer_scans, 1000);
+        assert_eq!(s.iio.sysfs_root, Path::new("/sys/bus/iio/devices"));
+        let v1 = &s.channels[0];
+        assert_eq!(
+            v1.iio,
+            Some(IioInput {
+                device: 0,
+                channel: "voltage0".into()
+            })
+        );
+        assert_eq!(v1.sample_rate_hz, 2000.0);
+        assert_eq!(s.stations.len(), 4);
+    }
+
+    #[test]
+    fn iio_mistakes_are_named() {
+        let text = iio_site("")
+            .replacen("channel = \"voltage1\"", "channel = \"voltage0\"", 1)
+            .replacen(
+                "device = \"adc-a\", channel = \"voltage2\"",
+                "device = \"adc-z\", channel = \"voltage2\"",
+                1,
+            )
+            .replacen(
+                "iio = { device = \"adc-a\", channel = \"voltage3\" }",
+                "iio = { device = \"adc-a\", channel = \"voltage3\" }\nbus = \"can0\"",
+                1,
+            );
+        let keys: Vec<String> = problems(&text).into_iter().map(|p| p.key).collect();
+        for k in [
+            "channel[1].iio.channel",
+            "channel[2].iio.device",
+            "channel[3].iio",
+        ] {
+            assert!(keys.iter().any(|x| x == k), "{k} missing from {keys:?}");
+        }
+        let unused = iio_site(
+            "[[iio_device]]\nname = \"adc-b\"\ndevice = \"iio:device1\"\nsample_rate_hz = 2000\n\n",
+        );
+        let keys: Vec<String> = problems(&unused).into_iter().map(|p| p.key).collect();
+        assert_eq!(keys, vec!["iio_device[1]".to_string()]);
     }
 
     #[test]

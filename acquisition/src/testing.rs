@@ -1,0 +1,350 @@
+//! Test helpers: the acquisition conformance check every source must pass,
+//! and the recorder that turns a CAN log into the IIO captures of the same
+//! signals. Not part of the stable API.
+
+use std::path::Path;
+
+use wayside_types::payload::SampleBlock;
+
+use crate::assembler::Output;
+use crate::codec::Target;
+use crate::frame::parse_candump_line;
+use crate::iio::ScanLayout;
+use crate::site::LoadedSite;
+
+/// How close a candidate source's blocks must be to the reference's.
+#[derive(Debug, Clone, Copy)]
+pub struct Tolerance {
+    /// Largest difference of a calibrated sample (in the channel's unit).
+    pub value: f64,
+    /// Largest difference of a block's start time, ns.
+    pub time_ns: i64,
+    /// Compare start times as they are (a replay of the same recording);
+    /// otherwise relative to each stream's first block (a live run).
+    pub absolute_time: bool,
+    /// How far a block's sequence number may be from its counterpart's:
+    /// 0 for the same interleaving of the groups (a replay of the same
+    /// recording); groups − 1 when the groups' blocks may close in another
+    /// order within one sample period (sources with different clocks).
+    /// Each stream's numbers must be gapless either way.
+    pub seq_displacement: u64,
+    /// Both streams must end with the end-of-stream marker.
+    pub ended: bool,
+}
+
+/// What a passed conformance check compared.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Conformance {
+    pub blocks: usize,
+    pub samples: usize,
+    /// Samples both streams mark missing (NaN).
+    pub missing_samples: usize,
+    pub max_value_diff: f64,
+    pub max_time_diff_ns: i64,
+    pub max_seq_displacement: u64,
+    pub beacons: usize,
+}
+
+fn blocks(out: &[Output]) -> Vec<&SampleBlock> {
+    out.iter()
+        .filter_map(|o| match o {
+            Output::Block(b) => Some(b.as_ref()),
+            Output::Beacon(_) => None,
+        })
+        .collect()
+}
+
+/// The channels of a block: its identity across sites whose group numbers
+/// differ.
+fn key(b: &SampleBlock) -> Vec<u16> {
+    b.channels[..b.n_channels as usize].to_vec()
+}
+
+/// Checks that `candidate` carries the same blocks as `reference`: per
+/// channel set the same blocks in the same order, with the same sample
+/// counts, periods and statuses, missing samples in the same places, values
+/// and start times within `tol`; gapless sequence numbers (the same ones if
+/// asked); the same beacon readings. Returns what was compared, or the
+/// first difference.
+pub fn check_conformance(
+    reference: &[Output],
+    candidate: &[Output],
+    tol: Tolerance,
+) -> Result<Conformance, String> {
+    let r = blocks(reference);
+    let c = blocks(candidate);
+    let mut report = Conformance::default();
+    for (name, stream) in [("reference", &r), ("candidate", &c)] {
+        for (i, b) in stream.iter().enumerate() {
+            if b.seq != i as u64 {
+                return Err(format!(
+                    "{name}: block {i} has sequence number {} (not gapless from 0)",
+                    b.seq
+                ));
+            }
+        }
+        let eos = stream.iter().filter(|b| b.is_end_of_stream()).count();
+        let last_eos = stream.last().is_some_and(|b| b.is_end_of_stream());
+        if tol.ended && !(eos == 1 && last_eos) {
+            return Err(format!(
+                "{name}: does not end with one end-of-stream marker"
+            ));
+        }
+        if !tol.ended && eos > 0 {
+            return Err(format!("{name}: has an end-of-stream marker"));
+        }
+    }
+    let data = |s: &[&SampleBlock]| -> Vec<SampleBlock> {
+        s.iter()
+            .filter(|b| !b.is_end_of_stream())
+            .map(|b| **b)
+            .collect()
+    };
+    let (r, c) = (data(&r), data(&c));
+    if r.len() != c.len() {
+        return Err(format!(
+            "{} blocks in the reference, {} in the candidate",
+            r.len(),
+            c.len()
+        ));
+    }
+    if tol.seq_displacement == 0 {
+        for (a, b) in r.iter().zip(&c) {
+            if key(a) != key(b) {
+                return Err(format!(
+                    "block {}: channels {:?} in the reference, {:?} in the candidate",
+                    a.seq,
+                    key(a),
+                    key(b)
+                ));
+            }
+        }
+    }
+    let t_first = |s: &[SampleBlock]| s.iter().map(|b| b.t0_ns).min().unwrap_or(0);
+    let (r0, c0) = if tol.absolute_time {
+        (0, 0)
+    } else {
+        (t_first(&r), t_first(&c))
+    };
+    let mut keys: Vec<Vec<u16>> = r.iter().map(key).collect();
+    keys.sort();
+    keys.dedup();
+    for k in keys {
+        let ra: Vec<&SampleBlock> = r.iter().filter(|b| key(b) == k).collect();
+        let ca: Vec<&SampleBlock> = c.iter().filter(|b| key(b) == k).collect();
+        if ra.len() != ca.len() {
+            return Err(format!(
+                "channels {k:?}: {} blocks in the reference, {} in the candidate",
+                ra.len(),
+                ca.len()
+            ));
+        }
+        for (i, (a, b)) in ra.iter().zip(&ca).enumerate() {
+            let at = format!("channels {k:?}, block {i} (reference seq {})", a.seq);
+            if a.n_samples != b.n_samples || a.period_ns != b.period_ns {
+                return Err(format!(
+                    "{at}: {} samples every {} ns in the reference, {} every {} ns in the candidate",
+                    a.n_samples, a.period_ns, b.n_samples, b.period_ns
+                ));
+            }
+            let n = a.n_channels as usize;
+            if a.status[..n] != b.status[..n] {
+                return Err(format!(
+                    "{at}: status {:?} in the reference, {:?} in the candidate",
+                    &a.status[..n],
+                    &b.status[..n]
+                ));
+            }
+            let ds = a.seq.abs_diff(b.seq);
+            report.max_seq_displacement = report.max_seq_displacement.max(ds);
+            if ds > tol.seq_displacement {
+                return Err(format!(
+                    "{at}: sequence number {} in the candidate (more than {} away)",
+                    b.seq, tol.seq_displacement
+                ));
+            }
+            let dt = ((a.t0_ns - r0) - (b.t0_ns - c0)).abs();
+            report.max_time_diff_ns = report.max_time_diff_ns.max(dt);
+            if dt > tol.time_ns {
+                return Err(format!(
+                    "{at}: starts {dt} ns apart (tolerance {} ns)",
+                    tol.time_ns
+                ));
+            }
+            for col in 0..n {
+                for (s, (x, y)) in a.column(col).iter().zip(b.column(col)).enumerate() {
+                    match (x.is_nan(), y.is_nan()) {
+                        (true, true) => report.missing_samples += 1,
+                        (false, false) => {
+                            let d = f64::from((x - y).abs());
+                            report.max_value_diff = report.max_value_diff.max(d);
+                            if d > tol.value {
+                                return Err(format!(
+                                    "{at}, column {col}, sample {s}: {x} in the reference, {y} in the candidate"
+                                ));
+                            }
+                        }
+                        _ => {
+                            return Err(format!(
+                                "{at}, column {col}, sample {s}: {x} in the reference, {y} in the candidate (missing in one only)"
+                            ));
+                        }
+                    }
+                    report.samples += 1;
+                }
+            }
+            report.blocks += 1;
+        }
+    }
+    let beacons = |o: &[Output]| -> Vec<(i64, wayside_types::TrainId, u8)> {
+        o.iter()
+            .filter_map(|o| match o {
+                Output::Beacon(b) => Some((b.t_ns, b.train, b.consist_only)),
+                Output::Block(_) => None,
+            })
+            .collect()
+    };
+    let (rb, cb) = (beacons(reference), beacons(candidate));
+    let same = rb.len() == cb.len()
+        && rb.iter().zip(&cb).all(|(a, b)| {
+            a.1 == b.1 && a.2 == b.2 && (!tol.absolute_time || (a.0 - b.0).abs() <= tol.time_ns)
+        });
+    if !same {
+        return Err(format!(
+            "{} beacon readings in the reference, {} in the candidate, or they differ",
+            rb.len(),
+            cb.len()
+        ));
+    }
+    report.beacons = rb.len();
+    Ok(report)
+}
+
+/// The IIO captures of the signals a CAN log carries: for every IIO group
+/// of `iio`, the scans (in `layouts[i]`, group order) of the channels that
+/// `can` carries in one frame group, one scan per frame in log order.
+///
+/// A converter stamps each scan when it samples and delivers its scans in
+/// order, so the bus's doings are undone: a scan's timestamp is its
+/// sampling instant (the group's first frame time plus whole periods, the
+/// period count taken from the frame's counter and time), and frames lost
+/// on the bus have no scan, nor have frames that arrived after their
+/// successor (the CAN path drops those as late).
+pub fn captures_from_log(
+    can: &LoadedSite,
+    iio: &LoadedSite,
+    layouts: &[ScanLayout],
+    log: &Path,
+) -> Result<Vec<Vec<u8>>, String> {
+    let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
+    let mut plan = Vec::new();
+    for (g, layout) in iio.wire.iio_groups.iter().zip(layouts) {
+        // The CAN group and column of each IIO column, by channel id.
+        let mut can_group = None;
+        let mut cols = Vec::new();
+        for col in &g.columns {
+            let id = &iio.site.channels[col.channel.as_usize()].id;
+            let ch = can
+                .site
+                .channels
+                .iter()
+                .find(|c| &c.id == id)
+                .ok_or_else(|| format!("channel {id} is not on the CAN site"))?;
+            let (fg, c) = can
+                .wire
+                .column_of(ch.index)
+                .ok_or_else(|| format!("channel {id} is in no CAN frame group"))?;
+            if *can_group.get_or_insert(fg.index) != fg.index {
+                return Err(format!("IIO device {} spans several CAN messages", g.name));
+            }
+            let e = layout
+                .element(&col.element)
+                .ok_or_else(|| format!("{} is not enabled", col.element))?;
+            cols.push((c, col.calibration, e));
+        }
+        let ts = layout
+            .timestamp()
+            .ok_or_else(|| format!("IIO device {} has no timestamp enabled", g.name))?;
+        plan.push((can_group, cols, ts, None::<(u64, i64, i64)>, Vec::new()));
+    }
+    for line in text.lines() {
+        let Ok(l) = parse_candump_line(line.trim()) else {
+            continue;
+        };
+        let Some(bus) = can
+            .site
+            .buses
+            .iter()
+            .position(|b| b.interface == l.iface || b.name == l.iface)
+        else {
+            continue;
+        };
+        let Some(Target::Group(gi)) = can.wire.target(bus, l.id) else {
+            continue;
+        };
+        let fg = &can.wire.groups[gi as usize];
+        for (i, (cg, cols, ts, last_seq, out)) in plan.iter_mut().enumerate() {
+            if *cg != Some(gi) {
+                continue;
+            }
+            let Some(seq) = fg.seq.decode(&l.payload) else {
+                continue;
+            };
+            let (seq, modulus) = (seq.raw as u64, fg.seq_modulus());
+            let period = fg.period_ns() as i64;
+            // (counter, sample number, time of sample 0) of the last scan.
+            let (n, t_first) = match *last_seq {
+                None => (0, l.t_ns),
+                Some((last, _, t_first)) => {
+                    let delta = (seq + modulus - last) % modulus;
+                    if delta == 0 || delta > modulus / 2 {
+                        continue;
+                    }
+                    let by_time = ((l.t_ns - t_first) as f64 / period as f64).round() as i64;
+                    let m = modulus as i64;
+                    let off = (seq as i64 - by_time).rem_euclid(m);
+                    let off = if off > m / 2 { off - m } else { off };
+                    (by_time + off, t_first)
+                }
+            };
+            *last_seq = Some((seq, n, t_first));
+            let t_sample = t_first + n * period;
+            let layout = &layouts[i];
+            let mut scan = vec![0u8; layout.scan_bytes];
+            for &(c, cal, e) in cols.iter() {
+                let col = &fg.columns[c];
+                let v = col
+                    .signal
+                    .decode(&l.payload)
+                    .ok_or_else(|| format!("{}: a short {} frame", log.display(), fg.message))?;
+                let value = col.calibration.apply(v.physical);
+                let el = &layout.elements[e];
+                el.ty.write(
+                    &mut scan[el.offset_bytes..],
+                    0,
+                    el.raw_for(cal.invert(value)),
+                );
+            }
+            let el = &layout.elements[*ts];
+            el.ty.write(&mut scan[el.offset_bytes..], 0, t_sample);
+            out.extend_from_slice(&scan);
+        }
+    }
+    Ok(plan.into_iter().map(|p| p.4).collect())
+}
+
+/// Copies a directory tree (a recorded sysfs layout, so that a test may
+/// write to it).
+pub fn copy_tree(from: &Path, to: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(to)?;
+    for entry in std::fs::read_dir(from)? {
+        let entry = entry?;
+        let dst = to.join(entry.file_name());
+        if entry.file_type()?.is_dir() {
+            copy_tree(&entry.path(), &dst)?;
+        } else {
+            std::fs::copy(entry.path(), &dst)?;
+        }
+    }
+    Ok(())
+}
