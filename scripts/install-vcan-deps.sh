@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # Installs what the vcan rig needs: QEMU, a Debian kernel with the CAN
-# modules, can-utils, busybox (for virtme-ng's guest init) and virtme-ng in a
-# Python virtual environment under /opt/vng. Idempotent; run as root.
+# modules, can-utils, busybox (for virtme-ng's guest init), mosquitto (the
+# broker the daemon uplinks to) and virtme-ng in a Python virtual
+# environment under /opt/vng. Idempotent; run as root.
 set -euo pipefail
 
 need_apt=()
 command -v qemu-system-x86_64 >/dev/null || need_apt+=(qemu-system-x86)
 command -v candump >/dev/null || need_apt+=(can-utils)
 command -v busybox >/dev/null || need_apt+=(busybox-static)
+command -v mosquitto >/dev/null || [ -x /usr/sbin/mosquitto ] || need_apt+=(mosquitto)
 ls /boot/vmlinuz-* >/dev/null 2>&1 || need_apt+=(linux-image-amd64)
 if [ ${#need_apt[@]} -gt 0 ]; then
     echo "vcan rig: installing ${need_apt[*]}"

@@ -3,10 +3,26 @@
 # booted under QEMU with virtme-ng has real vcan interfaces, and the guest
 # sees this filesystem, so the binaries built here run inside unchanged.
 #
-# Checks (exit non-zero on any failure, figures printed):
-#  1. `sim-rig live` sends a scenario's frames onto vcan0/vcan1 at real-time
-#     pace, and `candump` (a real SocketCAN client) records exactly the frames
-#     of the scenario's log, in order, over the scenario's duration.
+# In the guest, with vcan0/vcan1 up, a mosquitto broker and the daemon
+# (`wayside run`, all stages, reading the buses through its SocketCAN
+# source, storing to SQLite on the guest's tmpfs, uplinking to the broker):
+#  0. before the daemon starts, the commuter scenario is sent live
+#     (`sim-rig live`, real time) while `candump` records the buses and the
+#     SocketCAN conformance check (examples/socketcan_conformance.rs) reads
+#     them;
+#  1. a commuter and a freight scenario are sent live to the daemon;
+#  2. a third train is sent and vcan0 is taken down for two seconds in the
+#     middle of it;
+#  3. error frames are injected with `cansend` on vcan1 (three error-passive
+#     reports, a bus-off, a restart);
+#  4. a fourth train (the commuter again) is sent to the same daemon.
+# Back on the host the checks (exit non-zero on any failure, figures
+# printed): candump saw exactly the frames sent, in order, at real-time
+# pace; the SocketCAN source delivered the candump source's blocks; the
+# daemon's passes 1, 2 and 4 have the axles, vehicles and wheel loads
+# (within 0.1 %) of `wayside replay` of the same logs; the bus health it
+# published reports vcan0 down and recovered, and the injected error
+# frames counted; the daemon ran throughout.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -15,71 +31,282 @@ start=$(date +%s)
 ./scripts/install-vcan-deps.sh
 KERNEL=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
 
-cargo build --locked -p wayside-sim-rig --bin sim-rig
-SIM=$ROOT/target/debug/sim-rig
+# Release builds: the guest is software-emulated (~15x slower than the
+# host), and the daemon must keep up with two 1 Mbit/s buses in real time.
+cargo build --release --locked --bin wayside --bin sim-rig -p wayside -p wayside-sim-rig
+cargo build --release --locked -p wayside-acquisition --example socketcan_conformance --example bus_health
+BIN=$ROOT/target/release
+EX=$ROOT/target/release/examples
+MOSQUITTO=$(command -v mosquitto || echo /usr/sbin/mosquitto)
 
 # Under target/: the guest mounts a /tmp of its own but shares the rest.
 mkdir -p "$ROOT/target"
 WORK=$(mktemp -d "$ROOT/target/vcan-rig.XXXXXX")
+chmod 755 "$WORK"
 trap '[ "${KEEP_VCAN_WORK:-}" ] || rm -rf "$WORK"' EXIT
-SCENARIO=scenarios/commuter-4car-80kmh.toml
-"$SIM" generate --scenario "$SCENARIO" --out "$WORK/sent.log" --truth "$WORK/truth.json"
+
+# The reference site on vcan0/vcan1.
+"$BIN/wayside" config default | python3 -c '
+import sys
+t = sys.stdin.read()
+t = t.replace("interface = \"can0\"", "interface = \"vcan0\"").replace("interface = \"can1\"", "interface = \"vcan1\"")
+t = t.replace("dbc_file = \"wayside.dbc\"", "dbc_file = \"'"$ROOT"'/config/wayside.dbc\"")
+# The train cut by the outage leaves the crib counts unbalanced; the pass
+# detector closes such a pass after the standstill timeout (120 s by
+# default, 10 s on this rig so that the next train comes after it).
+t = t.replace("standstill_timeout_s = 120.0", "standstill_timeout_s = 10.0")
+sys.stdout.write(t)' > "$WORK/site.toml"
+"$BIN/wayside" config check "$WORK/site.toml" > /dev/null
+
+COMMUTER=scenarios/commuter-4car-80kmh.toml
+FREIGHT=scenarios/freight-no-beacon.toml
+for s in commuter:$COMMUTER freight:$FREIGHT; do
+    "$BIN/sim-rig" generate --site "$WORK/site.toml" --scenario "${s#*:}" --out "$WORK/${s%%:*}.log" --truth "$WORK/${s%%:*}.truth.json" > /dev/null
+done
+
+cat > "$WORK/mosquitto.conf" <<CONF
+listener 1883 127.0.0.1
+allow_anonymous true
+persistence false
+user root
+CONF
 
 cat > "$WORK/guest.sh" <<GUEST
 set -eu
+W=$WORK
+mark() { echo "\$1 \$(date +%s.%N)" >> \$W/marks; }
+# The simulator stands in for the site's converters, which nothing on the
+# PC can slow down: it runs at real-time priority, ahead of everything else
+# in the guest.
+live() { chrt -f 50 "$BIN/sim-rig" live --log "\$W/\$1.log" --site "\$W/site.toml" --interface can0=vcan0,can1=vcan1 >> \$W/live.out 2>&1; }
+ip link set lo up
+[ -d /dev/shm ] || mkdir -p /dev/shm
+mountpoint -q /dev/shm || mount -t tmpfs tmpfs /dev/shm
 modprobe vcan
+# vcan hands every frame to the receive backlog of the CPU that sent it;
+# the default 1000 frames are 0.1 s of these two buses, less than the
+# guest can stall under emulation (the loss would be silent).
+echo 200000 > /proc/sys/net/core/netdev_max_backlog
 for i in vcan0 vcan1; do ip link add dev \$i type vcan; ip link set up \$i; done
-# candump writes to the guest's own tmpfs: 9p writes are far too slow for it.
+$MOSQUITTO -c \$W/mosquitto.conf -d
+# candump and the database live on the guest's own tmpfs: 9p writes are far
+# too slow for them.
 candump -L -r 16777216 vcan0 vcan1 > /tmp/captured.log &
 dump=\$!
-sleep 0.5
-"$SIM" live --log "$WORK/sent.log" --interface can0=vcan0,can1=vcan1 > "$WORK/live.out" 2>&1
+# Train 1, with no daemon yet: the SocketCAN conformance check reads it.
+"$EX/socketcan_conformance" \$W/site.toml \$W/commuter.log 2 > \$W/conformance.out 2>&1 &
+conf=\$!
+sleep 1
+mark conformance-start; live commuter; mark conformance-end
+wait \$conf || true
 # Let candump drain its socket buffer before stopping it.
 prev=-1
 while [ "\$(wc -l < /tmp/captured.log)" != "\$prev" ]; do prev=\$(wc -l < /tmp/captured.log); sleep 1; done
 kill \$dump
-cp /tmp/captured.log "$WORK/captured.log"
-echo ok > "$WORK/guest.ok"
+mkdir -p /tmp/wayside-live
+RUST_LOG=info "$BIN/wayside" run --config \$W/site.toml --data-dir /tmp/wayside-live --broker mqtt://127.0.0.1:1883 --namespace vcanrig > /tmp/daemon.log 2>&1 &
+daemon=\$!
+n=0
+until grep -q "acquisition started" /tmp/daemon.log; do
+    n=\$((n+1)); [ \$n -lt 600 ] || { echo "daemon did not start"; cp /tmp/daemon.log \$W/; exit 1; }
+    kill -0 \$daemon || { echo "daemon died"; cp /tmp/daemon.log \$W/; exit 1; }
+    sleep 0.1
+done
+mark daemon-started
+"$EX/bus_health" vcanrig > /tmp/health.jsonl 2> \$W/bus_health.err &
+health=\$!
+# Let the stages finish starting (the uplink connects, storage opens).
+sleep 5
+mark commuter-start; live commuter; mark commuter-end
+sleep 1
+mark freight-start; live freight; mark freight-end
+cp /proc/net/softnet_stat \$W/softnet_stat.before-fault
+sleep 1
+# Train 3 with vcan0 down for two seconds while the axles pass.
+mark fault-start
+live commuter &
+sender=\$!
+sleep 4.5
+ip link set vcan0 down; mark down
+sleep 2
+ip link set vcan0 up; mark up
+wait \$sender
+mark fault-end
+mark errors
+for k in 1 2 3; do cansend vcan1 20000004#0010000000000000; sleep 0.2; done
+cansend vcan1 20000040#0000000000000000
+sleep 1
+cansend vcan1 20000100#0000000000000000
+sleep 1.5
+# Past the standstill timeout of the cut train.
+sleep 6
+mark recovery-start; live commuter; mark recovery-end
+sleep 2
+for t in /proc/\$daemon/task/*; do echo "\$(cat \$t/comm) \$(cut -d' ' -f14,15 \$t/stat)"; done > \$W/daemon-threads.txt
+cp /proc/net/softnet_stat \$W/softnet_stat
+kill -0 \$daemon && echo running > \$W/daemon.alive
+kill -TERM \$daemon
+wait \$daemon && echo 0 > \$W/daemon.rc || echo \$? > \$W/daemon.rc
+kill \$health 2> /dev/null || true
+cp /tmp/captured.log /tmp/daemon.log /tmp/health.jsonl \$W/
+cp /tmp/wayside-live/wayside.db* \$W/
+echo ok > \$W/guest.ok
 GUEST
 
 echo "vcan rig: booting $KERNEL under QEMU (software emulation)"
-PATH=/opt/vng/bin:$PATH timeout 600 vng --disable-kvm --force-9p --cpus 2 --memory 1G --rwdir "$WORK" -r "$KERNEL" -- "sh $WORK/guest.sh" > "$WORK/vm.out" 2>&1 || {
-    echo "vcan rig: the VM failed"; cat "$WORK/vm.out"; exit 1; }
-[ -f "$WORK/guest.ok" ] || { echo "vcan rig: the guest script did not finish"; cat "$WORK/vm.out"; exit 1; }
-cat "$WORK/live.out"
+vm_start=$(date +%s)
+PATH=/opt/vng/bin:$PATH timeout 900 vng --disable-kvm --force-9p --cpus 2 --memory 2G --rwdir "$WORK" -r "$KERNEL" -- "sh $WORK/guest.sh" > "$WORK/vm.out" 2>&1 || {
+    echo "vcan rig: the VM failed"; cat "$WORK/vm.out"; tail -n 50 "$WORK/daemon.log" 2>/dev/null || true; exit 1; }
+vm_s=$(( $(date +%s) - vm_start ))
+[ -f "$WORK/guest.ok" ] || { echo "vcan rig: the guest script did not finish"; cat "$WORK/vm.out"; tail -n 50 "$WORK/daemon.log" 2>/dev/null || true; exit 1; }
+echo "vcan rig: VM part took $vm_s s"
+cat "$WORK/conformance.out"
 
-python3 - "$WORK/sent.log" "$WORK/captured.log" <<'PY'
-import sys
-def frames(path, rename):
+# The candump replays of the two scenarios, through the same daemon code,
+# to a broker on the host.
+PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+printf 'listener %s 127.0.0.1\nallow_anonymous true\npersistence false\nuser root\n' "$PORT" > "$WORK/host-mosquitto.conf"
+"$MOSQUITTO" -c "$WORK/host-mosquitto.conf" > "$WORK/host-mosquitto.log" 2>&1 &
+broker=$!
+trap 'kill $broker 2>/dev/null || true; [ "${KEEP_VCAN_WORK:-}" ] || rm -rf "$WORK"' EXIT
+sleep 0.5
+for s in commuter freight; do
+    mkdir -p "$WORK/replay-$s"
+    "$BIN/wayside" replay --config "$WORK/site.toml" "$WORK/$s.log" --data-dir "$WORK/replay-$s" --broker "mqtt://127.0.0.1:$PORT" --ack-timeout 30 --namespace "vcanrig-replay-$$-$s" > "$WORK/replay-$s.out"
+    "$BIN/wayside" passes --db "$WORK/replay-$s/wayside.db" --json --config "$WORK/site.toml" > "$WORK/replay-$s.json"
+done
+"$BIN/wayside" passes --db "$WORK/wayside.db" --json --config "$WORK/site.toml" > "$WORK/live.json"
+
+python3 - "$WORK" <<'PY'
+import json, sys, os
+W = sys.argv[1]
+errors = []
+def fail(msg):
+    errors.append(msg)
+    print("vcan rig: FAILED: " + msg)
+
+marks = {}
+for line in open(f"{W}/marks"):
+    k, v = line.split()
+    marks[k] = float(v)
+
+def frames(path, rename, lo=None, hi=None):
     out, times = [], []
     for line in open(path):
         parts = line.split()
         if len(parts) < 3 or not parts[0].startswith("("):
             continue
+        t = float(parts[0][1:-1])
+        if lo is not None and not (lo <= t <= hi):
+            continue
         out.append((rename.get(parts[1], parts[1]), parts[2]))
-        times.append(float(parts[0][1:-1]))
+        times.append(t)
     return out, times
-sent, ts = frames(sys.argv[1], {"can0": "vcan0", "can1": "vcan1"})
-got, tg = frames(sys.argv[2], {})
-print(f"vcan rig: sent {len(sent)} frames over {ts[-1]-ts[0]:.2f} s of log time; candump captured {len(got)} over {tg[-1]-tg[0]:.2f} s")
-errors = []
-# candump reads the two interfaces through two sockets: frames of different
-# interfaces may interleave differently; on each interface the order holds.
-for iface in ("vcan0", "vcan1"):
-    a = [f for i, f in sent if i == iface]
-    b = [f for i, f in got if i == iface]
-    if a != b:
-        first = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
-        errors.append(f"{iface}: {len(b)} frames captured of {len(a)} sent, differing from frame {first}")
+
+# 1. candump saw the frames sent, in order, at real-time pace.
+for run, log in (("conformance", "commuter"),):
+    sent, ts = frames(f"{W}/{log}.log", {})
+    got, tg = frames(f"{W}/captured.log", {}, marks[f"{run}-start"], marks[f"{run}-end"])
+    print(f"vcan rig: {run}: sent {len(sent)} frames over {ts[-1]-ts[0]:.2f} s of log time; candump captured {len(got)} over {tg[-1]-tg[0]:.2f} s")
+    for iface in ("vcan0", "vcan1"):
+        a = [f for i, f in sent if i == iface]
+        b = [f for i, f in got if i == iface]
+        if a != b:
+            first = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+            fail(f"{run} {iface}: {len(b)} frames captured of {len(a)} sent, differing from frame {first}")
+    pace = (tg[-1] - tg[0]) / (ts[-1] - ts[0])
+    if not 0.97 < pace < 1.10:
+        fail(f"{run}: paced at {pace:.3f}x the log's duration (expected real time)")
     else:
-        print(f"vcan rig: {iface}: {len(b)} frames, identical and in order")
-pace = (tg[-1] - tg[0]) / (ts[-1] - ts[0])
-if not 0.97 < pace < 1.10:
-    errors.append(f"paced at {pace:.3f}x the log's duration (expected real time)")
+        print(f"vcan rig: {run}: candump frames identical and in order on both buses; pace {pace:.3f}x real time")
+
+def backlog_drops(path):
+    return sum(int(l.split()[1], 16) for l in open(path))
+drops = backlog_drops(f"{W}/softnet_stat.before-fault")
+# Taking vcan0 down discards what is queued for it; only the earlier runs count.
+print(f"vcan rig: the guest's receive backlog dropped {drops} frames before vcan0 was taken down, {backlog_drops(f'{W}/softnet_stat') - drops} after")
+if drops:
+    fail(f"the guest's network backlog dropped {drops} frames")
+
+# 2. The SocketCAN source passed the conformance check.
+conf = open(f"{W}/conformance.out").read()
+if "socketcan conformance: passed" not in conf:
+    fail("the SocketCAN conformance check did not pass")
+
+late = [l.split("at most ")[1].split(" ")[0] for l in open(f"{W}/live.out") if "at most" in l]
+print("vcan rig: sim-rig live ran at most " + ", ".join(f"{int(x)/1000:.0f}" for x in late) + " ms behind schedule (runs 0-4)")
+
+# 3. Live passes against the replays.
+live = json.load(open(f"{W}/live.json"))
+rep = {s: json.load(open(f"{W}/replay-{s}.json")) for s in ("commuter", "freight")}
+print(f"vcan rig: the daemon stored {len(live)} passes live")
+def compare(name, a, b):
+    if a["axle_count"] != b["axle_count"] or a["vehicle_count"] != b["vehicle_count"]:
+        fail(f"{name}: {a['axle_count']} axles / {a['vehicle_count']} vehicles live, {b['axle_count']} / {b['vehicle_count']} replayed")
+        return
+    worst, n = 0.0, 0
+    for x, y in zip(a["axles"], b["axles"]):
+        for wx, wy in zip(x["wheels"], y["wheels"]):
+            vx, vy = wx["vertical_kn"], wy["vertical_kn"]
+            if vx is None or vy is None:
+                if vx != vy:
+                    fail(f"{name}: axle {x['index']} rail {wx['rail']}: {vx} live, {vy} replayed")
+                continue
+            d = abs(vx - vy) / abs(vy)
+            worst = max(worst, d)
+            n += 1
+    print(f"vcan rig: {name}: {a['axle_count']} axles, {a['vehicle_count']} vehicles, train {a['train'].get('train_number')}; {n} wheel loads, largest difference {worst*100:.4f} % (live vs replay)")
+    if worst > 0.001:
+        fail(f"{name}: a wheel load differs by {worst*100:.3f} % (limit 0.1 %)")
+    if a["train"] != b["train"]:
+        fail(f"{name}: train {a['train']} live, {b['train']} replayed")
+if len(live) != 4:
+    fail(f"expected 4 passes live (commuter, freight, the train with vcan0 down, the commuter again), got {len(live)}")
 else:
-    print(f"vcan rig: pace {pace:.3f}x real time")
+    compare("commuter", live[0], rep["commuter"][0])
+    compare("freight", live[1], rep["freight"][0])
+    compare("commuter after the faults", live[3], rep["commuter"][0])
+    print(f"vcan rig: the train with vcan0 down for {marks['up'] - marks['down']:.1f} s: {live[2]['axle_count']} axles, validity {live[2].get('validity')}")
+
+# 4. Bus health as published over iceoryx2.
+snaps = [json.loads(l) for l in open(f"{W}/health.jsonl") if l.strip()]
+down_t, up_t = marks["down"] * 1e9, marks["up"] * 1e9
+was_down = [s for s in snaps if down_t <= s["t_ns"] <= up_t + 1e9 and "down" in s["buses"][0]["faults"]]
+after = [s for s in snaps if s["t_ns"] > up_t + 1e9 and s["t_ns"] < marks["fault-end"] * 1e9]
+recovered = [s for s in after if "down" not in s["buses"][0]["faults"] and "silent" not in s["buses"][0]["faults"]]
+if not was_down:
+    fail("no bus health snapshot reported vcan0 down while it was")
+else:
+    b = was_down[0]["buses"][0]
+    print(f"vcan rig: vcan0 down: reported {(was_down[0]['t_ns'] - down_t) / 1e6:.0f} ms after it went down (faults {b['faults']})")
+if not recovered:
+    fail("vcan0 was not reported recovered after it came up")
+else:
+    print(f"vcan rig: vcan0 up: reported recovered {(recovered[0]['t_ns'] - up_t) / 1e6:.0f} ms after it came up")
+last = snaps[-1]["buses"] if snaps else []
+if len(last) == 2:
+    b0, b1 = last
+    print(f"vcan rig: bus health at the end: vcan0 {b0['frames']} frames, {b0['read_errors']} read errors, {b0['reopens']} reopens, {b0['kernel_drops']} kernel drops; "
+          f"vcan1 {b1['frames']} frames, {b1['error_frames']} error frames ({b1['error_passive']} error-passive, {b1['bus_off']} bus-off, {b1['restarts']} restarts), {b1['reopens']} reopens, {b1['kernel_drops']} kernel drops")
+    if (b1["error_frames"], b1["error_passive"], b1["bus_off"], b1["restarts"]) != (5, 3, 1, 1):
+        fail(f"vcan1: expected 5 error frames (3 error-passive, 1 bus-off, 1 restart), health says {b1}")
+    if b1["reopens"] < 1 or b0["reopens"] < 1:
+        fail("a bus that went down or bus-off was not reopened")
+    if b0["kernel_drops"] or b1["kernel_drops"]:
+        fail(f"the kernel dropped frames: {b0['kernel_drops']} on vcan0, {b1['kernel_drops']} on vcan1")
+else:
+    fail("no bus health snapshot of two buses")
+import re
+log = re.sub(r"\x1b\[[0-9;]*m", "", open(f"{W}/daemon.log").read())
+for needle in ("CAN bus fault raised", "fault=down", "CAN error frame", "CAN bus fault cleared"):
+    if needle not in log:
+        fail(f"the daemon's log has no {needle!r}")
+if not os.path.exists(f"{W}/daemon.alive"):
+    fail("the daemon was not running at the end")
+rc = open(f"{W}/daemon.rc").read().strip()
+if rc != "0":
+    fail(f"the daemon exited with {rc} on SIGTERM")
 if errors:
-    print("vcan rig: FAILED: " + "; ".join(errors))
     sys.exit(1)
 PY
-echo "vcan rig: passed in $(( $(date +%s) - start )) s"
+echo "vcan rig: passed in $(( $(date +%s) - start )) s (VM part $vm_s s)"

@@ -142,7 +142,7 @@ fn live_source(site: &LoadedSite) -> anyhow::Result<Box<dyn FrameSource>> {
     let wire = &site.wire;
     let can = !wire.groups.is_empty() || wire.beacon.is_some();
     let iio = !wire.iio_groups.is_empty();
-    let open_can = || SocketCanSource::open(&site.site);
+    let open_can = || SocketCanSource::open(&site.site, wire);
     // A recorded capture named as the character device replays at its pace.
     let open_iio = || IioSource::open(&site.site, wire, Pace::RealTime);
     Ok(match (can, iio) {

@@ -26,8 +26,12 @@ pub const MAX_FILL_NS: i64 = 2_000_000_000;
 
 /// Receive times further than this from the converter's clock re-anchor it.
 const MAX_CLOCK_SKEW_NS: i64 = 1_000_000_000;
-/// Each frame pulls the converter's clock 1/this of the way to its receive time.
-const CLOCK_FOLLOW: i64 = 64;
+/// A late receive time pulls the converter's clock 1/this of the way, and
+/// by at most period/`MAX_FOLLOW_DIVISOR` per sample: enough to follow a
+/// converter whose crystal is 240 ppm slow, little enough that a delivery
+/// stall (all latency) barely moves it.
+const CLOCK_FOLLOW: i64 = 4096;
+const MAX_FOLLOW_DIVISOR: i64 = 4096;
 
 /// What acquisition publishes.
 #[derive(Debug, Clone)]
@@ -83,6 +87,11 @@ struct GroupState {
     last_seq: Option<u64>,
     started: bool,
     last_t_ns: i64,
+    /// Where the previous block's uniform spacing puts the open block's
+    /// start (`None` at the start of a timeline).
+    expected_t0: Option<i64>,
+    /// Receive time of the previous sample.
+    last_rx_ns: i64,
 }
 
 /// One sample instant of an IIO group: physical values (before the site's
@@ -132,6 +141,8 @@ impl Assembler {
                 last_seq: None,
                 started: false,
                 last_t_ns: 0,
+                expected_t0: None,
+                last_rx_ns: 0,
             })
             .collect();
         Assembler {
@@ -284,7 +295,9 @@ impl Assembler {
         let mut missing = 0i64;
         let mut restarted = false;
         if state.started {
-            let dt = t_ns.saturating_sub(state.last_t_ns);
+            // Gaps are told by receive time against receive time (the
+            // sample clock may sit a little ahead of a late frame).
+            let dt = t_ns.saturating_sub(state.last_rx_ns);
             let step = match (seq, state.last_seq, state.meta.seq_modulus) {
                 (Some(seq), Some(last), Some(modulus)) => {
                     let delta = (seq + modulus - last) % modulus;
@@ -330,6 +343,14 @@ impl Assembler {
                                 let laps = ((by_time - by_seq) as f64 / modulus as f64)
                                     .round()
                                     .max(0.0) as i64;
+                                if laps > 0 {
+                                    tracing::warn!(
+                                        group = state.meta.index,
+                                        laps,
+                                        gap_ms = dt / 1_000_000,
+                                        "frames lost for whole laps of the sequence counter (told by the receive times)"
+                                    );
+                                }
                                 by_seq + laps * modulus as i64
                             }
                             None => by_time.max(0),
@@ -350,25 +371,45 @@ impl Assembler {
             }
         }
         let state = &mut self.groups[gi];
-        // The sample's time follows the converter's clock: the previous
-        // sample's time plus one period, pulled only slowly towards the
-        // receive time. Receive timestamps jitter with bus arbitration and
-        // driver latency; the samples were taken on the converter's clock.
-        let t_sample = if state.started && !restarted {
+        // The sample's time follows the converter's clock, which the receive
+        // times only estimate: they are late by bus arbitration, driver and
+        // scheduling latency, never early. So a receive time before the
+        // clock moves it back at once, a later one moves it forward by a
+        // small fraction: the clock sits at the earliest receive times. The
+        // open block stays uniformly spaced (its start moves with the
+        // clock), within a quarter period of where its predecessor's spacing
+        // puts it, so that consumers can lay blocks end to end.
+        let mut t_sample = t_ns;
+        if state.started && !restarted {
             let predicted = state.last_t_ns.saturating_add(period);
             let err = t_ns.saturating_sub(predicted);
-            if err.abs() > MAX_CLOCK_SKEW_NS {
-                t_ns
+            if err < -MAX_CLOCK_SKEW_NS {
+                // Received long before it can have been sampled: the receive
+                // clock was stepped back. Start a new timeline.
+                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                state.expected_t0 = None;
+                self.stats.timeline_restarts += 1;
             } else {
-                predicted + err / CLOCK_FOLLOW
+                let t = if err < 0 {
+                    t_ns
+                } else {
+                    predicted + (err / CLOCK_FOLLOW).min((period / MAX_FOLLOW_DIVISOR).max(1))
+                };
+                let i = i64::from(state.block.n_samples);
+                let mut t0 = t - i * period;
+                if let Some(e) = state.expected_t0 {
+                    let reach = period / 4;
+                    t0 = t0.clamp(e - reach, e + reach);
+                }
+                t_sample = t0 + i * period;
             }
-        } else {
-            t_ns
-        };
-        if state.block.n_samples == 0 {
-            state.block.t0_ns = t_sample;
+        } else if restarted {
+            state.expected_t0 = None;
         }
+        let i = i64::from(state.block.n_samples);
+        state.block.t0_ns = t_sample - i * period;
         append(state, Some((values, sat)), period);
+        state.last_rx_ns = t_ns;
         state.last_seq = seq;
         state.started = true;
         state.last_t_ns = t_sample;
@@ -380,12 +421,13 @@ impl Assembler {
         true
     }
 
-    /// Closes every block whose newest sample is older than `now_ns` minus the
-    /// block span (for a group that has gone quiet).
+    /// Closes every block whose newest sample was received longer than the
+    /// block span before `now_ns` (a receive time: for a group that has gone
+    /// quiet).
     pub fn flush_older_than(&mut self, now_ns: i64, out: &mut Vec<Output>) {
         for state in &mut self.groups {
             if state.block.n_samples > 0
-                && now_ns.saturating_sub(state.last_t_ns) > MAX_BLOCK_SPAN_NS
+                && now_ns.saturating_sub(state.last_rx_ns) > MAX_BLOCK_SPAN_NS
             {
                 close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
             }
@@ -479,6 +521,11 @@ fn close(
     if fresh.n_samples == 0 {
         return;
     }
+    state.expected_t0 = Some(
+        fresh
+            .t0_ns
+            .saturating_add(i64::from(fresh.n_samples) * state.meta.period_ns),
+    );
     fresh.seq = *next_seq;
     *next_seq += 1;
     fresh.mono_ns = clock.elapsed().as_nanos() as u64;
@@ -621,6 +668,87 @@ mod tests {
             );
         }
         assert_eq!(a.stats().lost_frames, 0);
+    }
+
+    #[test]
+    fn blocks_lie_end_to_end_whatever_the_receive_latency() {
+        // Receive latency of 0–3 ms (six periods), with stalls that deliver
+        // a burst late, as a loaded machine does (frames still arrive in
+        // order): each block still starts within a quarter period of where
+        // its predecessor's spacing ends, and the clock sits at the earliest
+        // receive times.
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        let mut x = 12345u64;
+        let mut stall_until = 0i64;
+        let mut prev = 0i64;
+        let mut min_latency = i64::MAX;
+        for k in 0..(20 * BLOCK_CAPACITY as u64) {
+            // splitmix64
+            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = x;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            let sampled = 5_000_000_000 + k as i64 * period;
+            if k % 700 == 350 {
+                stall_until = sampled + 40_000_000;
+            }
+            let latency = (z % 3_000_000) as i64;
+            let t = (sampled + latency).max(stall_until).max(prev);
+            prev = t;
+            min_latency = min_latency.min(t - sampled);
+            a.push(&frame(&w, 0, k, t, 10.0), &mut out);
+        }
+        let b = blocks(&out);
+        assert_eq!(b.len(), 20);
+        for pair in b.windows(2) {
+            let end = pair[0].t0_ns + i64::from(pair[0].n_samples) * period;
+            assert!(
+                (pair[1].t0_ns - end).abs() <= period / 4,
+                "block {} starts {} ns from its predecessor's end",
+                pair[1].seq,
+                pair[1].t0_ns - end
+            );
+        }
+        let last = b[b.len() - 1];
+        let nominal = 5_000_000_000 + 19 * BLOCK_CAPACITY as i64 * period;
+        let lag = last.t0_ns - nominal;
+        assert!(
+            (min_latency - period / 4..min_latency + 250_000).contains(&lag),
+            "{lag} ns from the sampling instant (earliest receive {min_latency} ns after)"
+        );
+        assert_eq!(a.stats().lost_frames, 0);
+        assert_eq!(a.stats().timeline_restarts, 0);
+    }
+
+    #[test]
+    fn a_receive_clock_stepped_back_starts_a_new_timeline() {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        for k in 0..10u64 {
+            a.push(
+                &frame(&w, 0, k, 10_000_000_000 + k as i64 * period, 1.0),
+                &mut out,
+            );
+        }
+        // The wall clock is stepped back 5 s (NTP); the counter runs on.
+        for k in 10..20u64 {
+            a.push(
+                &frame(&w, 0, k, 5_000_000_000 + k as i64 * period, 1.0),
+                &mut out,
+            );
+        }
+        a.flush(&mut out);
+        let b = blocks(&out);
+        assert_eq!(a.stats().timeline_restarts, 1);
+        assert_eq!(b.len(), 2);
+        assert_eq!(b[1].t0_ns, 5_000_000_000 + 10 * period);
+        assert_eq!((b[0].n_samples, b[1].n_samples), (10, 10));
     }
 
     #[test]

@@ -17,17 +17,23 @@
 //! ```
 
 mod assembler;
+mod can_health;
 mod codec;
 mod frame;
 mod iio;
 mod iio_source;
 mod site;
+mod socketcan_source;
 mod source;
 mod stage;
 #[doc(hidden)]
 pub mod testing;
 
 pub use assembler::{AcquisitionStats, Assembler, MAX_BLOCK_SPAN_NS, Output, ScanRecord};
+pub use can_health::{
+    Backoff, BusCounters, BusEvent, BusMonitor, ErrorFrame, FaultChange, RawFrame, RawFrameError,
+    parse_raw_frame,
+};
 pub use codec::{
     BEACON_SIGNALS, BeaconSpec, BusLoad, CONSIST_SIGNALS, CanId, Column, ConsistSpec, Decoded,
     FrameGroup, SEQ_SIGNAL, SignalSpec, Target, WireError, WireFormat, WireProblem, frame_time_s,
@@ -39,8 +45,8 @@ pub use iio::{
 };
 pub use iio_source::{BadScan, IioSource};
 pub use site::{LoadedSite, SiteLoadError};
+pub use socketcan_source::SocketCanSource;
 pub use source::{
-    BadLine, CandumpSource, FrameSource, MergedSource, Pace, SocketCanSource, SourceError,
-    SourceEvent, SourceStats,
+    BadLine, CandumpSource, FrameSource, MergedSource, Pace, SourceError, SourceEvent, SourceStats,
 };
 pub use stage::{AcquisitionError, AcquisitionOptions, Driver, run};

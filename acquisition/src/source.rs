@@ -3,20 +3,19 @@
 //!
 //! - [`CandumpSource`]: a `candump -L` log, as fast as possible or paced to
 //!   the recorded timestamps.
-//! - [`SocketCanSource`]: live SocketCAN interfaces read with tokio (one task
-//!   per bus, error frames enabled).
+//! - [`SocketCanSource`](crate::SocketCanSource): live SocketCAN interfaces.
+//! - [`IioSource`](crate::IioSource): Linux IIO ADCs.
 
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use wayside_types::config::SiteConfig;
+use wayside_types::payload::BusHealth;
 
 use crate::assembler::ScanRecord;
-use crate::codec::CanId;
 use crate::frame::{FrameRecord, LineError, parse_candump_line};
 use crate::iio::IioError;
 
@@ -45,6 +44,8 @@ pub struct SourceStats {
     pub read_errors: u64,
     /// Partial scans at the end of an IIO capture.
     pub bad_scans: u64,
+    /// Socket reads that were not CAN frames.
+    pub malformed_frames: u64,
 }
 
 /// Why a source failed for good.
@@ -76,6 +77,11 @@ pub trait FrameSource {
     fn stats(&self) -> SourceStats;
     /// A short description for logs (`candump log x.log`, `socketcan can0,can1`).
     fn describe(&self) -> String;
+    /// A snapshot of the CAN buses' health when one is due (a fault changed,
+    /// or a second has passed); sources without live buses have none.
+    fn bus_health(&mut self) -> Option<BusHealth> {
+        None
+    }
 }
 
 /// How a log is replayed.
@@ -249,181 +255,6 @@ impl FrameSource for CandumpSource {
     }
 }
 
-enum LiveMsg {
-    Frame(FrameRecord),
-    ErrorFrame,
-    ReadError,
-}
-
-/// Reads live SocketCAN interfaces (one tokio task per configured bus).
-///
-/// Each task reopens its socket with back-off when the interface goes away or
-/// reports an error, so a bus that goes down and comes back is read again
-/// without restarting the stage.
-#[derive(Debug)]
-pub struct SocketCanSource {
-    rx: mpsc::Receiver<LiveMsg>,
-    interfaces: Vec<String>,
-    stats: SourceStats,
-    _runtime: std::thread::JoinHandle<()>,
-}
-
-impl std::fmt::Debug for LiveMsg {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            LiveMsg::Frame(fr) => write!(f, "Frame({})", fr.id),
-            LiveMsg::ErrorFrame => f.write_str("ErrorFrame"),
-            LiveMsg::ReadError => f.write_str("ReadError"),
-        }
-    }
-}
-
-fn system_time_ns(t: SystemTime) -> i64 {
-    t.duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0)
-}
-
-impl SocketCanSource {
-    /// Starts reading every configured bus.
-    pub fn open(site: &SiteConfig) -> Result<SocketCanSource, SourceError> {
-        // Bounded: if the stage stalls, the kernel's socket queue (and its
-        // overflow counter) takes the excess rather than our memory.
-        let (tx, rx) = mpsc::sync_channel::<LiveMsg>(65_536);
-        let buses: Vec<(usize, String)> = site
-            .buses
-            .iter()
-            .enumerate()
-            .map(|(i, b)| (i, b.interface.clone()))
-            .collect();
-        let interfaces = buses.iter().map(|(_, n)| n.clone()).collect();
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .map_err(SourceError::Runtime)?;
-        let handle = std::thread::Builder::new()
-            .name("socketcan-rx".into())
-            .spawn(move || {
-                runtime.block_on(async move {
-                    let mut tasks = Vec::new();
-                    for (bus, iface) in buses {
-                        tasks.push(tokio::spawn(read_bus(bus, iface, tx.clone())));
-                    }
-                    drop(tx);
-                    for t in tasks {
-                        let _ = t.await;
-                    }
-                });
-            })
-            .map_err(SourceError::Runtime)?;
-        Ok(SocketCanSource {
-            rx,
-            interfaces,
-            stats: SourceStats::default(),
-            _runtime: handle,
-        })
-    }
-}
-
-async fn read_bus(bus: usize, iface: String, tx: mpsc::SyncSender<LiveMsg>) {
-    use socketcan::tokio::CanFdSocket;
-    use socketcan::{CanAnyFrame, EmbeddedFrame, Frame, SocketOptions};
-    let mut backoff = Duration::from_millis(100);
-    loop {
-        let sock = match CanFdSocket::open(&iface) {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::warn!(interface = %iface, error = %e, "cannot open CAN interface; retrying");
-                if tx.send(LiveMsg::ReadError).is_err() {
-                    return;
-                }
-                tokio::time::sleep(backoff).await;
-                backoff = (backoff * 2).min(Duration::from_secs(5));
-                continue;
-            }
-        };
-        if let Err(e) = sock.set_error_filter_accept_all() {
-            tracing::warn!(interface = %iface, error = %e, "cannot enable CAN error frames");
-        }
-        // The kernel's receive time of every frame (SO_TIMESTAMPNS): without
-        // it a timestamped read fails on every frame.
-        if let Err(e) = sock.set_recv_timestamp(true) {
-            tracing::warn!(interface = %iface, error = %e, "cannot enable receive timestamps");
-        }
-        backoff = Duration::from_millis(100);
-        loop {
-            match sock.read_frame_with_timestamp().await {
-                Ok((frame, ts)) => {
-                    let t_ns = system_time_ns(ts);
-                    let msg = match frame {
-                        CanAnyFrame::Normal(d) => {
-                            let id = if d.is_extended() {
-                                CanId::extended(d.raw_id())
-                            } else {
-                                CanId::standard(d.raw_id() as u16)
-                            };
-                            id.and_then(|id| FrameRecord::new(t_ns, bus, id, d.data()))
-                                .map(LiveMsg::Frame)
-                        }
-                        CanAnyFrame::Fd(d) => {
-                            let id = if d.is_extended() {
-                                CanId::extended(d.raw_id())
-                            } else {
-                                CanId::standard(d.raw_id() as u16)
-                            };
-                            id.and_then(|id| FrameRecord::new(t_ns, bus, id, d.data()))
-                                .map(|mut f| {
-                                    f.fd = true;
-                                    f.brs = d.is_brs();
-                                    LiveMsg::Frame(f)
-                                })
-                        }
-                        CanAnyFrame::Error(_) => Some(LiveMsg::ErrorFrame),
-                        CanAnyFrame::Remote(_) => None,
-                    };
-                    if let Some(m) = msg
-                        && tx.send(m).is_err()
-                    {
-                        return;
-                    }
-                }
-                Err(e) => {
-                    tracing::warn!(interface = %iface, error = %e, "CAN read failed; reopening");
-                    if tx.send(LiveMsg::ReadError).is_err() {
-                        return;
-                    }
-                    tokio::time::sleep(backoff).await;
-                    break;
-                }
-            }
-        }
-    }
-}
-
-impl FrameSource for SocketCanSource {
-    fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.rx.recv_timeout(left) {
-                Ok(LiveMsg::Frame(f)) => return Ok(SourceEvent::Frame(f)),
-                Ok(LiveMsg::ErrorFrame) => self.stats.error_frames += 1,
-                Ok(LiveMsg::ReadError) => self.stats.read_errors += 1,
-                Err(mpsc::RecvTimeoutError::Timeout) => return Ok(SourceEvent::Idle),
-                Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(SourceEvent::End),
-            }
-        }
-    }
-
-    fn stats(&self) -> SourceStats {
-        self.stats.clone()
-    }
-
-    fn describe(&self) -> String {
-        format!("socketcan {}", self.interfaces.join(","))
-    }
-}
-
 /// Several sources read as one (a site with CAN buses and IIO devices).
 #[derive(Debug)]
 pub struct MergedSource {
@@ -485,8 +316,13 @@ impl FrameSource for MergedSource {
             s.error_frames += t.error_frames;
             s.read_errors += t.read_errors;
             s.bad_scans += t.bad_scans;
+            s.malformed_frames += t.malformed_frames;
         }
         s
+    }
+
+    fn bus_health(&mut self) -> Option<BusHealth> {
+        self.sources.iter_mut().find_map(|s| s.bus_health())
     }
 
     fn describe(&self) -> String {

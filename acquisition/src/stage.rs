@@ -5,8 +5,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use wayside_types::payload::{BeaconEvent, SampleBlock};
-use wayside_types::services::{self, BEACONS, DropCounter, PortError, SAMPLES};
+use wayside_types::payload::{BeaconEvent, BusHealth, SampleBlock};
+use wayside_types::services::{self, BEACONS, BUS_HEALTH, DropCounter, PortError, SAMPLES};
 
 use crate::assembler::{AcquisitionStats, Assembler, Output};
 use crate::codec::WireFormat;
@@ -53,6 +53,9 @@ pub fn run(
     let drops = Arc::new(DropCounter::default());
     let samples = services::publisher(&sample_service, &SAMPLES, stop.clone(), drops.clone())?;
     let beacons = services::publisher(&beacon_service, &BEACONS, stop.clone(), drops.clone())?;
+    let health_service = services::open_edge::<BusHealth>(&node, &BUS_HEALTH)?;
+    let health_drops = Arc::new(DropCounter::default());
+    let health = services::publisher(&health_service, &BUS_HEALTH, stop.clone(), health_drops)?;
 
     let seen = services::wait_for_subscribers(
         &node,
@@ -74,6 +77,7 @@ pub fn run(
 
     tracing::info!(source = %source.describe(), "acquisition started");
     let mut driver = Driver::new(wire);
+    let mut last_health: Option<BusHealth> = None;
     let mut out = Vec::with_capacity(16);
     let mut last_check = Instant::now();
     let started = Instant::now();
@@ -130,6 +134,18 @@ pub fn run(
         if !out.is_empty() {
             publish(&mut out)?;
         }
+        if let Some(h) = source.bus_health() {
+            // Loss-tolerant (the next snapshot replaces it): a failure is logged, not fatal.
+            match health.loan_uninit() {
+                Ok(s) => {
+                    if let Err(e) = s.write_payload(h).send() {
+                        tracing::debug!("bus health not sent: {e:?}");
+                    }
+                }
+                Err(e) => tracing::debug!("bus health not sent: {e:?}"),
+            }
+            last_health = Some(h);
+        }
         if !more {
             break;
         }
@@ -147,6 +163,24 @@ pub fn run(
         elapsed_s = started.elapsed().as_secs_f64(),
         "acquisition finished"
     );
+    if let Some(h) = last_health {
+        for i in 0..h.n_buses as usize {
+            tracing::info!(
+                bus = i,
+                frames = h.frames[i],
+                fd_frames = h.fd_frames[i],
+                error_frames = h.error_frames[i],
+                bus_off = h.bus_off[i],
+                error_passive = h.error_passive[i],
+                kernel_drops = h.kernel_drops[i],
+                read_errors = h.read_errors[i],
+                reopens = h.reopens[i],
+                silences = h.silences[i],
+                faults = %wayside_types::payload::bus_faults::names(h.faults[i]),
+                "CAN bus health at stop"
+            );
+        }
+    }
     Ok(stats)
 }
 

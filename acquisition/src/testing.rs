@@ -30,6 +30,10 @@ pub struct Tolerance {
     pub seq_displacement: u64,
     /// Both streams must end with the end-of-stream marker.
     pub ended: bool,
+    /// Compare the blocks one for one; otherwise each channel's samples in
+    /// order, whatever blocks they came in (a live source closes a block
+    /// early when its bus falls quiet for a while).
+    pub same_blocks: bool,
 }
 
 /// What a passed conformance check compared.
@@ -101,6 +105,11 @@ pub fn check_conformance(
             .collect()
     };
     let (r, c) = (data(&r), data(&c));
+    if !tol.same_blocks {
+        let mut rep = compare_streams(&r, &c, tol)?;
+        rep.beacons = beacons_equal(reference, candidate, tol)?;
+        return Ok(rep);
+    }
     if r.len() != c.len() {
         return Err(format!(
             "{} blocks in the reference, {} in the candidate",
@@ -196,6 +205,15 @@ pub fn check_conformance(
             report.blocks += 1;
         }
     }
+    report.beacons = beacons_equal(reference, candidate, tol)?;
+    Ok(report)
+}
+
+fn beacons_equal(
+    reference: &[Output],
+    candidate: &[Output],
+    tol: Tolerance,
+) -> Result<usize, String> {
     let beacons = |o: &[Output]| -> Vec<(i64, wayside_types::TrainId, u8)> {
         o.iter()
             .filter_map(|o| match o {
@@ -216,7 +234,86 @@ pub fn check_conformance(
             cb.len()
         ));
     }
-    report.beacons = rb.len();
+    Ok(rb.len())
+}
+
+/// One channel's samples in order: (time, value, saturated).
+fn stream(blocks: &[SampleBlock], channel: u16) -> Vec<(i64, f32, bool)> {
+    let mut v = Vec::new();
+    for b in blocks {
+        let n = b.n_channels as usize;
+        let Some(col) = b.channels[..n].iter().position(|&c| c == channel) else {
+            continue;
+        };
+        let sat = b.status[col] & wayside_types::payload::status::SATURATED != 0;
+        for (i, x) in b.column(col).iter().enumerate() {
+            v.push((b.time_of(i), *x, sat));
+        }
+    }
+    v
+}
+
+fn compare_streams(
+    r: &[SampleBlock],
+    c: &[SampleBlock],
+    tol: Tolerance,
+) -> Result<Conformance, String> {
+    let mut report = Conformance {
+        blocks: r.len(),
+        ..Conformance::default()
+    };
+    let mut channels: Vec<u16> = r
+        .iter()
+        .flat_map(|b| b.channels[..b.n_channels as usize].to_vec())
+        .collect();
+    channels.sort_unstable();
+    channels.dedup();
+    let t_first = |s: &[SampleBlock]| s.iter().map(|b| b.t0_ns).min().unwrap_or(0);
+    let (r0, c0) = if tol.absolute_time {
+        (0, 0)
+    } else {
+        (t_first(r), t_first(c))
+    };
+    for ch in channels {
+        let (a, b) = (stream(r, ch), stream(c, ch));
+        if a.len() != b.len() {
+            return Err(format!(
+                "channel {ch}: {} samples in the reference, {} in the candidate",
+                a.len(),
+                b.len()
+            ));
+        }
+        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+            let dt = ((x.0 - r0) - (y.0 - c0)).abs();
+            report.max_time_diff_ns = report.max_time_diff_ns.max(dt);
+            if dt > tol.time_ns {
+                return Err(format!(
+                    "channel {ch}, sample {i}: {dt} ns apart (tolerance {} ns)",
+                    tol.time_ns
+                ));
+            }
+            match (x.1.is_nan(), y.1.is_nan()) {
+                (true, true) => report.missing_samples += 1,
+                (false, false) => {
+                    let d = f64::from((x.1 - y.1).abs());
+                    report.max_value_diff = report.max_value_diff.max(d);
+                    if d > tol.value {
+                        return Err(format!(
+                            "channel {ch}, sample {i}: {} in the reference, {} in the candidate",
+                            x.1, y.1
+                        ));
+                    }
+                }
+                _ => {
+                    return Err(format!(
+                        "channel {ch}, sample {i}: {} in the reference, {} in the candidate (missing in one only)",
+                        x.1, y.1
+                    ));
+                }
+            }
+            report.samples += 1;
+        }
+    }
     Ok(report)
 }
 

@@ -75,6 +75,7 @@ const REPLAY: Tolerance = Tolerance {
     absolute_time: true,
     seq_displacement: 0,
     ended: true,
+    same_blocks: true,
 };
 
 /// The same signals through another converter.
@@ -90,6 +91,7 @@ const OTHER_CONVERTER: Tolerance = Tolerance {
     // Two groups: blocks closed within one period may swap.
     seq_displacement: 1,
     ended: true,
+    same_blocks: true,
 };
 
 fn read_all(src: &mut IioSource, site: &LoadedSite) -> (Vec<Output>, AcquisitionStats) {

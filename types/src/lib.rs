@@ -23,7 +23,7 @@ pub mod units;
 
 pub use config::{ChannelKind, ConfigError, SiteConfig, TravelDirection};
 pub use payload::{
-    BeaconEvent, DetectorEvent, DetectorEventKind, OutboxAck, ResultKind, ResultMessage,
+    BeaconEvent, BusHealth, DetectorEvent, DetectorEventKind, OutboxAck, ResultKind, ResultMessage,
     SampleBlock, TrainId, WheelResult,
 };
 pub use units::{ChannelIndex, Rail, Side};

@@ -558,3 +558,136 @@ impl ChannelHealth {
         }
     }
 }
+
+/// Buses one [`BusHealth`] snapshot describes.
+pub const MAX_HEALTH_BUSES: usize = 8;
+
+/// A bus controller's error state ([`BusHealth::state`]), as its error
+/// frames report it.
+pub mod bus_state {
+    /// Error active: the normal state.
+    pub const ACTIVE: u8 = 0;
+    /// An error counter has passed the warning level (96).
+    pub const WARNING: u8 = 1;
+    /// An error counter has passed 127: the controller may no longer
+    /// signal errors actively.
+    pub const PASSIVE: u8 = 2;
+    /// The transmit error counter passed 255: the controller is off the bus.
+    pub const BUS_OFF: u8 = 3;
+
+    pub fn name(state: u8) -> &'static str {
+        match state {
+            ACTIVE => "active",
+            WARNING => "warning",
+            PASSIVE => "passive",
+            BUS_OFF => "bus_off",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Faults of a bus ([`BusHealth::faults`]); each is a health alarm while set.
+pub mod bus_faults {
+    /// The interface is down or gone (reads fail; acquisition reopens it
+    /// with back-off).
+    pub const DOWN: u16 = 1 << 0;
+    /// A bus that carries sampled messages has been silent longer than its
+    /// `silence_fault_ms`.
+    pub const SILENT: u16 = 1 << 1;
+    /// The controller is bus-off.
+    pub const BUS_OFF: u16 = 1 << 2;
+    /// The controller is error-passive.
+    pub const ERROR_PASSIVE: u16 = 1 << 3;
+    /// Frames were lost since the previous snapshot: the kernel's receive
+    /// queue overflowed, or the controller reported an overflow.
+    pub const OVERFLOW: u16 = 1 << 4;
+
+    pub const ALL: [(u16, &str); 5] = [
+        (DOWN, "down"),
+        (SILENT, "silent"),
+        (BUS_OFF, "bus_off"),
+        (ERROR_PASSIVE, "error_passive"),
+        (OVERFLOW, "overflow"),
+    ];
+
+    /// The names of the set bits, comma-separated.
+    pub fn names(bits: u16) -> String {
+        let v: Vec<&str> = ALL
+            .iter()
+            .filter(|(b, _)| bits & b != 0)
+            .map(|(_, n)| *n)
+            .collect();
+        if v.is_empty() {
+            "none".into()
+        } else {
+            v.join(",")
+        }
+    }
+}
+
+/// The state of the site's CAN buses as acquisition reads them: published
+/// when a fault is raised or cleared, and every second.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("wayside::BusHealth.v1")]
+#[repr(C)]
+pub struct BusHealth {
+    /// Wall-clock time of the snapshot, ns since the UNIX epoch.
+    pub t_ns: i64,
+    pub n_buses: u32,
+    pub _reserved: u32,
+    /// [`bus_state`] of each bus (site bus order).
+    pub state: [u8; MAX_HEALTH_BUSES],
+    /// [`bus_faults`] bits set now.
+    pub faults: [u16; MAX_HEALTH_BUSES],
+    /// Frames received (data frames, classic and FD).
+    pub frames: [u64; MAX_HEALTH_BUSES],
+    /// CAN FD frames among them.
+    pub fd_frames: [u64; MAX_HEALTH_BUSES],
+    /// Error frames received, and by cause.
+    pub error_frames: [u64; MAX_HEALTH_BUSES],
+    pub bus_off: [u32; MAX_HEALTH_BUSES],
+    pub error_passive: [u32; MAX_HEALTH_BUSES],
+    pub error_warning: [u32; MAX_HEALTH_BUSES],
+    /// Controller problems other than the error states (RX/TX overflow).
+    pub controller_overflows: [u32; MAX_HEALTH_BUSES],
+    /// Protocol violations, lost arbitration, missing ACKs, TX timeouts,
+    /// transceiver faults and bus errors.
+    pub protocol_errors: [u32; MAX_HEALTH_BUSES],
+    pub restarts: [u32; MAX_HEALTH_BUSES],
+    /// Frames the kernel dropped because the socket's queue was full
+    /// (`SO_RXQ_OVFL`).
+    pub kernel_drops: [u64; MAX_HEALTH_BUSES],
+    /// Failed reads or opens, and times the socket was opened again.
+    pub read_errors: [u32; MAX_HEALTH_BUSES],
+    pub reopens: [u32; MAX_HEALTH_BUSES],
+    /// Times the bus fell silent.
+    pub silences: [u32; MAX_HEALTH_BUSES],
+    /// Receive time of the newest frame (`i64::MIN`: none yet).
+    pub last_frame_t_ns: [i64; MAX_HEALTH_BUSES],
+}
+
+impl BusHealth {
+    pub const fn empty() -> Self {
+        BusHealth {
+            t_ns: 0,
+            n_buses: 0,
+            _reserved: 0,
+            state: [0; MAX_HEALTH_BUSES],
+            faults: [0; MAX_HEALTH_BUSES],
+            frames: [0; MAX_HEALTH_BUSES],
+            fd_frames: [0; MAX_HEALTH_BUSES],
+            error_frames: [0; MAX_HEALTH_BUSES],
+            bus_off: [0; MAX_HEALTH_BUSES],
+            error_passive: [0; MAX_HEALTH_BUSES],
+            error_warning: [0; MAX_HEALTH_BUSES],
+            controller_overflows: [0; MAX_HEALTH_BUSES],
+            protocol_errors: [0; MAX_HEALTH_BUSES],
+            restarts: [0; MAX_HEALTH_BUSES],
+            kernel_drops: [0; MAX_HEALTH_BUSES],
+            read_errors: [0; MAX_HEALTH_BUSES],
+            reopens: [0; MAX_HEALTH_BUSES],
+            silences: [0; MAX_HEALTH_BUSES],
+            last_frame_t_ns: [i64::MIN; MAX_HEALTH_BUSES],
+        }
+    }
+}

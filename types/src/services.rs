@@ -18,7 +18,7 @@ use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use crate::payload::{
-    BeaconEvent, ChannelHealth, DetectorEvent, OutboxAck, ResultMessage, SampleBlock,
+    BeaconEvent, BusHealth, ChannelHealth, DetectorEvent, OutboxAck, ResultMessage, SampleBlock,
 };
 
 /// The iceoryx2 service flavour used by all stages (inter-process; each stage
@@ -114,6 +114,18 @@ pub const OUTBOX_ACKS: Edge = Edge {
 /// noise. Periodic; a lost snapshot is replaced by the next one.
 pub const HEALTH: Edge = Edge {
     name: "wayside/channel-health/v1",
+    subscriber_buffer: 64,
+    history: 1,
+    max_publishers: 2,
+    max_subscribers: 8,
+    when_full: WhenFull::DropNewest,
+};
+
+/// Acquisition → storage, uplink, tools: the CAN buses' state and counters.
+/// Sent on every fault change and every second; a lost snapshot is replaced
+/// by the next one, and the last one is kept for late subscribers.
+pub const BUS_HEALTH: Edge = Edge {
+    name: "wayside/bus-health/v1",
     subscriber_buffer: 64,
     history: 1,
     max_publishers: 2,
@@ -301,6 +313,8 @@ pub type AckPublisher = Publisher<Svc, OutboxAck, ()>;
 pub type AckSubscriber = Subscriber<Svc, OutboxAck, ()>;
 pub type HealthPublisher = Publisher<Svc, ChannelHealth, ()>;
 pub type HealthSubscriber = Subscriber<Svc, ChannelHealth, ()>;
+pub type BusHealthPublisher = Publisher<Svc, BusHealth, ()>;
+pub type BusHealthSubscriber = Subscriber<Svc, BusHealth, ()>;
 
 /// Quiets iceoryx2's own logger (it logs failures at debug level, which our
 /// error types already report). `IOX2_LOG_LEVEL` overrides.
