@@ -24,6 +24,16 @@ pub const MAX_BLOCK_SPAN_NS: i64 = 250_000_000;
 /// instead of filling it with NaN samples.
 pub const MAX_FILL_NS: i64 = 2_000_000_000;
 
+/// After a gap of whole counter laps, the frames that follow are held until
+/// this many have come (or this long has passed) to tell a delivery stall
+/// (they come in a burst) from a loss (they come at their pace).
+const HOLD_FRAMES: usize = 64;
+const HOLD_NS: i64 = 100_000_000;
+/// A frame whose counter follows its predecessor's by fewer than this many
+/// missing frames after a gap of whole laps by the receive times was late,
+/// not lost with whole laps (see `whole_laps_missing`).
+const STALL_SEQ_SLACK: i64 = 3;
+
 /// Receive times further than this from the converter's clock re-anchor it.
 const MAX_CLOCK_SKEW_NS: i64 = 1_000_000_000;
 /// A late receive time pulls the converter's clock 1/this of the way, and
@@ -50,6 +60,9 @@ pub struct AcquisitionStats {
     pub lost_frames: u64,
     pub gaps: u64,
     pub timeline_restarts: u64,
+    /// Gaps of whole counter laps that were late delivery (a stall, then a
+    /// burst), not loss.
+    pub delivery_stalls: u64,
     pub duplicate_frames: u64,
     pub late_frames: u64,
     pub saturated_samples: u64,
@@ -92,6 +105,36 @@ struct GroupState {
     expected_t0: Option<i64>,
     /// Receive time of the previous sample.
     last_rx_ns: i64,
+    /// Frames held back after a gap of whole counter laps (see
+    /// `resolve_held`).
+    held: Vec<Held>,
+}
+
+/// What a gap of whole counter laps is.
+enum LapGap {
+    None,
+    /// A delivery stall: nothing lost.
+    Stall,
+    /// Held until the following frames tell.
+    Ambiguous,
+}
+
+/// A decoded frame not yet taken.
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    t_ns: i64,
+    seq: u64,
+    values: [f32; MAX_BLOCK_CHANNELS],
+    sat: u8,
+}
+
+/// How many laps of a counter of `modulus` the receive times put between
+/// two frames whose counters are `by_seq + 1` apart, when `by_time` samples
+/// fit between them by the clock.
+fn laps_by_time(by_time: i64, by_seq: i64, modulus: u64) -> i64 {
+    ((by_time - by_seq) as f64 / modulus as f64)
+        .round()
+        .max(0.0) as i64
 }
 
 /// One sample instant of an IIO group: physical values (before the site's
@@ -143,6 +186,7 @@ impl Assembler {
                 last_t_ns: 0,
                 expected_t0: None,
                 last_rx_ns: 0,
+                held: Vec::new(),
             })
             .collect();
         Assembler {
@@ -192,7 +236,7 @@ impl Assembler {
             values[c] = cal.apply(s.values[c]) as f32;
         }
         let sat = s.saturated & ((1u16 << n) - 1) as u8;
-        if self.push_sample(gi, s.t_ns, None, &values, sat, out) {
+        if self.push_sample(gi, s.t_ns, None, &values, sat, false, out) {
             self.stats.saturated_samples += u64::from(sat.count_ones());
         }
     }
@@ -272,13 +316,114 @@ impl Assembler {
                 None => values[c] = f32::NAN,
             }
         }
-        if self.push_sample(gi, f.t_ns, Some(seq.raw as u64), &values, sat, out) {
-            self.stats.saturated_samples += u64::from(sat.count_ones());
+        let sample = Held {
+            t_ns: f.t_ns,
+            seq: seq.raw as u64,
+            values,
+            sat,
+        };
+        let state = &mut self.groups[gi];
+        if !state.held.is_empty() {
+            state.held.push(sample);
+            self.resolve_held(gi, f.t_ns, false, out);
+            return;
+        }
+        match self.whole_laps_missing(gi, &sample) {
+            LapGap::None => self.take_held(gi, sample, false, out),
+            LapGap::Stall => {
+                self.stats.delivery_stalls += 1;
+                self.take_held(gi, sample, true, out);
+            }
+            // Lost, or only late (a stall of the path, then a burst)? The
+            // next frames say.
+            LapGap::Ambiguous => self.groups[gi].held.push(sample),
+        }
+    }
+
+    fn take_held(&mut self, gi: usize, h: Held, no_laps: bool, out: &mut Vec<Output>) {
+        if self.push_sample(gi, h.t_ns, Some(h.seq), &h.values, h.sat, no_laps, out) {
+            self.stats.saturated_samples += u64::from(h.sat.count_ones());
+        }
+    }
+
+    /// Whether a frame's counter and receive time put whole laps of the
+    /// counter between it and its predecessor, and what that means.
+    ///
+    /// A path that stalls and then delivers late (a loaded machine, a USB
+    /// adapter) keeps the counter running on: the frame after the stall
+    /// follows its predecessor by one, or by the few frames the stall really
+    /// lost. An outage ends on any counter value, so it ends within
+    /// `STALL_SEQ_SLACK` of a lap boundary only that fraction of the time in
+    /// the counter's modulus; otherwise the next frames decide.
+    fn whole_laps_missing(&self, gi: usize, h: &Held) -> LapGap {
+        let state = &self.groups[gi];
+        let (Some(last), Some(modulus)) = (state.last_seq, state.meta.seq_modulus) else {
+            return LapGap::None;
+        };
+        if !state.started {
+            return LapGap::None;
+        }
+        let period = state.meta.period_ns;
+        let dt = h.t_ns.saturating_sub(state.last_rx_ns);
+        let delta = (h.seq + modulus - last) % modulus;
+        if delta == 0 || delta > modulus / 2 || !(0..=MAX_FILL_NS).contains(&dt) {
+            return LapGap::None;
+        }
+        let by_seq = delta as i64 - 1;
+        let by_time = (dt as f64 / period as f64).round() as i64 - 1;
+        if laps_by_time(by_time, by_seq, modulus) == 0 {
+            LapGap::None
+        } else if by_seq < STALL_SEQ_SLACK {
+            LapGap::Stall
+        } else {
+            LapGap::Ambiguous
+        }
+    }
+
+    /// Decides the frames held after a gap of whole counter laps once
+    /// enough have come (or `force`, or the hold has lasted long enough by
+    /// `now_ns`): if they came in a burst, the gap was a delivery stall and
+    /// nothing was lost; otherwise the laps were lost.
+    fn resolve_held(&mut self, gi: usize, now_ns: i64, force: bool, out: &mut Vec<Output>) {
+        let state = &self.groups[gi];
+        let Some(first) = state.held.first() else {
+            return;
+        };
+        let n = state.held.len();
+        let due = force || n >= HOLD_FRAMES || now_ns.saturating_sub(first.t_ns) >= HOLD_NS;
+        if !due {
+            return;
+        }
+        // Frames that waited come faster than their pace while they catch up.
+        let span = state.held[n - 1].t_ns - first.t_ns;
+        let burst = n >= 4 && span * 20 < (n as i64 - 1) * state.meta.period_ns * 19;
+        if burst {
+            self.stats.delivery_stalls += 1;
+            tracing::info!(
+                group = state.meta.index,
+                gap_ms = first.t_ns.saturating_sub(state.last_rx_ns) / 1_000_000,
+                "frames delivered late after a stall (counted by their counter, nothing lost)"
+            );
+        }
+        let held = std::mem::take(&mut self.groups[gi].held);
+        for (k, h) in held.into_iter().enumerate() {
+            self.take_held(gi, h, k == 0 && burst, out);
+        }
+    }
+
+    fn resolve_all_held(&mut self, now_ns: Option<i64>, out: &mut Vec<Output>) {
+        for gi in 0..self.groups.len() {
+            match now_ns {
+                Some(t) => self.resolve_held(gi, t, false, out),
+                None => self.resolve_held(gi, 0, true, out),
+            }
         }
     }
 
     /// One sample instant of group `gi` received at `t_ns`. Returns whether
-    /// it was taken (not a duplicate or late arrival).
+    /// it was taken (not a duplicate or late arrival). `no_laps`: a gap is
+    /// known to be a delivery stall, whatever the receive times say.
+    #[allow(clippy::too_many_arguments)] // one sample's fields and where it goes
     fn push_sample(
         &mut self,
         gi: usize,
@@ -286,6 +431,7 @@ impl Assembler {
         seq: Option<u64>,
         values: &[f32; MAX_BLOCK_CHANNELS],
         sat: u8,
+        no_laps: bool,
         out: &mut Vec<Output>,
     ) -> bool {
         let state = &mut self.groups[gi];
@@ -340,9 +486,11 @@ impl Assembler {
                         missing = match by_seq {
                             // The counter wraps; the timestamps say how many laps.
                             Some((by_seq, modulus)) => {
-                                let laps = ((by_time - by_seq) as f64 / modulus as f64)
-                                    .round()
-                                    .max(0.0) as i64;
+                                let laps = if no_laps {
+                                    0
+                                } else {
+                                    laps_by_time(by_time, by_seq, modulus)
+                                };
                                 if laps > 0 {
                                     tracing::warn!(
                                         group = state.meta.index,
@@ -425,6 +573,7 @@ impl Assembler {
     /// block span before `now_ns` (a receive time: for a group that has gone
     /// quiet).
     pub fn flush_older_than(&mut self, now_ns: i64, out: &mut Vec<Output>) {
+        self.resolve_all_held(Some(now_ns), out);
         for state in &mut self.groups {
             if state.block.n_samples > 0
                 && now_ns.saturating_sub(state.last_rx_ns) > MAX_BLOCK_SPAN_NS
@@ -436,6 +585,7 @@ impl Assembler {
 
     /// Closes every open block.
     pub fn flush(&mut self, out: &mut Vec<Output>) {
+        self.resolve_all_held(None, out);
         for state in &mut self.groups {
             if state.block.n_samples > 0 {
                 close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
@@ -722,6 +872,72 @@ mod tests {
         );
         assert_eq!(a.stats().lost_frames, 0);
         assert_eq!(a.stats().timeline_restarts, 0);
+    }
+
+    fn stalled(lost_in_stall: u64) -> (AcquisitionStats, Vec<Output>, i64) {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        let t0 = 1_000_000_000i64;
+        let stall_at = 1000u64;
+        let stall_ns = 300_000_000;
+        let mut burst_t = t0 + stall_at as i64 * period + stall_ns;
+        for k in (0..3000u64).filter(|k| !(stall_at..stall_at + lost_in_stall).contains(k)) {
+            let due = t0 + k as i64 * period;
+            let t = if k < stall_at {
+                due
+            } else {
+                // 50 µs apart until caught up.
+                burst_t = (burst_t + 50_000).max(due);
+                burst_t.max(due)
+            };
+            a.push(&frame(&w, 0, k, t, 5.0), &mut out);
+        }
+        a.flush(&mut out);
+        (a.stats().clone(), out, period)
+    }
+
+    #[test]
+    fn a_stalled_path_that_delivers_late_in_a_burst_loses_nothing() {
+        // The path stalls for 300 ms (more than two laps of the 8-bit
+        // counter at 2 kHz), then delivers the queued frames in a burst: the
+        // counter says nothing was lost, and nothing is filled in.
+        let (s, out, period) = stalled(0);
+        assert_eq!(s.lost_frames, 0, "{s:?}");
+        assert_eq!(s.delivery_stalls, 1);
+        assert_eq!(s.decoded_frames, 3000);
+        // A stall that also lost a few frames: the burst after it tells.
+        let (s5, _, _) = stalled(5);
+        assert_eq!((s5.lost_frames, s5.delivery_stalls), (5, 1), "{s5:?}");
+        let b = blocks(&out);
+        let total: usize = b.iter().map(|b| b.n_samples as usize).sum();
+        assert_eq!(total, 3000);
+        assert!(b.iter().all(|b| b.status[0] & status::MISSING == 0));
+        for pair in b.windows(2) {
+            let end = pair[0].t0_ns + i64::from(pair[0].n_samples) * period;
+            assert!((pair[1].t0_ns - end).abs() <= period / 4);
+        }
+    }
+
+    #[test]
+    fn laps_lost_on_the_bus_are_still_filled_when_frames_resume_at_their_pace() {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        // 600 frames (two laps and more) lost; the rest arrives on time.
+        for k in (0..100u64).chain(700..800) {
+            a.push(
+                &frame(&w, 0, k, 7_000_000_000 + k as i64 * period, 5.0),
+                &mut out,
+            );
+        }
+        a.flush(&mut out);
+        assert_eq!(a.stats().lost_frames, 600);
+        assert_eq!(a.stats().delivery_stalls, 0);
+        let total: usize = blocks(&out).iter().map(|b| b.n_samples as usize).sum();
+        assert_eq!(total, 800);
     }
 
     #[test]
