@@ -40,10 +40,21 @@ EX=$ROOT/target/release/examples
 MOSQUITTO=$(command -v mosquitto || echo /usr/sbin/mosquitto)
 
 # Under target/: the guest mounts a /tmp of its own but shares the rest.
+WORKS=()
+BROKERS=()
+cleanup() {
+    for b in "${BROKERS[@]}"; do kill "$b" 2>/dev/null || true; done
+    [ "${KEEP_VCAN_WORK:-}" ] || for w in "${WORKS[@]}"; do rm -rf "$w"; done
+}
+trap cleanup EXIT
+
+# One run of the rig; returns 2 when the guest could not keep real time
+# and the results differ (an overloaded host), 1 on any other failure.
+attempt() {
 mkdir -p "$ROOT/target"
-WORK=$(mktemp -d "$ROOT/target/vcan-rig.XXXXXX")
+WORK=$(mktemp -d "$ROOT/target/vcan-rig.XXXXXX") || return 1
 chmod 755 "$WORK"
-trap '[ "${KEEP_VCAN_WORK:-}" ] || rm -rf "$WORK"' EXIT
+WORKS+=("$WORK")
 
 # The reference site on vcan0/vcan1.
 "$BIN/wayside" config default | python3 -c '
@@ -55,13 +66,13 @@ t = t.replace("dbc_file = \"wayside.dbc\"", "dbc_file = \"'"$ROOT"'/config/waysi
 # detector closes such a pass after the standstill timeout (120 s by
 # default, 10 s on this rig so that the next train comes after it).
 t = t.replace("standstill_timeout_s = 120.0", "standstill_timeout_s = 10.0")
-sys.stdout.write(t)' > "$WORK/site.toml"
-"$BIN/wayside" config check "$WORK/site.toml" > /dev/null
+sys.stdout.write(t)' > "$WORK/site.toml" || return 1
+"$BIN/wayside" config check "$WORK/site.toml" > /dev/null || return 1
 
 COMMUTER=scenarios/commuter-4car-80kmh.toml
 FREIGHT=scenarios/freight-no-beacon.toml
 for s in commuter:$COMMUTER freight:$FREIGHT; do
-    "$BIN/sim-rig" generate --site "$WORK/site.toml" --scenario "${s#*:}" --out "$WORK/${s%%:*}.log" --truth "$WORK/${s%%:*}.truth.json" > /dev/null
+    "$BIN/sim-rig" generate --site "$WORK/site.toml" --scenario "${s#*:}" --out "$WORK/${s%%:*}.log" --truth "$WORK/${s%%:*}.truth.json" > /dev/null || return 1
 done
 
 cat > "$WORK/mosquitto.conf" <<CONF
@@ -156,9 +167,9 @@ GUEST
 echo "vcan rig: booting $KERNEL under QEMU (software emulation)"
 vm_start=$(date +%s)
 PATH=/opt/vng/bin:$PATH timeout 900 vng --disable-kvm --force-9p --cpus 2 --memory 2G --rwdir "$WORK" -r "$KERNEL" -- "sh $WORK/guest.sh" > "$WORK/vm.out" 2>&1 || {
-    echo "vcan rig: the VM failed"; cat "$WORK/vm.out"; tail -n 50 "$WORK/daemon.log" 2>/dev/null || true; exit 1; }
+    echo "vcan rig: the VM failed"; cat "$WORK/vm.out"; tail -n 50 "$WORK/daemon.log" 2>/dev/null || true; return 1; }
 vm_s=$(( $(date +%s) - vm_start ))
-[ -f "$WORK/guest.ok" ] || { echo "vcan rig: the guest script did not finish"; cat "$WORK/vm.out"; tail -n 50 "$WORK/daemon.log" 2>/dev/null || true; exit 1; }
+[ -f "$WORK/guest.ok" ] || { echo "vcan rig: the guest script did not finish"; cat "$WORK/vm.out"; tail -n 50 "$WORK/daemon.log" 2>/dev/null || true; return 1; }
 echo "vcan rig: VM part took $vm_s s"
 cat "$WORK/conformance.out"
 
@@ -168,14 +179,14 @@ PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); pr
 printf 'listener %s 127.0.0.1\nallow_anonymous true\npersistence false\nuser root\n' "$PORT" > "$WORK/host-mosquitto.conf"
 "$MOSQUITTO" -c "$WORK/host-mosquitto.conf" > "$WORK/host-mosquitto.log" 2>&1 &
 broker=$!
-trap 'kill $broker 2>/dev/null || true; [ "${KEEP_VCAN_WORK:-}" ] || rm -rf "$WORK"' EXIT
+BROKERS+=("$broker")
 sleep 0.5
 for s in commuter freight; do
     mkdir -p "$WORK/replay-$s"
-    "$BIN/wayside" replay --config "$WORK/site.toml" "$WORK/$s.log" --data-dir "$WORK/replay-$s" --broker "mqtt://127.0.0.1:$PORT" --ack-timeout 30 --namespace "vcanrig-replay-$$-$s" > "$WORK/replay-$s.out"
-    "$BIN/wayside" passes --db "$WORK/replay-$s/wayside.db" --json --config "$WORK/site.toml" > "$WORK/replay-$s.json"
+    "$BIN/wayside" replay --config "$WORK/site.toml" "$WORK/$s.log" --data-dir "$WORK/replay-$s" --broker "mqtt://127.0.0.1:$PORT" --ack-timeout 30 --namespace "vcanrig-replay-$$-$s" > "$WORK/replay-$s.out" || { echo "vcan rig: the replay of $s failed"; tail -n 5 "$WORK/replay-$s.out"; return 1; }
+    "$BIN/wayside" passes --db "$WORK/replay-$s/wayside.db" --json --config "$WORK/site.toml" > "$WORK/replay-$s.json" || return 1
 done
-"$BIN/wayside" passes --db "$WORK/wayside.db" --json --config "$WORK/site.toml" > "$WORK/live.json"
+"$BIN/wayside" passes --db "$WORK/wayside.db" --json --config "$WORK/site.toml" > "$WORK/live.json" || return 1
 
 python3 - "$WORK" <<'PY'
 import json, sys, os
@@ -307,6 +318,24 @@ rc = open(f"{W}/daemon.rc").read().strip()
 if rc != "0":
     fail(f"the daemon exited with {rc} on SIGTERM")
 if errors:
+    # Runs 0, 1, 2 and 4 are compared; a guest that fell far behind real
+    # time (an overloaded host) stretched what the daemon saw.
+    lag = max(int(x) for i, x in enumerate(late) if i != 3) / 1000
+    if lag > 500:
+        print(f"vcan rig: the simulator fell {lag:.0f} ms behind real time in the guest: the host is too loaded for a real-time run")
+        sys.exit(2)
     sys.exit(1)
 PY
+}
+
+for n in 1 2; do
+    rc=0
+    attempt || rc=$?
+    [ $rc -eq 0 ] && break
+    if [ $rc -eq 2 ] && [ $n -eq 1 ]; then
+        echo "vcan rig: the guest fell behind real time; running the VM part once more"
+        continue
+    fi
+    exit 1
+done
 echo "vcan rig: passed in $(( $(date +%s) - start )) s (VM part $vm_s s)"

@@ -1,9 +1,12 @@
-//! Acquisition: CAN frames in, calibrated sample blocks out.
+//! Acquisition: CAN frames and ADC scans in, calibrated sample blocks out.
 //!
-//! The wire format is read from the DBC at run time ([`WireFormat::build`]);
-//! frames come from a [`FrameSource`] (a `candump -L` log or live SocketCAN);
-//! the I/O-free [`Assembler`] turns frames into [`SampleBlock`]s with lost
-//! frames filled as NaN and counted; [`run`] binds all of it to iceoryx2.
+//! The wire format is read from the DBC at run time ([`WireFormat::build`]),
+//! with the site's IIO channels as groups of their own ([`IioGroup`]);
+//! frames and scans come from a [`FrameSource`] (a `candump -L` log,
+//! [`SocketCanSource`] for live buses, [`IioSource`] for Linux IIO ADCs);
+//! the I/O-free [`Assembler`] turns them into [`SampleBlock`]s with lost
+//! samples filled as NaN and counted, and the I/O-free [`BusMonitor`] keeps
+//! each live bus's health; [`run`] binds all of it to iceoryx2.
 //!
 //! [`SampleBlock`]: wayside_types::SampleBlock
 //!
