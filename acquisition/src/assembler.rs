@@ -8,11 +8,12 @@
 use std::time::Instant;
 
 use serde::Serialize;
+use wayside_types::config::Calibration;
 use wayside_types::payload::{
-    BLOCK_CAPACITY, BeaconEvent, SampleBlock, TrainId, block_flags, status,
+    BLOCK_CAPACITY, BeaconEvent, MAX_BLOCK_CHANNELS, SampleBlock, TrainId, block_flags, status,
 };
 
-use crate::codec::{FrameGroup, Target, WireFormat};
+use crate::codec::{Target, WireFormat};
 use crate::frame::FrameRecord;
 
 /// A block is closed when full or when it spans this long, whichever is first,
@@ -23,10 +24,24 @@ pub const MAX_BLOCK_SPAN_NS: i64 = 250_000_000;
 /// instead of filling it with NaN samples.
 pub const MAX_FILL_NS: i64 = 2_000_000_000;
 
+/// After a gap of whole counter laps, the frames that follow are held until
+/// this many have come (or this long has passed) to tell a delivery stall
+/// (they come in a burst) from a loss (they come at their pace).
+const HOLD_FRAMES: usize = 64;
+const HOLD_NS: i64 = 100_000_000;
+/// A frame whose counter follows its predecessor's by fewer than this many
+/// missing frames after a gap of whole laps by the receive times was late,
+/// not lost with whole laps (see `whole_laps_missing`).
+const STALL_SEQ_SLACK: i64 = 3;
+
 /// Receive times further than this from the converter's clock re-anchor it.
 const MAX_CLOCK_SKEW_NS: i64 = 1_000_000_000;
-/// Each frame pulls the converter's clock 1/this of the way to its receive time.
-const CLOCK_FOLLOW: i64 = 64;
+/// A late receive time pulls the converter's clock 1/this of the way, and
+/// by at most period/`MAX_FOLLOW_DIVISOR` per sample: enough to follow a
+/// converter whose crystal is 240 ppm slow, little enough that a delivery
+/// stall (all latency) barely moves it.
+const CLOCK_FOLLOW: i64 = 4096;
+const MAX_FOLLOW_DIVISOR: i64 = 4096;
 
 /// What acquisition publishes.
 #[derive(Debug, Clone)]
@@ -45,24 +60,94 @@ pub struct AcquisitionStats {
     pub lost_frames: u64,
     pub gaps: u64,
     pub timeline_restarts: u64,
+    /// Gaps of whole counter laps that were late delivery (a stall, then a
+    /// burst), not loss.
+    pub delivery_stalls: u64,
     pub duplicate_frames: u64,
     pub late_frames: u64,
     pub saturated_samples: u64,
     pub blocks: u64,
     pub beacon_frames: u64,
+    /// IIO scans taken (they count in `frames` and `decoded_frames` too).
+    pub scans: u64,
     /// Log lines that were not frames (counted by the log source).
     pub bad_lines: u64,
+    /// Partial scans (the end of an IIO capture cut mid-scan).
+    pub bad_scans: u64,
     /// Frames whose interface is not a configured bus (log source).
     pub unknown_bus_frames: u64,
     /// Blocks the publisher could not deliver (counted by the stage).
     pub dropped_blocks: u64,
 }
 
+/// What the block builder needs to know about a group, CAN or IIO.
+#[derive(Debug, Clone)]
+struct GroupMeta {
+    index: u16,
+    period_ns: i64,
+    channels: Vec<u16>,
+    calibrations: Vec<Calibration>,
+    /// Modulus of the frames' sequence counter (`None`: lost samples are
+    /// told by the timestamps alone, as for IIO scans).
+    seq_modulus: Option<u64>,
+}
+
 #[derive(Debug)]
 struct GroupState {
+    meta: GroupMeta,
     block: Box<SampleBlock>,
+    /// The previous sample: its counter (CAN) and its time.
     last_seq: Option<u64>,
+    started: bool,
     last_t_ns: i64,
+    /// Where the previous block's uniform spacing puts the open block's
+    /// start (`None` at the start of a timeline).
+    expected_t0: Option<i64>,
+    /// Receive time of the previous sample.
+    last_rx_ns: i64,
+    /// Frames held back after a gap of whole counter laps (see
+    /// `resolve_held`).
+    held: Vec<Held>,
+}
+
+/// What a gap of whole counter laps is.
+enum LapGap {
+    None,
+    /// A delivery stall: nothing lost.
+    Stall,
+    /// Held until the following frames tell.
+    Ambiguous,
+}
+
+/// A decoded frame not yet taken.
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    t_ns: i64,
+    seq: u64,
+    values: [f32; MAX_BLOCK_CHANNELS],
+    sat: u8,
+}
+
+/// How many laps of a counter of `modulus` the receive times put between
+/// two frames whose counters are `by_seq + 1` apart, when `by_time` samples
+/// fit between them by the clock.
+fn laps_by_time(by_time: i64, by_seq: i64, modulus: u64) -> i64 {
+    ((by_time - by_seq) as f64 / modulus as f64)
+        .round()
+        .max(0.0) as i64
+}
+
+/// One sample instant of an IIO group: physical values (before the site's
+/// calibration) in column order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScanRecord {
+    /// Sample time, ns since the UNIX epoch (the device's timestamp).
+    pub t_ns: i64,
+    /// The group's index (see [`IioGroup`](crate::IioGroup)).
+    pub group: u16,
+    pub values: [f64; MAX_BLOCK_CHANNELS],
+    /// Bit per column: the raw value sat at the end of its range.
+    pub saturated: u8,
 }
 
 /// Frames → blocks.
@@ -77,13 +162,31 @@ pub struct Assembler {
 
 impl Assembler {
     pub fn new(wire: WireFormat) -> Assembler {
-        let groups = wire
-            .groups
-            .iter()
-            .map(|g| GroupState {
-                block: new_block(g),
+        let can = wire.groups.iter().map(|g| GroupMeta {
+            index: g.index,
+            period_ns: g.period_ns() as i64,
+            channels: g.columns.iter().map(|c| c.channel.get()).collect(),
+            calibrations: g.columns.iter().map(|c| c.calibration).collect(),
+            seq_modulus: Some(g.seq_modulus()),
+        });
+        let iio = wire.iio_groups.iter().map(|g| GroupMeta {
+            index: g.index,
+            period_ns: g.period_ns() as i64,
+            channels: g.columns.iter().map(|c| c.channel.get()).collect(),
+            calibrations: g.columns.iter().map(|c| c.calibration).collect(),
+            seq_modulus: None,
+        });
+        let groups = can
+            .chain(iio)
+            .map(|meta| GroupState {
+                block: new_block(&meta),
+                meta,
                 last_seq: None,
+                started: false,
                 last_t_ns: 0,
+                expected_t0: None,
+                last_rx_ns: 0,
+                held: Vec::new(),
             })
             .collect();
         Assembler {
@@ -114,7 +217,27 @@ impl Assembler {
             None => self.stats.unknown_id_frames += 1,
             Some(Target::Beacon) => self.push_beacon(f, out),
             Some(Target::Consist) => self.push_consist(f, out),
-            Some(Target::Group(g)) => self.push_group(g as usize, f, out),
+            Some(Target::Group(g)) => self.push_frame(g as usize, f, out),
+        }
+    }
+
+    /// Takes one IIO scan.
+    pub fn push_scan(&mut self, s: &ScanRecord, out: &mut Vec<Output>) {
+        self.stats.frames += 1;
+        self.stats.scans += 1;
+        let gi = s.group as usize;
+        let Some(state) = self.groups.get(gi).filter(|g| g.meta.seq_modulus.is_none()) else {
+            self.stats.unknown_id_frames += 1;
+            return;
+        };
+        let mut values = [f32::NAN; MAX_BLOCK_CHANNELS];
+        let n = state.meta.calibrations.len();
+        for (c, cal) in state.meta.calibrations.iter().enumerate() {
+            values[c] = cal.apply(s.values[c]) as f32;
+        }
+        let sat = s.saturated & ((1u16 << n) - 1) as u8;
+        if self.push_sample(gi, s.t_ns, None, &values, sat, false, out) {
+            self.stats.saturated_samples += u64::from(sat.count_ones());
         }
     }
 
@@ -173,95 +296,14 @@ impl Assembler {
         }));
     }
 
-    fn push_group(&mut self, gi: usize, f: &FrameRecord, out: &mut Vec<Output>) {
+    fn push_frame(&mut self, gi: usize, f: &FrameRecord, out: &mut Vec<Output>) {
         let group = &self.wire.groups[gi];
         let d = f.payload();
         let Some(seq) = group.seq.decode(d) else {
             self.stats.short_frames += 1;
             return;
         };
-        let seq = seq.raw as u64;
-        let period = group.period_ns() as i64;
-        let modulus = group.seq_modulus();
-        let state = &mut self.groups[gi];
-
-        // How many frames are missing before this one?
-        let mut missing = 0i64;
-        let mut restarted = false;
-        if let Some(last) = state.last_seq {
-            let delta = (seq + modulus - last) % modulus;
-            if delta == 0 {
-                self.stats.duplicate_frames += 1;
-                return;
-            }
-            let dt = f.t_ns - state.last_t_ns;
-            if delta > modulus / 2 && dt < (modulus as i64 / 2) * period {
-                // A frame from the past (reordered on the way): its slot is
-                // already filled or published.
-                self.stats.late_frames += 1;
-                return;
-            }
-            if !(0..=MAX_FILL_NS).contains(&dt) {
-                close(
-                    state,
-                    group,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    out,
-                );
-                state.block.t0_ns = f.t_ns;
-                restarted = true;
-                self.stats.timeline_restarts += 1;
-                self.stats.gaps += 1;
-            } else {
-                // The counter wraps; the timestamps say how many laps.
-                let by_time = (dt as f64 / period as f64).round() as i64 - 1;
-                let by_seq = delta as i64 - 1;
-                let laps = ((by_time - by_seq) as f64 / modulus as f64)
-                    .round()
-                    .max(0.0) as i64;
-                missing = by_seq + laps * modulus as i64;
-            }
-        }
-        if missing > 0 {
-            self.stats.gaps += 1;
-            self.stats.lost_frames += missing as u64;
-            for _ in 0..missing {
-                let state = &mut self.groups[gi];
-                append(state, group, None, period);
-                if state.block.n_samples as usize == BLOCK_CAPACITY {
-                    close(
-                        state,
-                        group,
-                        &mut self.next_seq,
-                        &mut self.stats,
-                        &self.clock,
-                        out,
-                    );
-                }
-            }
-        }
-        let state = &mut self.groups[gi];
-        // The sample's time follows the converter's clock: the previous
-        // sample's time plus one period, pulled only slowly towards the
-        // receive time. Receive timestamps jitter with bus arbitration and
-        // driver latency; the samples were taken on the converter's clock.
-        let t_sample = if state.last_seq.is_some() && !restarted {
-            let predicted = state.last_t_ns + period;
-            let err = f.t_ns - predicted;
-            if err.abs() > MAX_CLOCK_SKEW_NS {
-                f.t_ns
-            } else {
-                predicted + err / CLOCK_FOLLOW
-            }
-        } else {
-            f.t_ns
-        };
-        if state.block.n_samples == 0 {
-            state.block.t0_ns = t_sample;
-        }
-        let mut values = [f32::NAN; wayside_types::payload::MAX_BLOCK_CHANNELS];
+        let mut values = [f32::NAN; MAX_BLOCK_CHANNELS];
         let mut sat = 0u8;
         for (c, col) in group.columns.iter().enumerate() {
             match col.signal.decode(d) {
@@ -269,60 +311,284 @@ impl Assembler {
                     values[c] = col.calibration.apply(v.physical) as f32;
                     if v.saturated {
                         sat |= 1 << c;
-                        self.stats.saturated_samples += 1;
                     }
                 }
                 None => values[c] = f32::NAN,
             }
         }
-        append(state, group, Some((&values, sat)), period);
-        state.last_seq = Some(seq);
-        state.last_t_ns = t_sample;
-        self.stats.decoded_frames += 1;
-        let span = t_sample - state.block.t0_ns;
-        if state.block.n_samples as usize == BLOCK_CAPACITY || span >= MAX_BLOCK_SPAN_NS {
-            close(
-                state,
-                group,
-                &mut self.next_seq,
-                &mut self.stats,
-                &self.clock,
-                out,
-            );
+        let sample = Held {
+            t_ns: f.t_ns,
+            seq: seq.raw as u64,
+            values,
+            sat,
+        };
+        let state = &mut self.groups[gi];
+        if !state.held.is_empty() {
+            state.held.push(sample);
+            self.resolve_held(gi, f.t_ns, false, out);
+            return;
+        }
+        match self.whole_laps_missing(gi, &sample) {
+            LapGap::None => self.take_held(gi, sample, false, out),
+            LapGap::Stall => {
+                self.stats.delivery_stalls += 1;
+                self.take_held(gi, sample, true, out);
+            }
+            // Lost, or only late (a stall of the path, then a burst)? The
+            // next frames say.
+            LapGap::Ambiguous => self.groups[gi].held.push(sample),
         }
     }
 
-    /// Closes every block whose newest sample is older than `now_ns` minus the
-    /// block span (for a group that has gone quiet).
+    fn take_held(&mut self, gi: usize, h: Held, no_laps: bool, out: &mut Vec<Output>) {
+        if self.push_sample(gi, h.t_ns, Some(h.seq), &h.values, h.sat, no_laps, out) {
+            self.stats.saturated_samples += u64::from(h.sat.count_ones());
+        }
+    }
+
+    /// Whether a frame's counter and receive time put whole laps of the
+    /// counter between it and its predecessor, and what that means.
+    ///
+    /// A path that stalls and then delivers late (a loaded machine, a USB
+    /// adapter) keeps the counter running on: the frame after the stall
+    /// follows its predecessor by one, or by the few frames the stall really
+    /// lost. An outage ends on any counter value, so it ends within
+    /// `STALL_SEQ_SLACK` of a lap boundary only that fraction of the time in
+    /// the counter's modulus; otherwise the next frames decide.
+    fn whole_laps_missing(&self, gi: usize, h: &Held) -> LapGap {
+        let state = &self.groups[gi];
+        let (Some(last), Some(modulus)) = (state.last_seq, state.meta.seq_modulus) else {
+            return LapGap::None;
+        };
+        if !state.started {
+            return LapGap::None;
+        }
+        let period = state.meta.period_ns;
+        let dt = h.t_ns.saturating_sub(state.last_rx_ns);
+        let delta = (h.seq + modulus - last) % modulus;
+        if delta == 0 || delta > modulus / 2 || !(0..=MAX_FILL_NS).contains(&dt) {
+            return LapGap::None;
+        }
+        let by_seq = delta as i64 - 1;
+        let by_time = (dt as f64 / period as f64).round() as i64 - 1;
+        if laps_by_time(by_time, by_seq, modulus) == 0 {
+            LapGap::None
+        } else if by_seq < STALL_SEQ_SLACK {
+            LapGap::Stall
+        } else {
+            LapGap::Ambiguous
+        }
+    }
+
+    /// Decides the frames held after a gap of whole counter laps once
+    /// enough have come (or `force`, or the hold has lasted long enough by
+    /// `now_ns`): if they came in a burst, the gap was a delivery stall and
+    /// nothing was lost; otherwise the laps were lost.
+    fn resolve_held(&mut self, gi: usize, now_ns: i64, force: bool, out: &mut Vec<Output>) {
+        let state = &self.groups[gi];
+        let Some(first) = state.held.first() else {
+            return;
+        };
+        let n = state.held.len();
+        let due = force || n >= HOLD_FRAMES || now_ns.saturating_sub(first.t_ns) >= HOLD_NS;
+        if !due {
+            return;
+        }
+        // Frames that waited come faster than their pace while they catch up.
+        let span = state.held[n - 1].t_ns - first.t_ns;
+        let burst = n >= 4 && span * 20 < (n as i64 - 1) * state.meta.period_ns * 19;
+        if burst {
+            self.stats.delivery_stalls += 1;
+            tracing::info!(
+                group = state.meta.index,
+                gap_ms = first.t_ns.saturating_sub(state.last_rx_ns) / 1_000_000,
+                "frames delivered late after a stall (counted by their counter, nothing lost)"
+            );
+        }
+        let held = std::mem::take(&mut self.groups[gi].held);
+        for (k, h) in held.into_iter().enumerate() {
+            self.take_held(gi, h, k == 0 && burst, out);
+        }
+    }
+
+    fn resolve_all_held(&mut self, now_ns: Option<i64>, out: &mut Vec<Output>) {
+        for gi in 0..self.groups.len() {
+            match now_ns {
+                Some(t) => self.resolve_held(gi, t, false, out),
+                None => self.resolve_held(gi, 0, true, out),
+            }
+        }
+    }
+
+    /// One sample instant of group `gi` received at `t_ns`. Returns whether
+    /// it was taken (not a duplicate or late arrival). `no_laps`: a gap is
+    /// known to be a delivery stall, whatever the receive times say.
+    #[allow(clippy::too_many_arguments)] // one sample's fields and where it goes
+    fn push_sample(
+        &mut self,
+        gi: usize,
+        t_ns: i64,
+        seq: Option<u64>,
+        values: &[f32; MAX_BLOCK_CHANNELS],
+        sat: u8,
+        no_laps: bool,
+        out: &mut Vec<Output>,
+    ) -> bool {
+        let state = &mut self.groups[gi];
+        let period = state.meta.period_ns;
+
+        // How many samples are missing before this one?
+        let mut missing = 0i64;
+        let mut restarted = false;
+        if state.started {
+            // Gaps are told by receive time against receive time (the
+            // sample clock may sit a little ahead of a late frame).
+            let dt = t_ns.saturating_sub(state.last_rx_ns);
+            let step = match (seq, state.last_seq, state.meta.seq_modulus) {
+                (Some(seq), Some(last), Some(modulus)) => {
+                    let delta = (seq + modulus - last) % modulus;
+                    if delta == 0 {
+                        Step::Duplicate
+                    } else if delta > modulus / 2 && dt < (modulus as i64 / 2) * period {
+                        // A frame from the past (reordered on the way): its
+                        // slot is already filled or published.
+                        Step::Late
+                    } else {
+                        Step::Ahead {
+                            by_seq: Some((delta as i64 - 1, modulus)),
+                        }
+                    }
+                }
+                // No counter: the timestamps alone tell duplicates (the same
+                // instant) and late arrivals (an earlier one).
+                _ if dt <= -(period / 2) => Step::Late,
+                _ if dt < period / 2 => Step::Duplicate,
+                _ => Step::Ahead { by_seq: None },
+            };
+            match step {
+                Step::Duplicate => {
+                    self.stats.duplicate_frames += 1;
+                    return false;
+                }
+                Step::Late => {
+                    self.stats.late_frames += 1;
+                    return false;
+                }
+                Step::Ahead { by_seq } => {
+                    if !(0..=MAX_FILL_NS).contains(&dt) {
+                        close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                        state.block.t0_ns = t_ns;
+                        restarted = true;
+                        self.stats.timeline_restarts += 1;
+                        self.stats.gaps += 1;
+                    } else {
+                        let by_time = (dt as f64 / period as f64).round() as i64 - 1;
+                        missing = match by_seq {
+                            // The counter wraps; the timestamps say how many laps.
+                            Some((by_seq, modulus)) => {
+                                let laps = if no_laps {
+                                    0
+                                } else {
+                                    laps_by_time(by_time, by_seq, modulus)
+                                };
+                                if laps > 0 {
+                                    tracing::warn!(
+                                        group = state.meta.index,
+                                        laps,
+                                        gap_ms = dt / 1_000_000,
+                                        "frames lost for whole laps of the sequence counter (told by the receive times)"
+                                    );
+                                }
+                                by_seq + laps * modulus as i64
+                            }
+                            None => by_time.max(0),
+                        };
+                    }
+                }
+            }
+        }
+        if missing > 0 {
+            self.stats.gaps += 1;
+            self.stats.lost_frames += missing as u64;
+            for _ in 0..missing {
+                let state = &mut self.groups[gi];
+                append(state, None, period);
+                if state.block.n_samples as usize == BLOCK_CAPACITY {
+                    close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                }
+            }
+        }
+        let state = &mut self.groups[gi];
+        // The sample's time follows the converter's clock, which the receive
+        // times only estimate: they are late by bus arbitration, driver and
+        // scheduling latency, never early. So a receive time before the
+        // clock moves it back at once, a later one moves it forward by a
+        // small fraction: the clock sits at the earliest receive times. The
+        // open block stays uniformly spaced (its start moves with the
+        // clock), within a quarter period of where its predecessor's spacing
+        // puts it, so that consumers can lay blocks end to end.
+        let mut t_sample = t_ns;
+        if state.started && !restarted {
+            let predicted = state.last_t_ns.saturating_add(period);
+            let err = t_ns.saturating_sub(predicted);
+            if err < -MAX_CLOCK_SKEW_NS {
+                // Received long before it can have been sampled: the receive
+                // clock was stepped back. Start a new timeline.
+                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                state.expected_t0 = None;
+                self.stats.timeline_restarts += 1;
+            } else {
+                let t = if err < 0 {
+                    t_ns
+                } else {
+                    predicted + (err / CLOCK_FOLLOW).min((period / MAX_FOLLOW_DIVISOR).max(1))
+                };
+                let i = i64::from(state.block.n_samples);
+                let mut t0 = t - i * period;
+                if let Some(e) = state.expected_t0 {
+                    let reach = period / 4;
+                    t0 = t0.clamp(e - reach, e + reach);
+                }
+                t_sample = t0 + i * period;
+            }
+        } else if restarted {
+            state.expected_t0 = None;
+        }
+        let i = i64::from(state.block.n_samples);
+        state.block.t0_ns = t_sample - i * period;
+        append(state, Some((values, sat)), period);
+        state.last_rx_ns = t_ns;
+        state.last_seq = seq;
+        state.started = true;
+        state.last_t_ns = t_sample;
+        self.stats.decoded_frames += 1;
+        let span = t_sample.saturating_sub(state.block.t0_ns);
+        if state.block.n_samples as usize == BLOCK_CAPACITY || span >= MAX_BLOCK_SPAN_NS {
+            close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+        }
+        true
+    }
+
+    /// Closes every block whose newest sample was received longer than the
+    /// block span before `now_ns` (a receive time: for a group that has gone
+    /// quiet).
     pub fn flush_older_than(&mut self, now_ns: i64, out: &mut Vec<Output>) {
-        for (gi, group) in self.wire.groups.iter().enumerate() {
-            let state = &mut self.groups[gi];
-            if state.block.n_samples > 0 && now_ns - state.last_t_ns > MAX_BLOCK_SPAN_NS {
-                close(
-                    state,
-                    group,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    out,
-                );
+        self.resolve_all_held(Some(now_ns), out);
+        for state in &mut self.groups {
+            if state.block.n_samples > 0
+                && now_ns.saturating_sub(state.last_rx_ns) > MAX_BLOCK_SPAN_NS
+            {
+                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
             }
         }
     }
 
     /// Closes every open block.
     pub fn flush(&mut self, out: &mut Vec<Output>) {
-        for (gi, group) in self.wire.groups.iter().enumerate() {
-            let state = &mut self.groups[gi];
+        self.resolve_all_held(None, out);
+        for state in &mut self.groups {
             if state.block.n_samples > 0 {
-                close(
-                    state,
-                    group,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    out,
-                );
+                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
             }
         }
     }
@@ -341,26 +607,36 @@ impl Assembler {
     }
 }
 
-fn new_block(g: &FrameGroup) -> Box<SampleBlock> {
+enum Step {
+    Duplicate,
+    Late,
+    /// Forward; with a counter, how many it says are missing (and its modulus).
+    Ahead {
+        by_seq: Option<(i64, u64)>,
+    },
+}
+
+fn new_block(g: &GroupMeta) -> Box<SampleBlock> {
     let mut b = Box::new(SampleBlock::empty());
     b.group = g.index;
-    b.period_ns = g.period_ns();
-    b.n_channels = g.columns.len() as u16;
-    for (c, col) in g.columns.iter().enumerate() {
-        b.channels[c] = col.channel.get();
+    b.period_ns = g.period_ns as u64;
+    b.n_channels = g.channels.len() as u16;
+    for (c, ch) in g.channels.iter().enumerate() {
+        b.channels[c] = *ch;
     }
     b
 }
 
-fn append(state: &mut GroupState, g: &FrameGroup, values: Option<(&[f32; 8], u8)>, period: i64) {
+fn append(state: &mut GroupState, values: Option<(&[f32; MAX_BLOCK_CHANNELS], u8)>, period: i64) {
+    let n_cols = state.meta.channels.len();
     let b = &mut state.block;
     let i = b.n_samples as usize;
     if i == 0 && values.is_none() {
         // A block that starts with lost frames: its first sample is one
         // period after the last one received.
-        b.t0_ns = state.last_t_ns + period;
+        b.t0_ns = state.last_t_ns.saturating_add(period);
     }
-    for c in 0..g.columns.len() {
+    for c in 0..n_cols {
         match values {
             Some((v, sat)) => {
                 b.samples[c][i] = v[c];
@@ -379,23 +655,27 @@ fn append(state: &mut GroupState, g: &FrameGroup, values: Option<(&[f32; 8], u8)
     }
     b.n_samples += 1;
     if values.is_none() {
-        state.last_t_ns += period;
+        state.last_t_ns = state.last_t_ns.saturating_add(period);
     }
 }
 
 fn close(
     state: &mut GroupState,
-    g: &FrameGroup,
     next_seq: &mut u64,
     stats: &mut AcquisitionStats,
     clock: &Instant,
     out: &mut Vec<Output>,
 ) {
-    let mut fresh = new_block(g);
+    let mut fresh = new_block(&state.meta);
     std::mem::swap(&mut state.block, &mut fresh);
     if fresh.n_samples == 0 {
         return;
     }
+    state.expected_t0 = Some(
+        fresh
+            .t0_ns
+            .saturating_add(i64::from(fresh.n_samples) * state.meta.period_ns),
+    );
     fresh.seq = *next_seq;
     *next_seq += 1;
     fresh.mono_ns = clock.elapsed().as_nanos() as u64;
@@ -538,6 +818,153 @@ mod tests {
             );
         }
         assert_eq!(a.stats().lost_frames, 0);
+    }
+
+    #[test]
+    fn blocks_lie_end_to_end_whatever_the_receive_latency() {
+        // Receive latency of 0–3 ms (six periods), with stalls that deliver
+        // a burst late, as a loaded machine does (frames still arrive in
+        // order): each block still starts within a quarter period of where
+        // its predecessor's spacing ends, and the clock sits at the earliest
+        // receive times.
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        let mut x = 12345u64;
+        let mut stall_until = 0i64;
+        let mut prev = 0i64;
+        let mut min_latency = i64::MAX;
+        for k in 0..(20 * BLOCK_CAPACITY as u64) {
+            // splitmix64
+            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = x;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            let sampled = 5_000_000_000 + k as i64 * period;
+            if k % 700 == 350 {
+                stall_until = sampled + 40_000_000;
+            }
+            let latency = (z % 3_000_000) as i64;
+            let t = (sampled + latency).max(stall_until).max(prev);
+            prev = t;
+            min_latency = min_latency.min(t - sampled);
+            a.push(&frame(&w, 0, k, t, 10.0), &mut out);
+        }
+        let b = blocks(&out);
+        assert_eq!(b.len(), 20);
+        for pair in b.windows(2) {
+            let end = pair[0].t0_ns + i64::from(pair[0].n_samples) * period;
+            assert!(
+                (pair[1].t0_ns - end).abs() <= period / 4,
+                "block {} starts {} ns from its predecessor's end",
+                pair[1].seq,
+                pair[1].t0_ns - end
+            );
+        }
+        let last = b[b.len() - 1];
+        let nominal = 5_000_000_000 + 19 * BLOCK_CAPACITY as i64 * period;
+        let lag = last.t0_ns - nominal;
+        assert!(
+            (min_latency - period / 4..min_latency + 250_000).contains(&lag),
+            "{lag} ns from the sampling instant (earliest receive {min_latency} ns after)"
+        );
+        assert_eq!(a.stats().lost_frames, 0);
+        assert_eq!(a.stats().timeline_restarts, 0);
+    }
+
+    fn stalled(lost_in_stall: u64) -> (AcquisitionStats, Vec<Output>, i64) {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        let t0 = 1_000_000_000i64;
+        let stall_at = 1000u64;
+        let stall_ns = 300_000_000;
+        let mut burst_t = t0 + stall_at as i64 * period + stall_ns;
+        for k in (0..3000u64).filter(|k| !(stall_at..stall_at + lost_in_stall).contains(k)) {
+            let due = t0 + k as i64 * period;
+            let t = if k < stall_at {
+                due
+            } else {
+                // 50 µs apart until caught up.
+                burst_t = (burst_t + 50_000).max(due);
+                burst_t.max(due)
+            };
+            a.push(&frame(&w, 0, k, t, 5.0), &mut out);
+        }
+        a.flush(&mut out);
+        (a.stats().clone(), out, period)
+    }
+
+    #[test]
+    fn a_stalled_path_that_delivers_late_in_a_burst_loses_nothing() {
+        // The path stalls for 300 ms (more than two laps of the 8-bit
+        // counter at 2 kHz), then delivers the queued frames in a burst: the
+        // counter says nothing was lost, and nothing is filled in.
+        let (s, out, period) = stalled(0);
+        assert_eq!(s.lost_frames, 0, "{s:?}");
+        assert_eq!(s.delivery_stalls, 1);
+        assert_eq!(s.decoded_frames, 3000);
+        // A stall that also lost a few frames: the burst after it tells.
+        let (s5, _, _) = stalled(5);
+        assert_eq!((s5.lost_frames, s5.delivery_stalls), (5, 1), "{s5:?}");
+        let b = blocks(&out);
+        let total: usize = b.iter().map(|b| b.n_samples as usize).sum();
+        assert_eq!(total, 3000);
+        assert!(b.iter().all(|b| b.status[0] & status::MISSING == 0));
+        for pair in b.windows(2) {
+            let end = pair[0].t0_ns + i64::from(pair[0].n_samples) * period;
+            assert!((pair[1].t0_ns - end).abs() <= period / 4);
+        }
+    }
+
+    #[test]
+    fn laps_lost_on_the_bus_are_still_filled_when_frames_resume_at_their_pace() {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        // 600 frames (two laps and more) lost; the rest arrives on time.
+        for k in (0..100u64).chain(700..800) {
+            a.push(
+                &frame(&w, 0, k, 7_000_000_000 + k as i64 * period, 5.0),
+                &mut out,
+            );
+        }
+        a.flush(&mut out);
+        assert_eq!(a.stats().lost_frames, 600);
+        assert_eq!(a.stats().delivery_stalls, 0);
+        let total: usize = blocks(&out).iter().map(|b| b.n_samples as usize).sum();
+        assert_eq!(total, 800);
+    }
+
+    #[test]
+    fn a_receive_clock_stepped_back_starts_a_new_timeline() {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        for k in 0..10u64 {
+            a.push(
+                &frame(&w, 0, k, 10_000_000_000 + k as i64 * period, 1.0),
+                &mut out,
+            );
+        }
+        // The wall clock is stepped back 5 s (NTP); the counter runs on.
+        for k in 10..20u64 {
+            a.push(
+                &frame(&w, 0, k, 5_000_000_000 + k as i64 * period, 1.0),
+                &mut out,
+            );
+        }
+        a.flush(&mut out);
+        let b = blocks(&out);
+        assert_eq!(a.stats().timeline_restarts, 1);
+        assert_eq!(b.len(), 2);
+        assert_eq!(b[1].t0_ns, 5_000_000_000 + 10 * period);
+        assert_eq!((b[0].n_samples, b[1].n_samples), (10, 10));
     }
 
     #[test]

@@ -1,9 +1,12 @@
-//! Acquisition: CAN frames in, calibrated sample blocks out.
+//! Acquisition: CAN frames and ADC scans in, calibrated sample blocks out.
 //!
-//! The wire format is read from the DBC at run time ([`WireFormat::build`]);
-//! frames come from a [`FrameSource`] (a `candump -L` log or live SocketCAN);
-//! the I/O-free [`Assembler`] turns frames into [`SampleBlock`]s with lost
-//! frames filled as NaN and counted; [`run`] binds all of it to iceoryx2.
+//! The wire format is read from the DBC at run time ([`WireFormat::build`]),
+//! with the site's IIO channels as groups of their own ([`IioGroup`]);
+//! frames and scans come from a [`FrameSource`] (a `candump -L` log,
+//! [`SocketCanSource`] for live buses, [`IioSource`] for Linux IIO ADCs);
+//! the I/O-free [`Assembler`] turns them into [`SampleBlock`]s with lost
+//! samples filled as NaN and counted, and the I/O-free [`BusMonitor`] keeps
+//! each live bus's health; [`run`] binds all of it to iceoryx2.
 //!
 //! [`SampleBlock`]: wayside_types::SampleBlock
 //!
@@ -17,21 +20,36 @@
 //! ```
 
 mod assembler;
+mod can_health;
 mod codec;
 mod frame;
+mod iio;
+mod iio_source;
 mod site;
+mod socketcan_source;
 mod source;
 mod stage;
+#[doc(hidden)]
+pub mod testing;
 
-pub use assembler::{AcquisitionStats, Assembler, MAX_BLOCK_SPAN_NS, Output};
+pub use assembler::{AcquisitionStats, Assembler, MAX_BLOCK_SPAN_NS, Output, ScanRecord};
+pub use can_health::{
+    Backoff, BusCounters, BusEvent, BusMonitor, ErrorFrame, FaultChange, RawFrame, RawFrameError,
+    parse_raw_frame,
+};
 pub use codec::{
     BEACON_SIGNALS, BeaconSpec, BusLoad, CONSIST_SIGNALS, CanId, Column, ConsistSpec, Decoded,
     FrameGroup, SEQ_SIGNAL, SignalSpec, Target, WireError, WireFormat, WireProblem, frame_time_s,
 };
 pub use frame::{FrameRecord, LineError, LogLine, MAX_PAYLOAD, parse_candump_line};
-pub use site::{LoadedSite, SiteLoadError};
-pub use source::{
-    BadLine, CandumpSource, FrameSource, Pace, SocketCanSource, SourceError, SourceEvent,
-    SourceStats,
+pub use iio::{
+    ElementInfo, IioColumn, IioDeviceDir, IioError, IioGroup, RawSample, SampleFormat, ScanElement,
+    ScanLayout, ScanType, ScanTypeError,
 };
-pub use stage::{AcquisitionError, AcquisitionOptions, run};
+pub use iio_source::{BadScan, IioSource};
+pub use site::{LoadedSite, SiteLoadError};
+pub use socketcan_source::SocketCanSource;
+pub use source::{
+    BadLine, CandumpSource, FrameSource, MergedSource, Pace, SourceError, SourceEvent, SourceStats,
+};
+pub use stage::{AcquisitionError, AcquisitionOptions, Driver, run};

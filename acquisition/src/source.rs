@@ -3,25 +3,28 @@
 //!
 //! - [`CandumpSource`]: a `candump -L` log, as fast as possible or paced to
 //!   the recorded timestamps.
-//! - [`SocketCanSource`]: live SocketCAN interfaces read with tokio (one task
-//!   per bus, error frames enabled).
+//! - [`SocketCanSource`](crate::SocketCanSource): live SocketCAN interfaces.
+//! - [`IioSource`](crate::IioSource): Linux IIO ADCs.
 
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use wayside_types::config::SiteConfig;
+use wayside_types::payload::BusHealth;
 
-use crate::codec::CanId;
+use crate::assembler::ScanRecord;
 use crate::frame::{FrameRecord, LineError, parse_candump_line};
+use crate::iio::IioError;
 
 /// What a source produced.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum SourceEvent {
     Frame(FrameRecord),
+    /// One sample instant of an IIO device.
+    Scan(ScanRecord),
     /// Nothing arrived within the timeout.
     Idle,
     /// The source has ended (end of the log). Live sources never end.
@@ -39,6 +42,10 @@ pub struct SourceStats {
     pub error_frames: u64,
     /// Read errors (interface down, …) that the source recovered from.
     pub read_errors: u64,
+    /// Partial scans at the end of an IIO capture.
+    pub bad_scans: u64,
+    /// Socket reads that were not CAN frames.
+    pub malformed_frames: u64,
 }
 
 /// Why a source failed for good.
@@ -58,9 +65,11 @@ pub enum SourceError {
     },
     #[error("cannot start the SocketCAN reader: {0}")]
     Runtime(std::io::Error),
+    #[error(transparent)]
+    Iio(#[from] IioError),
 }
 
-/// A source of CAN frames.
+/// A source of samples: CAN frames or IIO scans.
 pub trait FrameSource {
     /// Waits at most `timeout` for the next frame.
     fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError>;
@@ -68,6 +77,11 @@ pub trait FrameSource {
     fn stats(&self) -> SourceStats;
     /// A short description for logs (`candump log x.log`, `socketcan can0,can1`).
     fn describe(&self) -> String;
+    /// A snapshot of the CAN buses' health when one is due (a fault changed,
+    /// or a second has passed); sources without live buses have none.
+    fn bus_health(&mut self) -> Option<BusHealth> {
+        None
+    }
 }
 
 /// How a log is replayed.
@@ -77,6 +91,39 @@ pub enum Pace {
     AsFastAsPossible,
     /// At the recorded pace (frame times relative to the first frame).
     RealTime,
+}
+
+/// Holds recorded samples back until their time has come (relative to the
+/// first one).
+#[derive(Debug)]
+pub(crate) struct Pacer {
+    pace: Pace,
+    start: Option<(Instant, i64)>,
+}
+
+impl Pacer {
+    pub(crate) fn new(pace: Pace) -> Pacer {
+        Pacer { pace, start: None }
+    }
+
+    /// Waits until `t_ns` is due, at most `timeout`; false if it is not due yet.
+    pub(crate) fn wait(&mut self, t_ns: i64, timeout: Duration) -> bool {
+        if self.pace != Pace::RealTime {
+            return true;
+        }
+        let (t0, first) = *self.start.get_or_insert((Instant::now(), t_ns));
+        let due = t0 + Duration::from_nanos(t_ns.saturating_sub(first).max(0) as u64);
+        let now = Instant::now();
+        if due > now {
+            let wait = due - now;
+            if wait > timeout {
+                std::thread::sleep(timeout);
+                return false;
+            }
+            std::thread::sleep(wait);
+        }
+        true
+    }
 }
 
 fn bus_lookup(site: &SiteConfig) -> HashMap<String, usize> {
@@ -101,11 +148,10 @@ pub struct CandumpSource {
     path: PathBuf,
     reader: BufReader<File>,
     buses: HashMap<String, usize>,
-    pace: Pace,
+    pacer: Pacer,
     line_no: u64,
     buf: Vec<u8>,
     pending: Option<FrameRecord>,
-    start: Option<(Instant, i64)>,
     stats: SourceStats,
     /// The first bad lines, with their numbers.
     pub first_bad_lines: Vec<BadLine>,
@@ -121,11 +167,10 @@ impl CandumpSource {
             path: path.to_path_buf(),
             reader: BufReader::with_capacity(1 << 16, file),
             buses: bus_lookup(site),
-            pace,
+            pacer: Pacer::new(pace),
             line_no: 0,
             buf: Vec::new(),
             pending: None,
-            start: None,
             stats: SourceStats::default(),
             first_bad_lines: Vec::new(),
         })
@@ -194,19 +239,9 @@ impl FrameSource for CandumpSource {
                 None => return Ok(SourceEvent::End),
             },
         };
-        if self.pace == Pace::RealTime {
-            let (t0, first) = *self.start.get_or_insert((Instant::now(), frame.t_ns));
-            let due = t0 + Duration::from_nanos((frame.t_ns - first).max(0) as u64);
-            let now = Instant::now();
-            if due > now {
-                let wait = due - now;
-                if wait > timeout {
-                    std::thread::sleep(timeout);
-                    self.pending = Some(frame);
-                    return Ok(SourceEvent::Idle);
-                }
-                std::thread::sleep(wait);
-            }
+        if !self.pacer.wait(frame.t_ns, timeout) {
+            self.pending = Some(frame);
+            return Ok(SourceEvent::Idle);
         }
         Ok(SourceEvent::Frame(frame))
     }
@@ -220,178 +255,79 @@ impl FrameSource for CandumpSource {
     }
 }
 
-enum LiveMsg {
-    Frame(FrameRecord),
-    ErrorFrame,
-    ReadError,
-}
-
-/// Reads live SocketCAN interfaces (one tokio task per configured bus).
-///
-/// Each task reopens its socket with back-off when the interface goes away or
-/// reports an error, so a bus that goes down and comes back is read again
-/// without restarting the stage.
+/// Several sources read as one (a site with CAN buses and IIO devices).
 #[derive(Debug)]
-pub struct SocketCanSource {
-    rx: mpsc::Receiver<LiveMsg>,
-    interfaces: Vec<String>,
-    stats: SourceStats,
-    _runtime: std::thread::JoinHandle<()>,
+pub struct MergedSource {
+    sources: Vec<Box<dyn FrameSource + Send>>,
+    ended: Vec<bool>,
+    next: usize,
 }
 
-impl std::fmt::Debug for LiveMsg {
+impl std::fmt::Debug for dyn FrameSource + Send {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            LiveMsg::Frame(fr) => write!(f, "Frame({})", fr.id),
-            LiveMsg::ErrorFrame => f.write_str("ErrorFrame"),
-            LiveMsg::ReadError => f.write_str("ReadError"),
+        f.write_str(&self.describe())
+    }
+}
+
+impl MergedSource {
+    pub fn new(sources: Vec<Box<dyn FrameSource + Send>>) -> MergedSource {
+        let ended = vec![false; sources.len()];
+        MergedSource {
+            sources,
+            ended,
+            next: 0,
         }
     }
 }
 
-fn system_time_ns(t: SystemTime) -> i64 {
-    t.duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0)
-}
-
-impl SocketCanSource {
-    /// Starts reading every configured bus.
-    pub fn open(site: &SiteConfig) -> Result<SocketCanSource, SourceError> {
-        // Bounded: if the stage stalls, the kernel's socket queue (and its
-        // overflow counter) takes the excess rather than our memory.
-        let (tx, rx) = mpsc::sync_channel::<LiveMsg>(65_536);
-        let buses: Vec<(usize, String)> = site
-            .buses
-            .iter()
-            .enumerate()
-            .map(|(i, b)| (i, b.interface.clone()))
-            .collect();
-        let interfaces = buses.iter().map(|(_, n)| n.clone()).collect();
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .map_err(SourceError::Runtime)?;
-        let handle = std::thread::Builder::new()
-            .name("socketcan-rx".into())
-            .spawn(move || {
-                runtime.block_on(async move {
-                    let mut tasks = Vec::new();
-                    for (bus, iface) in buses {
-                        tasks.push(tokio::spawn(read_bus(bus, iface, tx.clone())));
-                    }
-                    drop(tx);
-                    for t in tasks {
-                        let _ = t.await;
-                    }
-                });
-            })
-            .map_err(SourceError::Runtime)?;
-        Ok(SocketCanSource {
-            rx,
-            interfaces,
-            stats: SourceStats::default(),
-            _runtime: handle,
-        })
-    }
-}
-
-async fn read_bus(bus: usize, iface: String, tx: mpsc::SyncSender<LiveMsg>) {
-    use socketcan::tokio::CanFdSocket;
-    use socketcan::{CanAnyFrame, EmbeddedFrame, Frame, SocketOptions};
-    let mut backoff = Duration::from_millis(100);
-    loop {
-        let sock = match CanFdSocket::open(&iface) {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::warn!(interface = %iface, error = %e, "cannot open CAN interface; retrying");
-                if tx.send(LiveMsg::ReadError).is_err() {
-                    return;
-                }
-                tokio::time::sleep(backoff).await;
-                backoff = (backoff * 2).min(Duration::from_secs(5));
-                continue;
-            }
-        };
-        if let Err(e) = sock.set_error_filter_accept_all() {
-            tracing::warn!(interface = %iface, error = %e, "cannot enable CAN error frames");
-        }
-        // The kernel's receive time of every frame (SO_TIMESTAMPNS): without
-        // it a timestamped read fails on every frame.
-        if let Err(e) = sock.set_recv_timestamp(true) {
-            tracing::warn!(interface = %iface, error = %e, "cannot enable receive timestamps");
-        }
-        backoff = Duration::from_millis(100);
-        loop {
-            match sock.read_frame_with_timestamp().await {
-                Ok((frame, ts)) => {
-                    let t_ns = system_time_ns(ts);
-                    let msg = match frame {
-                        CanAnyFrame::Normal(d) => {
-                            let id = if d.is_extended() {
-                                CanId::extended(d.raw_id())
-                            } else {
-                                CanId::standard(d.raw_id() as u16)
-                            };
-                            id.and_then(|id| FrameRecord::new(t_ns, bus, id, d.data()))
-                                .map(LiveMsg::Frame)
-                        }
-                        CanAnyFrame::Fd(d) => {
-                            let id = if d.is_extended() {
-                                CanId::extended(d.raw_id())
-                            } else {
-                                CanId::standard(d.raw_id() as u16)
-                            };
-                            id.and_then(|id| FrameRecord::new(t_ns, bus, id, d.data()))
-                                .map(|mut f| {
-                                    f.fd = true;
-                                    f.brs = d.is_brs();
-                                    LiveMsg::Frame(f)
-                                })
-                        }
-                        CanAnyFrame::Error(_) => Some(LiveMsg::ErrorFrame),
-                        CanAnyFrame::Remote(_) => None,
-                    };
-                    if let Some(m) = msg
-                        && tx.send(m).is_err()
-                    {
-                        return;
-                    }
-                }
-                Err(e) => {
-                    tracing::warn!(interface = %iface, error = %e, "CAN read failed; reopening");
-                    if tx.send(LiveMsg::ReadError).is_err() {
-                        return;
-                    }
-                    tokio::time::sleep(backoff).await;
-                    break;
-                }
-            }
-        }
-    }
-}
-
-impl FrameSource for SocketCanSource {
+impl FrameSource for MergedSource {
     fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.rx.recv_timeout(left) {
-                Ok(LiveMsg::Frame(f)) => return Ok(SourceEvent::Frame(f)),
-                Ok(LiveMsg::ErrorFrame) => self.stats.error_frames += 1,
-                Ok(LiveMsg::ReadError) => self.stats.read_errors += 1,
-                Err(mpsc::RecvTimeoutError::Timeout) => return Ok(SourceEvent::Idle),
-                Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(SourceEvent::End),
+        let n = self.sources.len();
+        let live = self.ended.iter().filter(|e| !**e).count().max(1) as u32;
+        // First whatever is ready, then a share of the timeout each.
+        for wait in [Duration::ZERO, timeout / live] {
+            for k in 0..n {
+                let i = (self.next + k) % n;
+                if self.ended[i] {
+                    continue;
+                }
+                match self.sources[i].next_event(wait)? {
+                    SourceEvent::End => self.ended[i] = true,
+                    SourceEvent::Idle => {}
+                    ev => {
+                        self.next = (i + 1) % n;
+                        return Ok(ev);
+                    }
+                }
+            }
+            if self.ended.iter().all(|e| *e) {
+                return Ok(SourceEvent::End);
             }
         }
+        Ok(SourceEvent::Idle)
     }
 
     fn stats(&self) -> SourceStats {
-        self.stats.clone()
+        let mut s = SourceStats::default();
+        for src in &self.sources {
+            let t = src.stats();
+            s.bad_lines += t.bad_lines;
+            s.unknown_bus_frames += t.unknown_bus_frames;
+            s.error_frames += t.error_frames;
+            s.read_errors += t.read_errors;
+            s.bad_scans += t.bad_scans;
+            s.malformed_frames += t.malformed_frames;
+        }
+        s
+    }
+
+    fn bus_health(&mut self) -> Option<BusHealth> {
+        self.sources.iter_mut().find_map(|s| s.bus_health())
     }
 
     fn describe(&self) -> String {
-        format!("socketcan {}", self.interfaces.join(","))
+        let d: Vec<String> = self.sources.iter().map(|s| s.describe()).collect();
+        d.join(" + ")
     }
 }
 
@@ -416,7 +352,7 @@ mod tests {
         loop {
             match src.next_event(Duration::from_millis(10)).expect("read") {
                 SourceEvent::Frame(f) => frames.push(f),
-                SourceEvent::Idle => {}
+                SourceEvent::Scan(_) | SourceEvent::Idle => {}
                 SourceEvent::End => break,
             }
         }

@@ -18,7 +18,8 @@ use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use crate::payload::{
-    BeaconEvent, ChannelHealth, DetectorEvent, OutboxAck, ResultMessage, SampleBlock, StorageHealth,
+    BeaconEvent, BusHealth, ChannelHealth, DetectorEvent, OutboxAck, ResultMessage, SampleBlock,
+    StorageHealth,
 };
 
 /// The iceoryx2 service flavour used by all stages (inter-process; each stage
@@ -127,6 +128,18 @@ pub const HEALTH: Edge = Edge {
 pub const STORAGE_HEALTH: Edge = Edge {
     name: "wayside/storage-health/v1",
     subscriber_buffer: 16,
+    history: 1,
+    max_publishers: 2,
+    max_subscribers: 8,
+    when_full: WhenFull::DropNewest,
+};
+
+/// Acquisition → storage, uplink, tools: the CAN buses' state and counters.
+/// Sent on every fault change and every second; a lost snapshot is replaced
+/// by the next one, and the last one is kept for late subscribers.
+pub const BUS_HEALTH: Edge = Edge {
+    name: "wayside/bus-health/v1",
+    subscriber_buffer: 64,
     history: 1,
     max_publishers: 2,
     max_subscribers: 8,
@@ -315,6 +328,8 @@ pub type HealthPublisher = Publisher<Svc, ChannelHealth, ()>;
 pub type HealthSubscriber = Subscriber<Svc, ChannelHealth, ()>;
 pub type StorageHealthPublisher = Publisher<Svc, StorageHealth, ()>;
 pub type StorageHealthSubscriber = Subscriber<Svc, StorageHealth, ()>;
+pub type BusHealthPublisher = Publisher<Svc, BusHealth, ()>;
+pub type BusHealthSubscriber = Subscriber<Svc, BusHealth, ()>;
 
 /// Quiets iceoryx2's own logger (it logs failures at debug level, which our
 /// error types already report). `IOX2_LOG_LEVEL` overrides.
