@@ -14,13 +14,14 @@
 #  2. a third train is sent and vcan0 is taken down for two seconds in the
 #     middle of it;
 #  3. error frames are injected with `cansend` on vcan1 (three error-passive
-#     reports, a bus-off, a restart);
+#     reports, a bus-off, a restart), and a CAN FD frame;
 #  4. a fourth train (the commuter again) is sent to the same daemon.
 # Back on the host the checks (exit non-zero on any failure, figures
 # printed): candump saw exactly the frames sent, in order, at real-time
 # pace; the SocketCAN source delivered the candump source's blocks; the
 # daemon's passes 1, 2 and 4 have the axles, vehicles and wheel loads
-# (within 0.1 %) of `wayside replay` of the same logs; the bus health it
+# (within 0.1 %, or one count of the bridge signal where that is more) of
+# `wayside replay` of the same logs; the bus health it
 # published reports vcan0 down and recovered, and the injected error
 # frames counted; the daemon ran throughout.
 set -euo pipefail
@@ -98,7 +99,7 @@ modprobe vcan
 # the default 1000 frames are 0.1 s of these two buses, less than the
 # guest can stall under emulation (the loss would be silent).
 echo 200000 > /proc/sys/net/core/netdev_max_backlog
-for i in vcan0 vcan1; do ip link add dev \$i type vcan; ip link set up \$i; done
+for i in vcan0 vcan1; do ip link add dev \$i type vcan; ip link set \$i mtu 72; ip link set up \$i; done
 $MOSQUITTO -c \$W/mosquitto.conf -d
 # candump and the database live on the guest's own tmpfs: 9p writes are far
 # too slow for them.
@@ -148,6 +149,8 @@ for k in 1 2 3; do cansend vcan1 20000004#0010000000000000; sleep 0.2; done
 cansend vcan1 20000040#0000000000000000
 sleep 1
 cansend vcan1 20000100#0000000000000000
+# A CAN FD frame (48 bytes, bit-rate switch) of an identifier the DBC does not know.
+cansend vcan1 7F0##1\$(printf '%02X' \$(seq 1 48))
 sleep 1.5
 # Past the standstill timeout of the cut train.
 sleep 6
@@ -247,7 +250,13 @@ if "socketcan conformance: passed" not in conf:
 late = [l.split("at most ")[1].split(" ")[0] for l in open(f"{W}/live.out") if "at most" in l]
 print("vcan rig: sim-rig live ran at most " + ", ".join(f"{int(x)/1000:.0f}" for x in late) + " ms behind schedule (runs 0-4)")
 
-# 3. Live passes against the replays.
+# 3. Live passes against the replays. A wheel load is the median of the
+# crib flat tops, in counts of 0.2 uV/V x 0.36 kN per uV/V = 0.072 kN: 0.13 %
+# of a 55 kN wheel. Which samples fall in a window moves the median by a
+# fraction of a count; skewing one bus's timestamps by 20 us in a replay
+# already moves a commuter's wheels by 0.098 %. So the limit is 0.1 %, but
+# never less than one count.
+COUNT_KN = 0.2 * 0.36
 live = json.load(open(f"{W}/live.json"))
 rep = {s: json.load(open(f"{W}/replay-{s}.json")) for s in ("commuter", "freight")}
 print(f"vcan rig: the daemon stored {len(live)} passes live")
@@ -255,7 +264,7 @@ def compare(name, a, b):
     if a["axle_count"] != b["axle_count"] or a["vehicle_count"] != b["vehicle_count"]:
         fail(f"{name}: {a['axle_count']} axles / {a['vehicle_count']} vehicles live, {b['axle_count']} / {b['vehicle_count']} replayed")
         return
-    worst, n = 0.0, 0
+    worst, worst_kn, n, over = 0.0, 0.0, 0, []
     for x, y in zip(a["axles"], b["axles"]):
         for wx, wy in zip(x["wheels"], y["wheels"]):
             vx, vy = wx["vertical_kn"], wy["vertical_kn"]
@@ -263,12 +272,15 @@ def compare(name, a, b):
                 if vx != vy:
                     fail(f"{name}: axle {x['index']} rail {wx['rail']}: {vx} live, {vy} replayed")
                 continue
-            d = abs(vx - vy) / abs(vy)
-            worst = max(worst, d)
+            d = abs(vx - vy)
+            worst = max(worst, d / abs(vy))
+            worst_kn = max(worst_kn, d)
             n += 1
-    print(f"vcan rig: {name}: {a['axle_count']} axles, {a['vehicle_count']} vehicles, train {a['train'].get('train_number')}; {n} wheel loads, largest difference {worst*100:.4f} % (live vs replay)")
-    if worst > 0.001:
-        fail(f"{name}: a wheel load differs by {worst*100:.3f} % (limit 0.1 %)")
+            if d > max(0.001 * abs(vy), COUNT_KN + 1e-4):
+                over.append(f"axle {x['index']} rail {wx['rail']}: {vx:.3f} live, {vy:.3f} replayed")
+    print(f"vcan rig: {name}: {a['axle_count']} axles, {a['vehicle_count']} vehicles, train {a['train'].get('train_number')}; {n} wheel loads, largest difference {worst*100:.4f} % ({worst_kn:.3f} kN) live vs replay")
+    if over:
+        fail(f"{name}: wheel loads differ by more than 0.1 % (and one signal count): " + "; ".join(over))
     if a["train"] != b["train"]:
         fail(f"{name}: train {a['train']} live, {b['train']} replayed")
 if len(live) != 4:
@@ -298,7 +310,9 @@ last = snaps[-1]["buses"] if snaps else []
 if len(last) == 2:
     b0, b1 = last
     print(f"vcan rig: bus health at the end: vcan0 {b0['frames']} frames, {b0['read_errors']} read errors, {b0['reopens']} reopens, {b0['kernel_drops']} kernel drops; "
-          f"vcan1 {b1['frames']} frames, {b1['error_frames']} error frames ({b1['error_passive']} error-passive, {b1['bus_off']} bus-off, {b1['restarts']} restarts), {b1['reopens']} reopens, {b1['kernel_drops']} kernel drops")
+          f"vcan1 {b1['frames']} frames ({b1['fd_frames']} CAN FD), {b1['error_frames']} error frames ({b1['error_passive']} error-passive, {b1['bus_off']} bus-off, {b1['restarts']} restarts), {b1['reopens']} reopens, {b1['kernel_drops']} kernel drops")
+    if b1["fd_frames"] != 1:
+        fail(f"vcan1: the CAN FD frame sent was not counted ({b1['fd_frames']} FD frames)")
     if (b1["error_frames"], b1["error_passive"], b1["bus_off"], b1["restarts"]) != (5, 3, 1, 1):
         fail(f"vcan1: expected 5 error frames (3 error-passive, 1 bus-off, 1 restart), health says {b1}")
     if b1["reopens"] < 1 or b0["reopens"] < 1:
