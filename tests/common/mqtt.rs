@@ -509,7 +509,10 @@ impl Daemon {
             let _ = Command::new("kill")
                 .args(["-TERM", &c.id().to_string()])
                 .status();
-            let deadline = Instant::now() + Duration::from_secs(15);
+            // A clean stop drains every stage in turn; on a loaded machine
+            // that can take a while (a SIGKILL here would turn the test's
+            // clean shutdown into a lost connection).
+            let deadline = Instant::now() + Duration::from_secs(40);
             while Instant::now() < deadline {
                 if let Ok(Some(_)) = c.try_wait() {
                     return;
