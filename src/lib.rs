@@ -9,4 +9,6 @@ pub mod calibrate;
 pub mod export;
 pub mod pipeline;
 pub mod plot;
+pub mod service;
+pub mod status;
 pub mod summary;

@@ -10,6 +10,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use wayside::broker::EmbeddedBroker;
 use wayside::export::{WheelFormat, export_wheels, parse_time};
 use wayside::pipeline::{self, Input, PipelineConfig, STAGES};
+use wayside::service;
 use wayside::summary::train_summary;
 use wayside_acquisition::{LoadedSite, Pace, SiteLoadError};
 use wayside_sim_rig::{LogSink, Scenario, SiteModel, generate_into};
@@ -66,6 +67,48 @@ enum Command {
         pace: PaceArg,
         #[command(flatten)]
         common: Common,
+    },
+    /// Print the appliance's health: stages, buses, channels (silent, dead,
+    /// stuck, zero drift, noise), storage and outbox; live from the stages'
+    /// health services, else from the database.
+    Status {
+        /// Site configuration (default: the embedded reference site).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print every this many seconds until interrupted (0: once).
+        #[arg(long, default_value_t = 0)]
+        watch_s: u64,
+        /// Also serve the figures as Prometheus text on this address
+        /// (e.g. 127.0.0.1:9187) while watching.
+        #[arg(long)]
+        metrics: Option<String>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Install the systemd units (one per stage and wayside.target), the site
+    /// configuration and its DBC under /etc/wayside, and the service user.
+    Install {
+        /// Site configuration to install.
+        #[arg(long)]
+        config: PathBuf,
+        /// Install under this root instead of / (for images and tests).
+        #[arg(long, default_value = "/")]
+        root: PathBuf,
+        /// Print what would be written instead of writing it.
+        #[arg(long)]
+        dry_run: bool,
+        /// The wayside binary as the units will run it.
+        #[arg(long, default_value = "/usr/local/bin/wayside")]
+        binary: PathBuf,
+        /// The one service user every stage unit runs as.
+        #[arg(long, default_value = "wayside")]
+        user: String,
+        /// systemd watchdog timeout (each stage's loop must turn within it).
+        #[arg(long, default_value_t = 10)]
+        watchdog_s: u64,
+        /// How long systemd lets a stopping stage drain before killing it.
+        #[arg(long, default_value_t = 15)]
+        stop_timeout_s: u64,
     },
     /// Replay a candump log through the whole pipeline and exit once every
     /// result is stored and acknowledged by the broker.
@@ -201,6 +244,19 @@ enum PaceArg {
     Fast,
 }
 
+/// Readiness and watchdog notifications for systemd, fed by the stages'
+/// main loops (nothing happens without NOTIFY_SOCKET).
+fn start_watchdog(stages: &[&str]) -> service::Watchdog {
+    let ids = stages
+        .iter()
+        .filter_map(|s| wayside_types::liveness::Stage::from_name(s))
+        .collect();
+    service::Watchdog::start(
+        ids,
+        std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+    )
+}
+
 /// Exit codes.
 const EXIT_ERROR: u8 = 1;
 const EXIT_CONFIG: u8 = 2;
@@ -240,7 +296,9 @@ fn main() -> ExitCode {
         | Command::Passes { .. }
         | Command::Plot { .. }
         | Command::Config(_)
-        | Command::Accuracy { .. } => "warn,rumqttd=off",
+        | Command::Accuracy { .. }
+        | Command::Status { .. }
+        | Command::Install { .. } => "warn,rumqttd=off",
         _ => "info,rumqttd=warn",
     };
     init_logs(default_logs);
@@ -342,10 +400,81 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
                             STAGES.join(", ")
                         );
                     }
+                    pipeline::clean_dead_nodes(&cfg.namespace);
+                    let watchdog = start_watchdog(&[name.as_str()]);
                     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-                    pipeline::run_stage(&name, &cfg, &pipeline::Counters::default(), stop)?;
+                    let r = pipeline::run_stage(&name, &cfg, &pipeline::Counters::default(), stop);
+                    watchdog.finish();
+                    r?;
                 }
-                None => pipeline::run_all(&cfg)?,
+                None => {
+                    pipeline::clean_dead_nodes(&cfg.namespace);
+                    let watchdog = start_watchdog(&STAGES);
+                    let r = pipeline::run_all(&cfg);
+                    watchdog.finish();
+                    r?;
+                }
+            }
+            Ok(0)
+        }
+        Command::Status {
+            config,
+            watch_s,
+            metrics,
+            common,
+        } => {
+            let site = load(config.as_deref(), &common)?;
+            let ns = namespace(&common, &site);
+            if let Some(addr) = &metrics {
+                let local = wayside::status::serve_metrics(addr, &site, &ns)
+                    .with_context(|| format!("cannot serve metrics on {addr}"))?;
+                eprintln!("metrics on http://{local}/metrics");
+            }
+            loop {
+                let st = wayside::status::collect(&site, &ns, Duration::from_millis(500));
+                out!("{}", wayside::status::render(&st));
+                if watch_s == 0 && metrics.is_none() {
+                    return Ok(0);
+                }
+                std::thread::sleep(Duration::from_secs(watch_s.max(1)));
+                outln!();
+            }
+        }
+        Command::Install {
+            config,
+            root,
+            dry_run,
+            binary,
+            user,
+            watchdog_s,
+            stop_timeout_s,
+        } => {
+            // Refuse a configuration that would not start.
+            LoadedSite::from_file(&config)?;
+            let plan = service::InstallPlan {
+                root,
+                config,
+                binary,
+                user,
+                watchdog_s,
+                stop_timeout_s,
+            };
+            let files = service::plan_files(&plan)?;
+            if dry_run {
+                for f in &files {
+                    outln!(
+                        "would write {} ({} bytes)",
+                        service::under_root(&plan.root, &f.path).display(),
+                        f.contents.len()
+                    );
+                }
+                if plan.root == Path::new("/") {
+                    outln!("would create system user {} if missing", plan.user);
+                }
+                return Ok(0);
+            }
+            for line in service::install(&plan, &files)? {
+                outln!("{line}");
             }
             Ok(0)
         }

@@ -54,6 +54,20 @@ pub struct Counters {
 
 type StageResult = anyhow::Result<Option<AcquisitionStats>>;
 
+/// Removes what crashed stages of the namespace left in iceoryx2 (logged).
+pub fn clean_dead_nodes(namespace: &str) {
+    match wayside_types::services::clean_dead_nodes(namespace) {
+        Ok(c) if c.removed + c.failed > 0 => tracing::warn!(
+            removed = c.removed,
+            failed = c.failed,
+            alive = c.alive,
+            "removed the iceoryx2 resources of dead stages"
+        ),
+        Ok(_) => {}
+        Err(e) => tracing::warn!("cannot look for dead iceoryx2 nodes: {e}"),
+    }
+}
+
 /// Starts one stage on a thread of its own.
 pub fn spawn_stage(
     name: &str,
@@ -123,12 +137,11 @@ pub fn run_stage(
             Ok(None)
         }
         "uplink" => {
-            wayside_uplink::run(
-                site,
-                &UplinkOptions::new(&ns),
-                counters.uplink.clone(),
-                stop,
-            )?;
+            // The outbox is read every 20 ms (not the crate's default 50 ms):
+            // the wait is part of every alarm's latency (target p99 50 ms).
+            let mut opts = UplinkOptions::new(&ns);
+            opts.poll_interval = Duration::from_millis(20);
+            wayside_uplink::run(site, &opts, counters.uplink.clone(), stop)?;
             Ok(None)
         }
         other => bail!(

@@ -19,6 +19,8 @@ mod detection;
 mod detection_properties;
 /// The stages as separate processes over iceoryx2, to SQLite and a broker.
 mod end_to_end;
+/// Running as a service: systemd notifications and `wayside install`.
+mod ops;
 /// `wayside passes` filters and wheel export, and `wayside plot`.
 mod query_plot;
 /// The database on a file system that fills up, and space returning.

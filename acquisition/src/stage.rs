@@ -116,6 +116,7 @@ pub fn run(
     };
 
     loop {
+        wayside_types::liveness::beat(wayside_types::liveness::Stage::Acquisition);
         if last_check.elapsed() >= Duration::from_millis(20) {
             last_check = Instant::now();
             if node.wait(Duration::ZERO).is_err() {

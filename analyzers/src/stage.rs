@@ -60,6 +60,7 @@ pub fn run(
     let mut ended = false;
     tracing::info!("analysers started");
     while !stop.load(Ordering::Relaxed) {
+        wayside_types::liveness::beat(wayside_types::liveness::Stage::Analyzers);
         let mut busy = false;
         // Samples first: an event is only complete once its samples are in.
         for _ in 0..256 {
@@ -93,7 +94,8 @@ pub fn run(
         if ended && options.exit_on_end_of_stream {
             break;
         }
-        if !busy && node.wait(Duration::from_millis(2)).is_err() {
+        // 5 ms: sample blocks come every ~64 ms; waking more often only burns CPU.
+        if !busy && node.wait(Duration::from_millis(5)).is_err() {
             break;
         }
     }

@@ -32,6 +32,10 @@ const BEACON_REPEAT_NS: i64 = 2_000_000_000;
 const NO_TIME: i64 = i64::MIN;
 /// A wheel in a crib this long means the train is standing.
 const STANDING_NS: i64 = 2_000_000_000;
+/// A bridge silent this long while others report is left out of the time
+/// horizon (see `Detector::horizon`).
+const SILENT_NS: i64 = 2_000_000_000;
+
 /// Hard limit on how long a pass may stay quiet before it is closed anyway.
 const MAX_QUIET_NS: i64 = 600_000_000_000;
 
@@ -135,6 +139,8 @@ pub struct Detector {
     on_kn: f64,
     off_kn: f64,
     quiet_ns: i64,
+    /// Time of the first sample of any bridge.
+    first_t: Option<i64>,
     beacon_window_ns: i64,
     min_valid_mps: f64,
     tau_s: f64,
@@ -203,6 +209,7 @@ impl Detector {
             on_kn: d.wheel_on_kn,
             off_kn: d.wheel_off_kn,
             quiet_ns: d.pass_end_quiet_ms as i64 * 1_000_000,
+            first_t: None,
             beacon_window_ns: (d.beacon_window_s * 1e9) as i64,
             min_valid_mps: kmh_to_mps(d.min_valid_speed_kmh),
             tau_s: d.zero_tracking_tau_s,
@@ -381,6 +388,7 @@ impl Detector {
     }
 
     fn sample(&mut self, ci: usize, t: i64, v: f64, period_ns: u64, out: &mut Vec<DetectorEvent>) {
+        self.first_t.get_or_insert(t);
         let ch = &mut self.channels[ci];
         ch.latest_t = t;
         if !v.is_finite() {
@@ -828,12 +836,37 @@ impl Detector {
     }
 
     /// The time up to which every channel has reported samples.
+    /// The time up to which every talking bridge has reported. A bridge
+    /// that has said nothing for [`SILENT_NS`] while others talk (its bus
+    /// is silent, its converter dead) is left out, so that a silent bus
+    /// neither holds a pass open for ever nor stops the health reports
+    /// that show it.
     fn horizon(&self) -> i64 {
-        self.channels
+        let newest = self
+            .channels
             .iter()
             .map(|c| c.latest_t)
-            .min()
-            .unwrap_or(i64::MIN)
+            .max()
+            .unwrap_or(i64::MIN);
+        if newest == i64::MIN {
+            return i64::MIN;
+        }
+        let talking = self
+            .channels
+            .iter()
+            .map(|c| c.latest_t)
+            .filter(|&t| t != i64::MIN && newest - t <= SILENT_NS)
+            .min();
+        // Until a silent bridge has been quiet that long, wait for it.
+        let waiting = self
+            .channels
+            .iter()
+            .any(|c| c.latest_t == i64::MIN || newest - c.latest_t > SILENT_NS)
+            && self.first_t.is_none_or(|f| newest - f <= SILENT_NS);
+        if waiting {
+            return i64::MIN;
+        }
+        talking.unwrap_or(newest)
     }
 
     fn check_end(&mut self, out: &mut Vec<DetectorEvent>) {

@@ -72,6 +72,7 @@ pub fn run(
     let mut pass_ended = false;
     tracing::info!("pass detector started");
     while !stop.load(Ordering::Relaxed) {
+        wayside_types::liveness::beat(wayside_types::liveness::Stage::PassDetector);
         let mut busy = false;
         while let Some(b) = beacons
             .receive()
@@ -126,7 +127,8 @@ pub fn run(
         if ended && options.exit_on_end_of_stream {
             break;
         }
-        if !busy && node.wait(Duration::from_millis(2)).is_err() {
+        // 5 ms: sample blocks come every ~64 ms; waking more often only burns CPU.
+        if !busy && node.wait(Duration::from_millis(5)).is_err() {
             break;
         }
     }

@@ -819,6 +819,85 @@ impl Store {
         Ok(message_id)
     }
 
+    /// Stores the raw sample windows of an alarm already recorded (they are
+    /// cut once the axle has left the site; the alarm does not wait for them).
+    pub fn record_raw_windows(
+        &mut self,
+        r: &ResultMessage,
+        windows: &[RawWindow],
+    ) -> Result<(), StorageError> {
+        if windows.is_empty() {
+            return Ok(());
+        }
+        let pass_id = uuid_text(&r.pass_id);
+        let path = self.path.clone();
+        let sq = move |source| StorageError::Sqlite {
+            path: path.clone(),
+            source,
+        };
+        let tx = self.conn.transaction().map_err(&sq)?;
+        for w in windows {
+            let Some(ch) = self.site.channels.get(w.channel) else {
+                continue;
+            };
+            tx.execute(
+                "INSERT OR IGNORE INTO raw_windows (pass_id, channel_id, t0_ns, first_axle, last_axle, rail, period_ns, n_samples, samples)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                params![
+                    pass_id,
+                    ch.id,
+                    w.t0_ns,
+                    w.first_axle,
+                    w.last_axle,
+                    ch.rail.map(|r| r.as_str()),
+                    w.period_ns,
+                    w.samples.len() as i64,
+                    w.to_blob()
+                ],
+            )
+            .map_err(&sq)?;
+        }
+        tx.commit().map_err(&sq)
+    }
+
+    /// Stores the decimated traces of a pass already completed.
+    pub fn record_pass_traces(
+        &mut self,
+        r: &ResultMessage,
+        traces: &[ChannelTrace],
+    ) -> Result<(), StorageError> {
+        if traces.is_empty() {
+            return Ok(());
+        }
+        let pass_id = uuid_text(&r.pass_id);
+        let path = self.path.clone();
+        let sq = move |source| StorageError::Sqlite {
+            path: path.clone(),
+            source,
+        };
+        let tx = self.conn.transaction().map_err(&sq)?;
+        for t in traces {
+            let Some(ch) = self.site.channels.get(t.channel) else {
+                continue;
+            };
+            tx.execute(
+                "INSERT OR REPLACE INTO pass_traces (pass_id, channel_id, t0_ns, bin_ns, n_bins, scale, minmax)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![
+                    pass_id,
+                    ch.id,
+                    t.t0_ns,
+                    t.bin_ns,
+                    t.n_bins() as i64,
+                    t.scale as f64,
+                    t.to_blob()
+                ],
+            )
+            .map_err(&sq)?;
+        }
+        tx.commit().map_err(&sq)
+    }
+
     /// Stores a bridge-health snapshot.
     pub fn record_health(
         &mut self,

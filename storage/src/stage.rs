@@ -161,6 +161,24 @@ fn now_ns() -> i64 {
         .unwrap_or(0)
 }
 
+/// Counts the raw windows and traces a result carries as stored.
+fn count_samples(q: &Queued, stats: &StorageStats) {
+    stats
+        .raw_windows
+        .fetch_add(q.windows.len() as u64, Ordering::Relaxed);
+    stats.raw_window_bytes.fetch_add(
+        q.windows.iter().map(|w| w.samples.len() as u64 * 4).sum(),
+        Ordering::Relaxed,
+    );
+    stats
+        .traces
+        .fetch_add(q.traces.len() as u64, Ordering::Relaxed);
+    stats.trace_bytes.fetch_add(
+        q.traces.iter().map(|t| t.minmax.len() as u64 * 2).sum(),
+        Ordering::Relaxed,
+    );
+}
+
 fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), StorageError> {
     let r = &q.r;
     match r.result_kind() {
@@ -175,25 +193,13 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), 
         Some(ResultKind::Pass) => {
             let id = store.complete_pass_with_trace(r, &q.traces)?;
             stats.passes.fetch_add(1, Ordering::Relaxed);
-            stats
-                .traces
-                .fetch_add(q.traces.len() as u64, Ordering::Relaxed);
-            stats.trace_bytes.fetch_add(
-                q.traces.iter().map(|t| t.minmax.len() as u64 * 2).sum(),
-                Ordering::Relaxed,
-            );
+            count_samples(q, stats);
             tracing::info!(pass_id = %uuid_text(&r.pass_id), message_id = %id, axles = r.axle_count, "pass stored");
         }
         Some(ResultKind::Alarm) => {
             let id = store.record_alarm_with_windows(r, &q.windows)?;
             stats.alarms.fetch_add(1, Ordering::Relaxed);
-            stats
-                .raw_windows
-                .fetch_add(q.windows.len() as u64, Ordering::Relaxed);
-            stats.raw_window_bytes.fetch_add(
-                q.windows.iter().map(|w| w.samples.len() as u64 * 4).sum(),
-                Ordering::Relaxed,
-            );
+            count_samples(q, stats);
             tracing::warn!(
                 pass_id = %uuid_text(&r.pass_id),
                 message_id = %id,
@@ -253,7 +259,9 @@ fn sampler(
             }
         }
         if blocks.is_empty() {
-            if node.wait(Duration::from_millis(1)).is_err() {
+            // Blocks arrive every ~64 ms per group; 5 ms keeps the ring
+            // current without waking 1000 times a second.
+            if node.wait(Duration::from_millis(5)).is_err() {
                 break;
             }
             continue;
@@ -278,6 +286,12 @@ struct Writer<'a> {
     stats: Arc<StorageStats>,
     ring: Arc<Mutex<SampleRing>>,
     queue: VecDeque<Queued>,
+    /// Alarms and passes already written (and queued for uplink) whose raw
+    /// windows or traces still wait for their samples: an alarm goes out as
+    /// soon as it arrives, not once the axle has left the site.
+    later: VecDeque<Queued>,
+    /// The end-of-stream marker was written while `later` still held samples.
+    end_pending: bool,
     queued_bytes: u64,
     pending_captures: usize,
     acks: VecDeque<String>,
@@ -360,7 +374,7 @@ impl Writer<'_> {
         let bridges = trace_channels(self.site);
         let mut done = 0;
         let mut added = 0u64;
-        for q in self.queue.iter_mut() {
+        for q in self.queue.iter_mut().chain(self.later.iter_mut()) {
             let ready = match &q.capture {
                 None => continue,
                 Some(Capture::Window { spec, until }) => {
@@ -398,7 +412,7 @@ impl Writer<'_> {
 
     /// Cuts every pending capture from what the ring holds now.
     fn capture_all_now(&mut self) {
-        for q in self.queue.iter_mut() {
+        for q in self.queue.iter_mut().chain(self.later.iter_mut()) {
             match &mut q.capture {
                 Some(Capture::Window { until, .. }) | Some(Capture::Trace { until }) => {
                     *until = Instant::now();
@@ -524,7 +538,21 @@ impl Writer<'_> {
         let mut failed = None;
         while let Some(q) = self.queue.front() {
             if q.capture.is_some() {
-                break;
+                // The alarm or train report is written (and queued for
+                // uplink) now; its samples follow once they are in the ring.
+                match write_one(store, q, &self.stats) {
+                    Ok(()) => {
+                        written += 1;
+                        if let Some(q) = self.queue.pop_front() {
+                            self.later.push_back(q);
+                        }
+                        continue;
+                    }
+                    Err(e) => {
+                        failed = Some(e);
+                        break;
+                    }
+                }
             }
             match write_one(store, q, &self.stats) {
                 Ok(()) => {
@@ -532,10 +560,8 @@ impl Writer<'_> {
                     let q = self.queue.pop_front();
                     if let Some(q) = q {
                         self.queued_bytes = self.queued_bytes.saturating_sub(q.bytes());
-                        if q.r.result_kind() == Some(ResultKind::EndOfStream)
-                            && let Some(flag) = &self.drained
-                        {
-                            flag.store(true, Ordering::SeqCst);
+                        if q.r.result_kind() == Some(ResultKind::EndOfStream) {
+                            self.end_pending = true;
                         }
                     }
                 }
@@ -545,9 +571,45 @@ impl Writer<'_> {
                 }
             }
         }
-        self.stats
-            .queued
-            .store(self.queue.len() as u64, Ordering::Relaxed);
+        // Samples of results already written, in any order they are ready.
+        if failed.is_none() {
+            let mut i = 0;
+            while i < self.later.len() {
+                if self.later[i].capture.is_some() {
+                    i += 1;
+                    continue;
+                }
+                let q = &self.later[i];
+                let done = match q.r.result_kind() {
+                    Some(ResultKind::Alarm) => store.record_raw_windows(&q.r, &q.windows),
+                    Some(ResultKind::Pass) => store.record_pass_traces(&q.r, &q.traces),
+                    _ => Ok(()),
+                };
+                match done {
+                    Ok(()) => {
+                        count_samples(q, &self.stats);
+                        if let Some(q) = self.later.remove(i) {
+                            self.queued_bytes = self.queued_bytes.saturating_sub(q.bytes());
+                        }
+                    }
+                    Err(e) => {
+                        failed = Some(e);
+                        break;
+                    }
+                }
+            }
+        }
+        if self.end_pending
+            && self.later.is_empty()
+            && let Some(flag) = &self.drained
+        {
+            flag.store(true, Ordering::SeqCst);
+            self.end_pending = false;
+        }
+        self.stats.queued.store(
+            (self.queue.len() + self.later.len()) as u64,
+            Ordering::Relaxed,
+        );
         match failed {
             Some(e) => {
                 self.refused(&e);
@@ -801,6 +863,8 @@ pub fn run(
         stats: stats.clone(),
         ring,
         queue: VecDeque::new(),
+        later: VecDeque::new(),
+        end_pending: false,
         queued_bytes: 0,
         pending_captures: 0,
         acks: VecDeque::new(),
@@ -828,6 +892,7 @@ pub fn run(
     };
     let result = (|| -> Result<(), StorageStageError> {
         while !stop.load(Ordering::Relaxed) {
+            wayside_types::liveness::beat(wayside_types::liveness::Stage::Storage);
             let mut busy = false;
             // Take results while memory allows; beyond it the lossless
             // results edge pushes back on the analysers.
@@ -872,7 +937,8 @@ pub fn run(
             let idle = if w.refusal.is_some() || w.pending_captures > 0 {
                 Duration::from_millis(20)
             } else {
-                Duration::from_millis(2)
+                // Idle wake-ups are most of storage's cost at live pace.
+                Duration::from_millis(5)
             };
             if !busy && node.wait(idle).is_err() {
                 break;
@@ -884,14 +950,16 @@ pub fn run(
     let _ = sampler_thread.join();
     // A bounded drain: what is held is written if the database lets us.
     let deadline = Instant::now() + STOP_DRAIN;
-    while (!w.queue.is_empty() || !w.acks.is_empty()) && Instant::now() < deadline {
+    while (!w.queue.is_empty() || !w.later.is_empty() || !w.acks.is_empty())
+        && Instant::now() < deadline
+    {
         w.capture_all_now();
         w.write();
         if w.refusal.is_some() {
             std::thread::sleep(RETRY_MIN);
         }
     }
-    if !w.queue.is_empty() {
+    if !w.queue.is_empty() || !w.later.is_empty() {
         tracing::error!(
             queued = w.queue.len(),
             "storage stopped with results it could not write"

@@ -15,6 +15,7 @@
 //! ```
 
 pub mod config;
+pub mod liveness;
 pub mod methods;
 pub mod outbox;
 pub mod payload;

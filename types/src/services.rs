@@ -188,6 +188,45 @@ pub fn create_node(namespace: &str, stage: &str) -> Result<Node<Svc>, PortError>
         })
 }
 
+/// What [`clean_dead_nodes`] found.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Cleanup {
+    /// Dead nodes (of crashed or SIGKILLed processes) whose resources were removed.
+    pub removed: usize,
+    /// Dead nodes that could not be cleaned (another process was at it, or permissions).
+    pub failed: usize,
+    /// Nodes still alive in the namespace.
+    pub alive: usize,
+}
+
+/// Removes the iceoryx2 resources that processes of a namespace left when
+/// they died without cleaning up (a crash, `kill -9`): their nodes, ports and
+/// shared memory. Stages call this at start so that a restarted stage neither
+/// trips over its dead predecessor's ports nor leaves its subscriber queue
+/// counted by the publishers.
+pub fn clean_dead_nodes(namespace: &str) -> Result<Cleanup, PortError> {
+    let cfg = iceoryx_config(namespace)?;
+    let mut c = Cleanup::default();
+    Node::<Svc>::list(&cfg, |state| {
+        match state {
+            NodeState::Dead(view) => {
+                match view.blocking_remove_stale_resources(Duration::from_millis(500)) {
+                    Ok(()) => c.removed += 1,
+                    Err(_) => c.failed += 1,
+                }
+            }
+            NodeState::Alive(_) => c.alive += 1,
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| PortError::Node {
+        name: "cleanup".into(),
+        detail: format!("{e:?}"),
+    })?;
+    Ok(c)
+}
+
 /// Opens (or creates) the service of an edge with its declared QoS.
 pub fn open_edge<T: Debug + ZeroCopySend>(
     node: &Node<Svc>,

@@ -240,6 +240,7 @@ pub fn run(
         let mut tick = tokio::time::interval(options.poll_interval);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
+            wayside_types::liveness::beat(wayside_types::liveness::Stage::Uplink);
             if stop.load(Ordering::Relaxed) || node.wait(Duration::ZERO).is_err() {
                 break;
             }
@@ -286,6 +287,8 @@ pub fn run(
                         backoff = (backoff * 2).min(Duration::from_secs(30));
                         let deadline = Instant::now() + wait;
                         while Instant::now() < deadline && !stop.load(Ordering::Relaxed) {
+                            // Waiting out a back-off is the loop alive.
+                            wayside_types::liveness::beat(wayside_types::liveness::Stage::Uplink);
                             tokio::time::sleep(Duration::from_millis(50)).await;
                         }
                     }

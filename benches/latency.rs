@@ -1,0 +1,354 @@
+//! Latency at live pace: an axle leaving the site → its alarm at the
+//! broker, and the train's last axle leaving the site → the train report at
+//! the broker (p50/p99), against the embedded broker.
+//!
+//! Each scenario's log is fed to the acquisition stage in real time from a
+//! known start instant, so the moment an axle passes the site's last
+//! instrument (from the simulator's truth) is known on this process's clock.
+//! An independent MQTT client subscribed with QoS 1 timestamps every alarm
+//! and report it receives; the broker forwards a QoS 1 publish to its
+//! subscribers when it sends the PUBACK to the uplink, so the receipt time is
+//! when the broker acknowledged it (plus one local hop).
+//!
+//! Run with `cargo bench --bench latency`.
+
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
+use wayside::broker::EmbeddedBroker;
+use wayside::pipeline::{self, Counters, Input, PipelineConfig};
+use wayside_acquisition::{
+    AcquisitionOptions, CandumpSource, FrameSource, LoadedSite, Pace, SourceError, SourceEvent,
+    SourceStats,
+};
+use wayside_sim_rig::{LogSink, Scenario, SiteModel, Truth, generate_into};
+use wayside_types::TravelDirection;
+
+/// Scenarios that raise alarms (wheel flats, hot boxes and wheels, Q/P in a
+/// curve, imbalance), plus a plain commuter train for the report.
+const SCENARIOS: [&str; 7] = [
+    "commuter-4car-80kmh",
+    "flat-50mm-60kmh",
+    "flat-worn-30mm-120kmh",
+    "hot-wheel-brake",
+    "hot-box-decreasing",
+    "curve-400m-lateral",
+    "freight-40-uneven",
+];
+
+/// A candump log replayed at real time from a recorded start instant.
+struct Paced {
+    inner: CandumpSource,
+    pending: Option<wayside_acquisition::FrameRecord>,
+    /// (instant of the first frame, its source time), shared with the bench.
+    anchor: Arc<OnceLock<(Instant, i64)>>,
+}
+
+impl FrameSource for Paced {
+    fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError> {
+        let f = match self.pending.take() {
+            Some(f) => f,
+            None => match self.inner.next_event(timeout)? {
+                SourceEvent::Frame(f) => f,
+                other => return Ok(other),
+            },
+        };
+        let &(t0, first) = self.anchor.get_or_init(|| (Instant::now(), f.t_ns));
+        let due = t0 + Duration::from_nanos((f.t_ns - first).max(0) as u64);
+        let now = Instant::now();
+        if due > now {
+            let wait = due - now;
+            if wait > timeout {
+                std::thread::sleep(timeout);
+                self.pending = Some(f);
+                return Ok(SourceEvent::Idle);
+            }
+            std::thread::sleep(wait);
+        }
+        Ok(SourceEvent::Frame(f))
+    }
+    fn stats(&self) -> SourceStats {
+        self.inner.stats()
+    }
+    fn describe(&self) -> String {
+        format!("paced {}", self.inner.describe())
+    }
+}
+
+type Inbox = Arc<Mutex<Vec<(Instant, String, serde_json::Value)>>>;
+
+fn subscribe(port: u16) -> Inbox {
+    let inbox: Inbox = Arc::new(Mutex::new(Vec::new()));
+    let ready = Arc::new(AtomicBool::new(false));
+    let (m, r) = (inbox.clone(), ready.clone());
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        else {
+            return;
+        };
+        rt.block_on(async move {
+            let mut opts = MqttOptions::new("latency-bench", "127.0.0.1", port);
+            opts.set_max_packet_size(4 << 20, 4 << 20);
+            let (client, mut ev) = AsyncClient::new(opts, 10);
+            let _ = client.subscribe("wayside/+/alarm", QoS::AtLeastOnce).await;
+            let _ = client.subscribe("wayside/+/pass", QoS::AtLeastOnce).await;
+            loop {
+                match ev.poll().await {
+                    Ok(Event::Incoming(Packet::SubAck(_))) => r.store(true, Ordering::SeqCst),
+                    Ok(Event::Incoming(Packet::Publish(p))) => {
+                        let at = Instant::now();
+                        if let Ok(v) = serde_json::from_slice(&p.payload)
+                            && let Ok(mut m) = m.lock()
+                        {
+                            m.push((at, p.topic.clone(), v));
+                        }
+                    }
+                    Ok(_) => {}
+                    Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+                }
+            }
+        });
+    });
+    while !ready.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    inbox
+}
+
+/// Source time (s) at which each axle of the first train passes the site's
+/// last instrument in its direction of travel.
+fn leave_times(site: &LoadedSite, truth: &Truth) -> Vec<f64> {
+    let s = &site.site;
+    let xs: Vec<f64> = s.channels.iter().filter_map(|c| c.position_m).collect();
+    let (x_min, x_max) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    let t = &truth.trains[0];
+    let n = s.stations.len();
+    t.axles
+        .iter()
+        .map(|a| {
+            let v = a.speed_kmh / 3.6;
+            let (station, extra_m) = match t.direction {
+                TravelDirection::Increasing => (n - 1, x_max - s.stations[n - 1].position_m),
+                TravelDirection::Decreasing => (0, s.stations[0].position_m - x_min),
+            };
+            let last = a.station_times_s[station]
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max);
+            last + extra_m / v
+        })
+        .collect()
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((p / 100.0) * (v.len() - 1) as f64).round() as usize;
+    v[k.min(v.len() - 1)]
+}
+
+/// (whether the alarm names an axle, ms) per alarm; (from the last axle,
+/// from the pass end, ms) per train report.
+type Latencies = (Vec<(bool, f64)>, Vec<(f64, f64)>);
+
+fn run_scenario(
+    site: &LoadedSite,
+    log: &Path,
+    truth: &Truth,
+    inbox: &Inbox,
+    ns: &str,
+) -> anyhow::Result<Latencies> {
+    let cfg = PipelineConfig {
+        site: site.clone(),
+        namespace: ns.to_string(),
+        input: Input::Log {
+            path: log.to_path_buf(),
+            pace: Pace::RealTime,
+        },
+        exit_on_end_of_stream: false,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let counters = Counters::default();
+    let mut handles = Vec::new();
+    for name in ["storage", "uplink", "analyzers", "pass-detector"] {
+        handles.push(pipeline::spawn_stage(name, &cfg, &counters, stop.clone())?);
+    }
+    // The moment the detector decides the pass has ended (its own rule:
+    // no wheel for the configured quiet time).
+    let pass_ends: Arc<Mutex<Vec<Instant>>> = Arc::default();
+    let watcher = {
+        let (ns, stop, ends) = (ns.to_string(), stop.clone(), pass_ends.clone());
+        std::thread::spawn(move || -> anyhow::Result<()> {
+            use wayside_types::services::{self, DETECTOR_EVENTS};
+            let node = services::create_node(&ns, "latency-watch")?;
+            let svc = services::open_edge::<wayside_types::DetectorEvent>(&node, &DETECTOR_EVENTS)?;
+            let sub = services::subscriber(&svc, &DETECTOR_EVENTS)?;
+            while !stop.load(Ordering::Relaxed) {
+                while let Ok(Some(e)) = sub.receive() {
+                    if e.payload().event_kind() == Some(wayside_types::DetectorEventKind::PassEnd)
+                        && let Ok(mut v) = ends.lock()
+                    {
+                        v.push(Instant::now());
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            Ok(())
+        })
+    };
+    std::thread::sleep(Duration::from_millis(200));
+    let anchor = Arc::new(OnceLock::new());
+    let mut src = Paced {
+        inner: CandumpSource::open(log, &site.site, Pace::AsFastAsPossible)?,
+        pending: None,
+        anchor: anchor.clone(),
+    };
+    let opts = AcquisitionOptions {
+        namespace: ns.to_string(),
+        wait_for_consumers: Duration::from_secs(30),
+        expected_consumers: 3,
+    };
+    let before = inbox.lock().map(|m| m.len()).unwrap_or(0);
+    wayside_acquisition::run(site.wire.clone(), &mut src, &opts, stop.clone())?;
+    // The report follows the pass end (quiet time); wait for it.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while Instant::now() < deadline {
+        let got_pass = inbox
+            .lock()
+            .map(|m| m[before..].iter().any(|(_, t, _)| t.ends_with("/pass")))
+            .unwrap_or(false);
+        if got_pass {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    stop.store(true, Ordering::SeqCst);
+    for h in handles {
+        let _ = h.join();
+    }
+    let _ = watcher.join();
+    let pass_end = pass_ends.lock().ok().and_then(|v| v.first().copied());
+    let &(t0, first_ns) = anchor
+        .get()
+        .ok_or_else(|| anyhow::anyhow!("no frame was read"))?;
+    let at =
+        |source_s: f64| t0 + Duration::from_secs_f64((source_s - first_ns as f64 * 1e-9).max(0.0));
+    let leave = leave_times(site, truth);
+    let t = &truth.trains[0];
+    let (mut alarms, mut reports) = (Vec::new(), Vec::new());
+    let msgs = inbox
+        .lock()
+        .map(|m| m[before..].to_vec())
+        .unwrap_or_default();
+    for (rx, topic, v) in &msgs {
+        if topic.ends_with("/alarm") {
+            let axle = v["axle_index"].as_u64().or_else(|| {
+                let veh = v["vehicle_index"].as_u64()?;
+                let veh = t.vehicles.get(veh as usize - 1)?;
+                Some(u64::from(veh.first_axle + veh.axle_count - 1))
+            });
+            if let Some(a) = axle
+                && let Some(&l) = leave.get(a as usize - 1)
+            {
+                let ms = rx.saturating_duration_since(at(l)).as_secs_f64() * 1e3;
+                alarms.push((v["axle_index"].is_u64(), ms));
+            }
+        } else if let Some(&l) = leave.last() {
+            reports.push((
+                rx.saturating_duration_since(at(l)).as_secs_f64() * 1e3,
+                pass_end.map_or(f64::NAN, |e| {
+                    rx.saturating_duration_since(e).as_secs_f64() * 1e3
+                }),
+            ));
+        }
+    }
+    Ok((alarms, reports))
+}
+
+fn main() -> anyhow::Result<()> {
+    wayside_types::services::quiet_iceoryx_logs();
+    let tmp = tempfile::tempdir()?;
+    let site = LoadedSite::reference()?;
+    let model = SiteModel::build(&site.site)?;
+    let broker = EmbeddedBroker::start()?;
+    let inbox = subscribe(broker.port);
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let (mut all_alarms, mut all_reports, mut all_after_end) = (Vec::new(), Vec::new(), Vec::new());
+    let mut vehicle_alarms = Vec::new();
+    println!(
+        "{:<24} {:>6} {:>13} {:>13} {:>20}",
+        "scenario", "alarms", "axle p50 ms", "axle max ms", "report ms (after end)"
+    );
+    for (k, name) in SCENARIOS.iter().enumerate() {
+        let sc = Scenario::from_file(&repo.join("scenarios").join(format!("{name}.toml")))?;
+        let log = tmp.path().join(format!("{name}.log"));
+        let mut sink = LogSink {
+            out: BufWriter::new(std::fs::File::create(&log)?),
+        };
+        let truth = generate_into(&site.site, &site.wire, &model, &sc, name, &mut sink)?;
+        drop(sink);
+        let mut s = site.clone();
+        s.site
+            .override_data_dir(tmp.path().join(format!("data-{name}")));
+        s.site
+            .override_broker(&broker.url())
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let ns = format!("lat-{}-{k}", std::process::id());
+        let (a, r) = run_scenario(&s, &log, &truth, &inbox, &ns)?;
+        let mut sorted: Vec<f64> = a.iter().filter(|x| x.0).map(|x| x.1).collect();
+        println!(
+            "{:<24} {:>6} {:>13.1} {:>13.1} {:>20}",
+            name,
+            a.len(),
+            percentile(&mut sorted, 50.0),
+            sorted.iter().copied().fold(f64::NAN, f64::max),
+            r.iter()
+                .map(|(x, e)| format!("{x:.1} ({e:.1})"))
+                .collect::<Vec<_>>()
+                .join(",")
+        );
+        all_alarms.extend(a.iter().filter(|x| x.0).map(|x| x.1));
+        vehicle_alarms.extend(a.iter().filter(|x| !x.0).map(|x| x.1));
+        all_reports.extend(r.iter().map(|x| x.0));
+        all_after_end.extend(r.iter().map(|x| x.1).filter(|x| x.is_finite()));
+    }
+    let na = all_alarms.len();
+    let nr = all_reports.len();
+    println!(
+        "axle alarm latency (axle leaves the site -> alarm at the broker): n={na} p50 {:.1} ms p99 {:.1} ms max {:.1} ms (target p99 <= 50 ms)",
+        percentile(&mut all_alarms, 50.0),
+        percentile(&mut all_alarms, 99.0),
+        all_alarms.iter().copied().fold(f64::NAN, f64::max)
+    );
+    let nv = vehicle_alarms.len();
+    println!(
+        "vehicle alarms (imbalance, judged once the vehicle is complete), from the vehicle's last axle: n={nv} p50 {:.1} ms p99 {:.1} ms",
+        percentile(&mut vehicle_alarms, 50.0),
+        percentile(&mut vehicle_alarms, 99.0)
+    );
+    println!(
+        "report latency (last axle leaves -> train report at the broker): n={nr} p50 {:.1} ms p99 {:.1} ms max {:.1} ms (target p99 <= 500 ms)",
+        percentile(&mut all_reports, 50.0),
+        percentile(&mut all_reports, 99.0),
+        all_reports.iter().copied().fold(f64::NAN, f64::max)
+    );
+    println!(
+        "  of which after the detector closed the pass (pass end -> train report at the broker): p50 {:.1} ms p99 {:.1} ms",
+        percentile(&mut all_after_end, 50.0),
+        percentile(&mut all_after_end, 99.0)
+    );
+    Ok(())
+}
