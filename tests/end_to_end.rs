@@ -41,6 +41,17 @@ fn start_stage(
     ns: &str,
     log: Option<&Path>,
 ) -> Stage {
+    start_stage_paced(name, data, broker, ns, log, "fast")
+}
+
+fn start_stage_paced(
+    name: &'static str,
+    data: &Path,
+    broker: &str,
+    ns: &str,
+    log: Option<&Path>,
+    pace: &str,
+) -> Stage {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_wayside"));
     cmd.args(["run", "--config"])
         .arg(repo().join("config/site.toml"))
@@ -51,7 +62,7 @@ fn start_stage(
         .stdout(Stdio::null())
         .stderr(Stdio::inherit());
     if let Some(log) = log {
-        cmd.arg("--log").arg(log).args(["--pace", "fast"]);
+        cmd.arg("--log").arg(log).args(["--pace", pace]);
     }
     Stage {
         name,
@@ -138,5 +149,79 @@ fn stages_as_processes_store_and_uplink_a_simulated_train() {
         );
     }
     drop(acquisition);
+    drop(stages);
+}
+
+#[test]
+fn storage_killed_mid_train_and_restarted_stores_the_whole_train_once() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (log, truth) = simulate("commuter-4car-80kmh.toml", dir.path());
+    let broker = EmbeddedBroker::start().expect("broker");
+    let sub = Subscriber::start(broker.port, "wayside/+/pass");
+    let data = dir.path().join("data");
+    let ns = unique_namespace("kill");
+
+    let mut storage = start_stage("storage", &data, &broker.url(), &ns, None);
+    let mut stages = Vec::new();
+    for name in ["uplink", "analyzers", "pass-detector"] {
+        stages.push(start_stage(name, &data, &broker.url(), &ns, None));
+    }
+    let started = Instant::now();
+    let mut acquisition = start_stage_paced(
+        "acquisition",
+        &data,
+        &broker.url(),
+        &ns,
+        Some(&log),
+        "realtime",
+    );
+
+    // SIGKILL storage as the train enters the site and restart it only once
+    // the last axle has passed: every axle result the analysers send
+    // meanwhile has no live storage to go to.
+    let t = &truth.trains[0];
+    let at = |s: f64| started + Duration::from_secs_f64(s - truth.start_s);
+    std::thread::sleep(
+        (at(t.first_axle_s) + Duration::from_millis(300)).saturating_duration_since(Instant::now()),
+    );
+    storage.child.kill().expect("SIGKILL storage");
+    let _ = storage.child.wait();
+    std::thread::sleep(
+        (at(t.last_axle_s) + Duration::from_millis(500)).saturating_duration_since(Instant::now()),
+    );
+    let storage = start_stage("storage", &data, &broker.url(), &ns, None);
+
+    let msgs = sub.wait_for(1, Duration::from_secs(60));
+    assert!(acquisition.child.wait().expect("acquisition").success());
+    assert_eq!(msgs.len(), 1, "one train report");
+    let report = &msgs[0].1;
+    assert_eq!(report["axle_count"], t.axle_count);
+
+    let reader = Reader::open(&data.join("wayside.db")).expect("db");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while reader.outbox_len().expect("outbox") > 0 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(reader.outbox_len().expect("outbox"), 0);
+    let passes = reader.passes().expect("passes");
+    assert_eq!(passes.len(), 1, "{passes:?}");
+    assert_eq!(passes[0].status, "complete");
+    let site = wayside_acquisition::LoadedSite::reference().expect("site");
+    let stored = reader
+        .report(&site.site, &passes[0].pass_id)
+        .expect("report");
+    // Every axle the analysers sent while storage was dead reached the database.
+    assert_eq!(stored.axles.len() as u32, t.axle_count);
+    for a in &stored.axles {
+        assert!(
+            a.wheels.iter().all(|w| w.vertical_kn.is_some()),
+            "axle {}",
+            a.index
+        );
+    }
+    // No second report after the restart replayed the history.
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(sub.wait_for(2, Duration::ZERO).len(), 1);
+    drop(storage);
     drop(stages);
 }

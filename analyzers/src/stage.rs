@@ -95,6 +95,10 @@ pub fn run(
             break;
         }
         // 5 ms: sample blocks come every ~64 ms; waking more often only burns CPU.
+        if !busy {
+            // A storage stage that (re)started gets the publisher's history now.
+            let _ = results.update_connections();
+        }
         if !busy && node.wait(Duration::from_millis(5)).is_err() {
             break;
         }

@@ -819,6 +819,45 @@ impl Store {
         Ok(message_id)
     }
 
+    /// Whether the pass of `r` is stored as complete.
+    pub fn pass_is_complete(&self, r: &ResultMessage) -> Result<bool, StorageError> {
+        let path = self.path.clone();
+        self.conn
+            .query_row(
+                "SELECT COUNT(*) FROM passes WHERE pass_id = ?1 AND status = 'complete'",
+                [uuid_text(&r.pass_id)],
+                |row| row.get::<_, i64>(0),
+            )
+            .map(|n| n > 0)
+            .map_err(|source| StorageError::Sqlite { path, source })
+    }
+
+    /// Whether the alarm `r` (same pass, time, kind and rail) is stored.
+    pub fn alarm_is_recorded(&self, r: &ResultMessage) -> Result<bool, StorageError> {
+        let path = self.path.clone();
+        let rail = match r.alarm.rail {
+            0 => Some("A"),
+            1 => Some("B"),
+            _ => None,
+        };
+        self.conn
+            .query_row(
+                "SELECT COUNT(*) FROM alarms WHERE pass_id = ?1 AND t_ns = ?2 AND kind = ?3
+                 AND rail IS ?4 AND axle_index IS ?5 AND vehicle_index IS ?6",
+                params![
+                    uuid_text(&r.pass_id),
+                    r.t_ns,
+                    wayside_types::payload::alarm_codes::name(r.alarm.code),
+                    rail,
+                    (r.axle_index > 0).then_some(r.axle_index),
+                    (r.vehicle_index > 0).then_some(r.vehicle_index)
+                ],
+                |row| row.get::<_, i64>(0),
+            )
+            .map(|n| n > 0)
+            .map_err(|source| StorageError::Sqlite { path, source })
+    }
+
     /// Stores the raw sample windows of an alarm already recorded (they are
     /// cut once the axle has left the site; the alarm does not wait for them).
     pub fn record_raw_windows(

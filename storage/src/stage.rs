@@ -190,6 +190,10 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), 
             store.record_vehicle(r)?;
             stats.vehicles.fetch_add(1, Ordering::Relaxed);
         }
+        // A result replayed from the results service's history after a
+        // restart, already stored before the crash, is not stored twice.
+        Some(ResultKind::Pass) if store.pass_is_complete(r)? => {}
+        Some(ResultKind::Alarm) if store.alarm_is_recorded(r)? => {}
         Some(ResultKind::Pass) => {
             let id = store.complete_pass_with_trace(r, &q.traces)?;
             stats.passes.fetch_add(1, Ordering::Relaxed);

@@ -87,11 +87,13 @@ pub const DETECTOR_EVENTS: Edge = Edge {
     },
 };
 
-/// Analysers → storage: axle, vehicle and pass results.
+/// Analysers → storage: axle, vehicle and pass results. History 1024: a
+/// storage stage restarted after a crash receives the results it missed
+/// (or held unwritten when it died) and skips those it had stored.
 pub const RESULTS: Edge = Edge {
     name: "wayside/results/v1",
     subscriber_buffer: 4096,
-    history: 0,
+    history: 1024,
     max_publishers: 1,
     max_subscribers: 8,
     when_full: WhenFull::Block {
@@ -236,19 +238,35 @@ pub fn open_edge<T: Debug + ZeroCopySend>(
         service: edge.name,
         detail: format!("{e:?}"),
     })?;
-    node.service_builder(&name)
-        .publish_subscribe::<T>()
-        .subscriber_max_buffer_size(edge.subscriber_buffer)
-        .history_size(edge.history)
-        .enable_safe_overflow(false)
-        .max_publishers(edge.max_publishers)
-        .max_subscribers(edge.max_subscribers)
-        .max_nodes(32)
-        .open_or_create()
-        .map_err(|e| PortError::Service {
-            service: edge.name,
-            detail: format!("{e:?}"),
-        })
+    // Another stage creating (or the last one removing) the service at the
+    // same moment makes open_or_create fail transiently (seen as
+    // `DoesNotExist` under load): try again for a while.
+    let mut attempt = 0;
+    loop {
+        let r = node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .subscriber_max_buffer_size(edge.subscriber_buffer)
+            .history_size(edge.history)
+            .enable_safe_overflow(false)
+            .max_publishers(edge.max_publishers)
+            .max_subscribers(edge.max_subscribers)
+            .max_nodes(32)
+            .open_or_create();
+        match r {
+            Ok(f) => return Ok(f),
+            Err(e) if attempt >= 50 => {
+                return Err(PortError::Service {
+                    service: edge.name,
+                    detail: format!("{e:?}"),
+                });
+            }
+            Err(_) => {
+                attempt += 1;
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
 }
 
 /// Drop counters shared between a publisher's backpressure handler and its stage.
