@@ -177,8 +177,8 @@ fn storage_killed_mid_train_and_restarted_stores_the_whole_train_once() {
     );
 
     // SIGKILL storage as the train enters the site and restart it only once
-    // the last axle has passed: every axle result the analysers send
-    // meanwhile has no live storage to go to.
+    // the pass has ended (3 s without a wheel): every result of the train,
+    // the pass's included, is sent while storage is dead.
     let t = &truth.trains[0];
     let at = |s: f64| started + Duration::from_secs_f64(s - truth.start_s);
     std::thread::sleep(
@@ -187,7 +187,7 @@ fn storage_killed_mid_train_and_restarted_stores_the_whole_train_once() {
     storage.child.kill().expect("SIGKILL storage");
     let _ = storage.child.wait();
     std::thread::sleep(
-        (at(t.last_axle_s) + Duration::from_millis(500)).saturating_duration_since(Instant::now()),
+        (at(t.last_axle_s) + Duration::from_millis(5000)).saturating_duration_since(Instant::now()),
     );
     let storage = start_stage("storage", &data, &broker.url(), &ns, None);
 
