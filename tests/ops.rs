@@ -246,3 +246,97 @@ fn status_shows_a_silent_bus() {
     }
     assert!(row(&text, "A-V1").contains(" ok "), "{text}");
 }
+
+#[test]
+fn status_reads_live_health_and_serves_it_as_prometheus_text() {
+    use std::io::{BufRead as _, Read as _, Write as _};
+    let dir = tempfile::tempdir().expect("tmp");
+    let (log, _) = crate::common::simulate("silent-bus.toml", dir.path());
+    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    let data = dir.path().join("data");
+    let ns = unique_namespace("live");
+    let mut run = Command::new(env!("CARGO_BIN_EXE_wayside"))
+        .args(["run", "--config"])
+        .arg(repo().join("config/site.toml"))
+        .args(["--broker", &broker.url(), "--namespace", &ns, "--data-dir"])
+        .arg(&data)
+        .arg("--log")
+        .arg(&log)
+        .args(["--pace", "realtime"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("run");
+    let status = || {
+        let out = Command::new(env!("CARGO_BIN_EXE_wayside"))
+            .args(["status", "--namespace", &ns, "--data-dir"])
+            .arg(&data)
+            .output()
+            .expect("status");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut text = status();
+    while !text.contains("health source: live") && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(300));
+        text = status();
+    }
+    assert!(text.contains("health source: live"), "{text}");
+    assert!(text.contains("stages: storage up"), "{text}");
+    assert!(row(&text, "can1").contains("SILENT"), "{text}");
+    assert!(row(&text, "can0").contains("talking"), "{text}");
+    assert!(text.contains("storage: ok"), "{text}");
+
+    // The same figures over HTTP on localhost.
+    let mut srv = Command::new(env!("CARGO_BIN_EXE_wayside"))
+        .args([
+            "status",
+            "--namespace",
+            &ns,
+            "--metrics",
+            "127.0.0.1:0",
+            "--watch-s",
+            "60",
+            "--data-dir",
+        ])
+        .arg(&data)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("status --metrics");
+    let mut line = String::new();
+    std::io::BufReader::new(srv.stderr.take().expect("stderr"))
+        .read_line(&mut line)
+        .expect("address line");
+    let addr = line
+        .trim()
+        .strip_prefix("metrics on http://")
+        .and_then(|a| a.strip_suffix("/metrics"))
+        .unwrap_or_else(|| panic!("{line}"))
+        .to_string();
+    let mut c = std::net::TcpStream::connect(&addr).expect("connect");
+    c.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\n\r\n")
+        .expect("request");
+    let mut body = String::new();
+    c.read_to_string(&mut body).expect("response");
+    let _ = srv.kill();
+    let _ = srv.wait();
+    let _ = Command::new("kill")
+        .args(["-TERM", &run.id().to_string()])
+        .status();
+    let _ = run.wait();
+    assert!(body.starts_with("HTTP/1.1 200 OK"), "{body}");
+    assert!(
+        body.contains("wayside_bus_silent{bus=\"can1\"} 1"),
+        "{body}"
+    );
+    assert!(
+        body.contains("wayside_bus_silent{bus=\"can0\"} 0"),
+        "{body}"
+    );
+    assert!(
+        body.contains("wayside_stage_up{stage=\"analyzers\"} 1"),
+        "{body}"
+    );
+}

@@ -127,6 +127,10 @@ pub fn run(
         if ended && options.exit_on_end_of_stream {
             break;
         }
+        if !busy {
+            // A `wayside status` that subscribed gets the last snapshot (history 1) now.
+            let _ = health.update_connections();
+        }
         // 5 ms: sample blocks come every ~64 ms; waking more often only burns CPU.
         if !busy && node.wait(Duration::from_millis(5)).is_err() {
             break;

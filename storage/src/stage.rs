@@ -944,6 +944,10 @@ pub fn run(
                 // Idle wake-ups are most of storage's cost at live pace.
                 Duration::from_millis(5)
             };
+            if !busy && let Some(p) = &w.health_pub {
+                // A `wayside status` that subscribed gets the last report now.
+                let _ = p.update_connections();
+            }
             if !busy && node.wait(idle).is_err() {
                 break;
             }
