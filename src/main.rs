@@ -65,6 +65,10 @@ enum Command {
         /// Pace of --log.
         #[arg(long, value_enum, default_value_t = PaceArg::Realtime)]
         pace: PaceArg,
+        /// After a stop, give the stages this long to drain (storage writes
+        /// what it holds) before exiting anyway (all stages in one process).
+        #[arg(long, default_value_t = 30)]
+        shutdown_limit_s: u64,
         #[command(flatten)]
         common: Common,
     },
@@ -374,6 +378,7 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             stage,
             log,
             pace,
+            shutdown_limit_s,
             common,
         } => {
             let site = load(Some(&config), &common)?;
@@ -410,7 +415,7 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
                 None => {
                     pipeline::clean_dead_nodes(&cfg.namespace);
                     let watchdog = start_watchdog(&STAGES);
-                    let r = pipeline::run_all(&cfg);
+                    let r = pipeline::run_all_within(&cfg, Duration::from_secs(shutdown_limit_s));
                     watchdog.finish();
                     r?;
                 }

@@ -160,6 +160,13 @@ fn join(name: &str, h: JoinHandle<StageResult>) -> StageResult {
 /// Runs every stage as a thread of this process until a signal (or, with
 /// `exit_on_end_of_stream`, the end of the log).
 pub fn run_all(cfg: &PipelineConfig) -> anyhow::Result<()> {
+    run_all_within(cfg, Duration::from_secs(30))
+}
+
+/// [`run_all`], with the drain after a stop bounded: stages still running
+/// `shutdown_limit` after the first one ended are named in the error and
+/// left behind (the process exits).
+pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let counters = Counters::default();
     let mut handles = Vec::new();
@@ -172,6 +179,22 @@ pub fn run_all(cfg: &PipelineConfig) -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(50));
     }
     stop.store(true, Ordering::SeqCst);
+    let deadline = Instant::now() + shutdown_limit;
+    while handles.iter().any(|(_, h)| !h.is_finished()) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let stuck: Vec<&str> = handles
+        .iter()
+        .filter(|(_, h)| !h.is_finished())
+        .map(|(n, _)| *n)
+        .collect();
+    if !stuck.is_empty() {
+        bail!(
+            "stages still draining {} s after the stop: {}",
+            shutdown_limit.as_secs_f64(),
+            stuck.join(", ")
+        );
+    }
     for (name, h) in handles {
         if let Err(e) = join(name, h) {
             tracing::error!("{e:#}");
