@@ -10,4 +10,6 @@ pub mod depot;
 pub mod export;
 pub mod pipeline;
 pub mod plot;
+pub mod service;
+pub mod status;
 pub mod summary;

@@ -54,6 +54,20 @@ pub struct Counters {
 
 type StageResult = anyhow::Result<Option<AcquisitionStats>>;
 
+/// Removes what crashed stages of the namespace left in iceoryx2 (logged).
+pub fn clean_dead_nodes(namespace: &str) {
+    match wayside_types::services::clean_dead_nodes(namespace) {
+        Ok(c) if c.removed + c.failed > 0 => tracing::warn!(
+            removed = c.removed,
+            failed = c.failed,
+            alive = c.alive,
+            "removed the iceoryx2 resources of dead stages"
+        ),
+        Ok(_) => {}
+        Err(e) => tracing::warn!("cannot look for dead iceoryx2 nodes: {e}"),
+    }
+}
+
 /// Starts one stage on a thread of its own.
 pub fn spawn_stage(
     name: &str,
@@ -123,12 +137,11 @@ pub fn run_stage(
             Ok(None)
         }
         "uplink" => {
-            wayside_uplink::run(
-                site,
-                &UplinkOptions::new(&ns),
-                counters.uplink.clone(),
-                stop,
-            )?;
+            // The outbox is read every 20 ms (not the crate's default 50 ms):
+            // the wait is part of every alarm's latency (target p99 50 ms).
+            let mut opts = UplinkOptions::new(&ns);
+            opts.poll_interval = Duration::from_millis(20);
+            wayside_uplink::run(site, &opts, counters.uplink.clone(), stop)?;
             Ok(None)
         }
         other => bail!(
@@ -165,6 +178,13 @@ fn join(name: &str, h: JoinHandle<StageResult>) -> StageResult {
 /// Runs every stage as a thread of this process until a signal (or, with
 /// `exit_on_end_of_stream`, the end of the log).
 pub fn run_all(cfg: &PipelineConfig) -> anyhow::Result<()> {
+    run_all_within(cfg, Duration::from_secs(30))
+}
+
+/// [`run_all`], with the drain after a stop bounded: stages still running
+/// `shutdown_limit` after the first one ended are named in the error and
+/// left behind (the process exits).
+pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let counters = Counters::default();
     let mut handles = Vec::new();
@@ -196,6 +216,22 @@ pub fn run_all(cfg: &PipelineConfig) -> anyhow::Result<()> {
         break;
     }
     stop.store(true, Ordering::SeqCst);
+    let deadline = Instant::now() + shutdown_limit;
+    while handles.iter().any(|(_, h)| !h.is_finished()) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let stuck: Vec<&str> = handles
+        .iter()
+        .filter(|(_, h)| !h.is_finished())
+        .map(|(n, _)| *n)
+        .collect();
+    if !stuck.is_empty() {
+        bail!(
+            "stages still draining {} s after the stop: {}",
+            shutdown_limit.as_secs_f64(),
+            stuck.join(", ")
+        );
+    }
     for (name, h) in handles {
         if let Err(e) = join(name, h) {
             tracing::error!("{e:#}");

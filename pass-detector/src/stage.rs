@@ -72,6 +72,7 @@ pub fn run(
     let mut pass_ended = false;
     tracing::info!("pass detector started");
     while !stop.load(Ordering::Relaxed) {
+        wayside_types::liveness::beat(wayside_types::liveness::Stage::PassDetector);
         let mut busy = false;
         while let Some(b) = beacons
             .receive()
@@ -126,7 +127,12 @@ pub fn run(
         if ended && options.exit_on_end_of_stream {
             break;
         }
-        if !busy && node.wait(Duration::from_millis(2)).is_err() {
+        if !busy {
+            // A `wayside status` that subscribed gets the last snapshot (history 1) now.
+            let _ = health.update_connections();
+        }
+        // 5 ms: sample blocks come every ~64 ms; waking more often only burns CPU.
+        if !busy && node.wait(Duration::from_millis(5)).is_err() {
             break;
         }
     }

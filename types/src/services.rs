@@ -88,11 +88,13 @@ pub const DETECTOR_EVENTS: Edge = Edge {
     },
 };
 
-/// Analysers → storage: axle, vehicle and pass results.
+/// Analysers → storage: axle, vehicle and pass results. History 1024: a
+/// storage stage restarted after a crash receives the results it missed
+/// (or held unwritten when it died) and skips those it had stored.
 pub const RESULTS: Edge = Edge {
     name: "wayside/results/v1",
     subscriber_buffer: 4096,
-    history: 0,
+    history: 1024,
     max_publishers: 1,
     max_subscribers: 8,
     when_full: WhenFull::Block {
@@ -201,6 +203,45 @@ pub fn create_node(namespace: &str, stage: &str) -> Result<Node<Svc>, PortError>
         })
 }
 
+/// What [`clean_dead_nodes`] found.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Cleanup {
+    /// Dead nodes (of crashed or SIGKILLed processes) whose resources were removed.
+    pub removed: usize,
+    /// Dead nodes that could not be cleaned (another process was at it, or permissions).
+    pub failed: usize,
+    /// Nodes still alive in the namespace.
+    pub alive: usize,
+}
+
+/// Removes the iceoryx2 resources that processes of a namespace left when
+/// they died without cleaning up (a crash, `kill -9`): their nodes, ports and
+/// shared memory. Stages call this at start so that a restarted stage neither
+/// trips over its dead predecessor's ports nor leaves its subscriber queue
+/// counted by the publishers.
+pub fn clean_dead_nodes(namespace: &str) -> Result<Cleanup, PortError> {
+    let cfg = iceoryx_config(namespace)?;
+    let mut c = Cleanup::default();
+    Node::<Svc>::list(&cfg, |state| {
+        match state {
+            NodeState::Dead(view) => {
+                match view.blocking_remove_stale_resources(Duration::from_millis(500)) {
+                    Ok(()) => c.removed += 1,
+                    Err(_) => c.failed += 1,
+                }
+            }
+            NodeState::Alive(_) => c.alive += 1,
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| PortError::Node {
+        name: "cleanup".into(),
+        detail: format!("{e:?}"),
+    })?;
+    Ok(c)
+}
+
 /// Opens (or creates) the service of an edge with its declared QoS.
 pub fn open_edge<T: Debug + ZeroCopySend>(
     node: &Node<Svc>,
@@ -210,19 +251,35 @@ pub fn open_edge<T: Debug + ZeroCopySend>(
         service: edge.name,
         detail: format!("{e:?}"),
     })?;
-    node.service_builder(&name)
-        .publish_subscribe::<T>()
-        .subscriber_max_buffer_size(edge.subscriber_buffer)
-        .history_size(edge.history)
-        .enable_safe_overflow(false)
-        .max_publishers(edge.max_publishers)
-        .max_subscribers(edge.max_subscribers)
-        .max_nodes(32)
-        .open_or_create()
-        .map_err(|e| PortError::Service {
-            service: edge.name,
-            detail: format!("{e:?}"),
-        })
+    // Another stage creating (or the last one removing) the service at the
+    // same moment makes open_or_create fail transiently (seen as
+    // `DoesNotExist` under load): try again for a while.
+    let mut attempt = 0;
+    loop {
+        let r = node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .subscriber_max_buffer_size(edge.subscriber_buffer)
+            .history_size(edge.history)
+            .enable_safe_overflow(false)
+            .max_publishers(edge.max_publishers)
+            .max_subscribers(edge.max_subscribers)
+            .max_nodes(32)
+            .open_or_create();
+        match r {
+            Ok(f) => return Ok(f),
+            Err(e) if attempt >= 50 => {
+                return Err(PortError::Service {
+                    service: edge.name,
+                    detail: format!("{e:?}"),
+                });
+            }
+            Err(_) => {
+                attempt += 1;
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
 }
 
 /// Drop counters shared between a publisher's backpressure handler and its stage.

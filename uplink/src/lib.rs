@@ -733,6 +733,7 @@ pub fn run(
                     None => break,
                 },
                 _ = tick.tick() => {
+                    wayside_types::liveness::beat(wayside_types::liveness::Stage::Uplink);
                     if stop.load(Ordering::Relaxed) || node.wait(Duration::ZERO).is_err() {
                         break;
                     }
@@ -762,7 +763,9 @@ pub fn run(
             if let Some(c) = &up.client
                 && c.try_disconnect().is_ok()
             {
-                let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+                // Until the DISCONNECT is out: closing the socket before it
+                // makes the broker publish the last will (a lost connection).
+                let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
                 while let Ok(Some(l)) = tokio::time::timeout_at(deadline, rx.recv()).await {
                     if matches!(
                         l,
