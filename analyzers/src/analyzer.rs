@@ -62,12 +62,18 @@ impl Ring {
     }
 
     fn push_block(&mut self, t0: i64, values: &[f32]) {
+        let mut values = values;
         if self.data.is_empty() {
             self.t_first = t0;
         } else {
             let gap = (t0 - self.end_t()) as f64 / self.period_ns as f64;
             let gap = gap.round() as i64;
-            if !(0..=(self.capacity as i64)).contains(&gap) {
+            if gap < 0 && -gap < values.len() as i64 && -gap <= 4 {
+                // A block that overlaps the previous one by a sample or two
+                // (receive-time jitter on a live bus): the samples already
+                // held are kept, the rest appended.
+                values = &values[(-gap) as usize..];
+            } else if !(0..=(self.capacity as i64)).contains(&gap) {
                 // Timeline restart: start afresh.
                 self.data.clear();
                 self.t_first = t0;
@@ -1278,6 +1284,13 @@ mod tests {
         r.push_block(16_000, &[7.0]);
         assert_eq!(r.window(13_000, 16_000), vec![4.0, 7.0]);
         assert_eq!(r.end_t(), 17_000);
+        // A one-sample overlap keeps the ring (live receive jitter).
+        r.push_block(16_000, &[7.0, 8.0]);
+        assert_eq!(r.window(13_000, 17_000), vec![4.0, 7.0, 8.0]);
+        assert_eq!(r.end_t(), 18_000);
+        // A jump back in time starts afresh.
+        r.push_block(1_000, &[1.0]);
+        assert_eq!(r.end_t(), 2_000);
     }
 
     fn thresholds() -> Thresholds {
