@@ -114,22 +114,7 @@ impl Ring {
 
     /// Finite samples with times in `[from, to]`.
     fn window(&self, from: i64, to: i64) -> Vec<f64> {
-        if self.data.is_empty() || to < self.t_first {
-            return Vec::new();
-        }
-        let i0 = ((from - self.t_first) as f64 / self.period_ns as f64)
-            .ceil()
-            .max(0.0) as usize;
-        let i1 = ((to - self.t_first) as f64 / self.period_ns as f64).floor();
-        if i1 < 0.0 {
-            return Vec::new();
-        }
-        let i1 = (i1 as usize).min(self.data.len().saturating_sub(1));
-        (i0..=i1)
-            .filter_map(|i| self.data.get(i).copied())
-            .filter(|v| v.is_finite())
-            .map(|v| v as f64)
-            .collect()
+        self.window_t(from, to).into_iter().map(|s| s.1).collect()
     }
 }
 
