@@ -77,6 +77,9 @@ impl FrameSource for Paced {
     fn describe(&self) -> String {
         format!("paced {}", self.inner.describe())
     }
+    fn live(&self) -> bool {
+        true
+    }
 }
 
 type Inbox = Arc<Mutex<Vec<(Instant, String, serde_json::Value)>>>;

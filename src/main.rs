@@ -325,13 +325,34 @@ const EXIT_ERROR: u8 = 1;
 const EXIT_CONFIG: u8 = 2;
 const EXIT_PENDING: u8 = 3;
 
+/// Logs are structured events (tracing) with fields such as `pass_id`,
+/// `train` and `axle`. Under systemd (`JOURNAL_STREAM` set) they go to the
+/// journal with their fields (`journalctl -u wayside-storage PASS_ID=…`);
+/// otherwise to stderr, as text or, with `WAYSIDE_LOG_FORMAT=json`, one
+/// JSON object per line. `RUST_LOG` sets the levels.
 fn init_logs(default: &str) {
+    use tracing_subscriber::layer::SubscriberExt as _;
+    use tracing_subscriber::util::SubscriberInitExt as _;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
+    let journal = std::env::var_os("JOURNAL_STREAM")
+        .and_then(|_| tracing_journald::layer().ok())
+        .map(|l| l.with_field_prefix(None));
+    let registry = tracing_subscriber::registry().with(filter);
+    let _ = match journal {
+        Some(j) => registry.with(j).try_init(),
+        None if std::env::var("WAYSIDE_LOG_FORMAT").is_ok_and(|f| f == "json") => registry
+            .with(
+                tracing_subscriber::fmt::layer()
+                    .json()
+                    .flatten_event(true)
+                    .with_writer(std::io::stderr),
+            )
+            .try_init(),
+        None => registry
+            .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+            .try_init(),
+    };
     wayside_types::services::quiet_iceoryx_logs();
 }
 

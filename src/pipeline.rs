@@ -137,10 +137,9 @@ pub fn run_stage(
             Ok(None)
         }
         "uplink" => {
-            // The outbox is read every 20 ms (not the crate's default 50 ms):
-            // the wait is part of every alarm's latency (target p99 50 ms).
-            let mut opts = UplinkOptions::new(&ns);
-            opts.poll_interval = Duration::from_millis(20);
+            // Storage rings the outbox bell after each commit; the poll is
+            // the crate's fallback.
+            let opts = UplinkOptions::new(&ns);
             wayside_uplink::run(site, &opts, counters.uplink.clone(), stop)?;
             Ok(None)
         }

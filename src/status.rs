@@ -10,8 +10,10 @@ use iceoryx2::prelude::*;
 use rusqlite::{Connection, OpenFlags, OptionalExtension as _};
 use wayside_acquisition::LoadedSite;
 use wayside_types::ChannelKind;
-use wayside_types::payload::{ChannelHealth, StorageHealth, storage_state};
-use wayside_types::services::{self, HEALTH, STORAGE_HEALTH, Svc};
+use wayside_types::payload::{
+    BusHealth, ChannelHealth, StageHealth, StorageHealth, bus_faults, bus_state, storage_state,
+};
+use wayside_types::services::{self, BUS_HEALTH, HEALTH, STAGE_HEALTH, STORAGE_HEALTH, Svc};
 
 /// A bridge whose noise is below this is not measuring (kN).
 const FLAT_NOISE_KN: f64 = 1e-3;
@@ -75,6 +77,10 @@ pub struct Status {
     pub channels: Vec<ChannelStatus>,
     pub buses: Vec<BusStatus>,
     pub storage: Option<StorageHealth>,
+    /// Each running stage's own report (the newest per stage and process).
+    pub stage_health: Vec<StageHealth>,
+    /// The CAN buses' state and counters (SocketCAN sources only).
+    pub bus_health: Option<BusHealth>,
     pub outbox_len: Option<i64>,
     pub oldest_pending_s: Option<f64>,
     pub passes: Option<i64>,
@@ -236,6 +242,48 @@ fn latest<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
     }
 }
 
+/// Every publisher's last report on `edge`: each keeps its own history.
+fn all_latest<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    edge: &services::Edge,
+    wait: Duration,
+    publishers: usize,
+) -> Vec<T> {
+    let Ok(svc) = services::open_edge::<T>(node, edge) else {
+        return Vec::new();
+    };
+    let Ok(sub) = services::subscriber(&svc, edge) else {
+        return Vec::new();
+    };
+    use iceoryx2::port::update_connections::UpdateConnections as _;
+    let deadline = Instant::now() + wait;
+    let mut got = Vec::new();
+    loop {
+        let _ = sub.update_connections();
+        while let Ok(Some(s)) = sub.receive() {
+            got.push(*s.payload());
+        }
+        if got.len() >= publishers || Instant::now() >= deadline {
+            return got;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The stage's name of a [`StageHealth::stage`] number.
+fn stage_name(n: u8) -> &'static str {
+    [
+        "acquisition",
+        "pass-detector",
+        "analyzers",
+        "storage",
+        "uplink",
+    ]
+    .get(n as usize)
+    .copied()
+    .unwrap_or("?")
+}
+
 /// Collects the status of the appliance of `namespace`.
 pub fn collect(site: &LoadedSite, namespace: &str, wait: Duration) -> Status {
     let mut st = Status {
@@ -266,6 +314,13 @@ pub fn collect(site: &LoadedSite, namespace: &str, wait: Duration) -> Status {
     {
         health = latest::<ChannelHealth>(&node, &HEALTH, wait);
         st.storage = latest::<StorageHealth>(&node, &STORAGE_HEALTH, wait);
+        let running = st.stages.iter().filter(|(_, a)| *a).count();
+        let mut stages = all_latest::<StageHealth>(&node, &STAGE_HEALTH, wait, running);
+        // The newest report of each stage process.
+        stages.sort_by_key(|h| (h.stage, h.pid, std::cmp::Reverse(h.t_ns)));
+        stages.dedup_by_key(|h| (h.stage, h.pid));
+        st.stage_health = stages;
+        st.bus_health = latest::<BusHealth>(&node, &BUS_HEALTH, Duration::ZERO);
         if health.is_some() {
             st.source = "live";
         }
@@ -298,6 +353,12 @@ pub fn collect(site: &LoadedSite, namespace: &str, wait: Duration) -> Status {
     st
 }
 
+fn unix_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
 fn opt(x: Option<f64>, prec: usize) -> String {
     x.map_or_else(|| "-".into(), |v| format!("{v:.prec$}"))
 }
@@ -315,6 +376,43 @@ pub fn render(st: &Status) -> String {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    if !st.stage_health.is_empty() {
+        let _ = writeln!(
+            s,
+            "stage figures:\n  {:<14} {:>7} {:>12} {:>12} {:>8} {:>8}  uplink",
+            "stage", "pid", "in", "out", "dropped", "backlog"
+        );
+        let now = unix_ns();
+        for h in &st.stage_health {
+            let uplink = if h.stage == wayside_types::liveness::Stage::Uplink as u8 {
+                format!(
+                    "{}, last ack {}",
+                    if h.connected != 0 {
+                        "connected"
+                    } else {
+                        "NOT CONNECTED"
+                    },
+                    if h.last_ack_ns == 0 {
+                        "never".to_string()
+                    } else {
+                        format!("{:.1} s ago", (now - h.last_ack_ns).max(0) as f64 / 1e9)
+                    }
+                )
+            } else {
+                String::new()
+            };
+            let _ = writeln!(
+                s,
+                "  {:<14} {:>7} {:>12} {:>12} {:>8} {:>8}  {uplink}",
+                stage_name(h.stage),
+                h.pid,
+                h.received,
+                h.sent,
+                h.dropped,
+                h.backlog
+            );
+        }
+    }
     let _ = writeln!(s, "buses:");
     for b in &st.buses {
         let _ = writeln!(
@@ -326,6 +424,20 @@ pub fn render(st: &Status) -> String {
             b.talking,
             b.channels
         );
+    }
+    if let Some(h) = &st.bus_health {
+        for i in 0..(h.n_buses as usize).min(h.frames.len()) {
+            let _ = writeln!(
+                s,
+                "  bus {i}: {}, faults [{}], {} frames, {} error frames, {} kernel drops, {} reopens",
+                bus_state::name(h.state[i]),
+                bus_faults::names(h.faults[i]),
+                h.frames[i],
+                h.error_frames[i],
+                h.kernel_drops[i],
+                h.reopens[i]
+            );
+        }
     }
     let _ = writeln!(
         s,
@@ -427,6 +539,49 @@ pub fn prometheus(st: &Status) -> String {
         let _ = writeln!(s, "wayside_storage_database_bytes {}", h.database_bytes);
         if h.disk_free_bytes != u64::MAX {
             let _ = writeln!(s, "wayside_storage_disk_free_bytes {}", h.disk_free_bytes);
+        }
+    }
+    if !st.stage_health.is_empty() {
+        let _ = writeln!(s, "# TYPE wayside_stage_received_total counter");
+        let _ = writeln!(s, "# TYPE wayside_stage_sent_total counter");
+        let _ = writeln!(s, "# TYPE wayside_stage_dropped_total counter");
+        let _ = writeln!(s, "# TYPE wayside_stage_backlog gauge");
+        for h in &st.stage_health {
+            let l = format!("stage=\"{}\",pid=\"{}\"", stage_name(h.stage), h.pid);
+            let _ = writeln!(s, "wayside_stage_received_total{{{l}}} {}", h.received);
+            let _ = writeln!(s, "wayside_stage_sent_total{{{l}}} {}", h.sent);
+            let _ = writeln!(s, "wayside_stage_dropped_total{{{l}}} {}", h.dropped);
+            let _ = writeln!(s, "wayside_stage_backlog{{{l}}} {}", h.backlog);
+            if h.stage == wayside_types::liveness::Stage::Uplink as u8 {
+                let _ = writeln!(s, "wayside_uplink_connected {}", h.connected);
+                if h.last_ack_ns != 0 {
+                    let _ = writeln!(
+                        s,
+                        "wayside_uplink_last_ack_seconds {}",
+                        (unix_ns() - h.last_ack_ns).max(0) as f64 / 1e9
+                    );
+                }
+            }
+        }
+    }
+    if let Some(h) = &st.bus_health {
+        let _ = writeln!(s, "# TYPE wayside_bus_frames_total counter");
+        let _ = writeln!(s, "# TYPE wayside_bus_error_frames_total counter");
+        let _ = writeln!(s, "# TYPE wayside_bus_kernel_drops_total counter");
+        let _ = writeln!(s, "# TYPE wayside_bus_faults gauge");
+        for i in 0..(h.n_buses as usize).min(h.frames.len()) {
+            let _ = writeln!(s, "wayside_bus_frames_total{{bus=\"{i}\"}} {}", h.frames[i]);
+            let _ = writeln!(
+                s,
+                "wayside_bus_error_frames_total{{bus=\"{i}\"}} {}",
+                h.error_frames[i]
+            );
+            let _ = writeln!(
+                s,
+                "wayside_bus_kernel_drops_total{{bus=\"{i}\"}} {}",
+                h.kernel_drops[i]
+            );
+            let _ = writeln!(s, "wayside_bus_faults{{bus=\"{i}\"}} {}", h.faults[i]);
         }
     }
     if let Some(n) = st.outbox_len {

@@ -296,3 +296,50 @@ fn a_wheel_flat_alarm_reaches_the_broker_before_the_train_report() {
         assert_valid_message(t, m);
     }
 }
+
+#[test]
+fn logs_are_structured_with_the_pass_id_and_train_as_fields() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (log, _) = simulate("commuter-4car-80kmh.toml", dir.path());
+    let broker = EmbeddedBroker::start().expect("broker");
+    let sub = Subscriber::start(broker.port, "wayside/+/pass");
+    let out = wayside()
+        .arg("replay")
+        .arg(&log)
+        .arg("--data-dir")
+        .arg(dir.path().join("data"))
+        .args([
+            "--broker",
+            &broker.url(),
+            "--namespace",
+            &unique_namespace("logs"),
+        ])
+        .env("RUST_LOG", "info")
+        .env("WAYSIDE_LOG_FORMAT", "json")
+        .env_remove("JOURNAL_STREAM")
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let report = sub.wait_for(1, Duration::from_secs(10));
+    assert_eq!(report.len(), 1);
+    let pass_id = report[0].1["pass_id"]
+        .as_str()
+        .expect("pass_id")
+        .to_string();
+    // Every line is one JSON object; the pass's events carry its ID.
+    let events: Vec<serde_json::Value> = stderr
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    let with_id = |message: &str| {
+        events
+            .iter()
+            .find(|e| e["message"] == message && e["pass_id"] == pass_id.as_str())
+            .unwrap_or_else(|| panic!("no {message:?} with pass_id {pass_id} in\n{stderr}"))
+    };
+    assert_eq!(with_id("train entering the site")["train"], "1234M");
+    assert_eq!(with_id("train has left the site")["axles"], 16);
+    assert_eq!(with_id("pass stored")["train"], "1234M");
+}

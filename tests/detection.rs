@@ -184,3 +184,77 @@ fn the_reversing_train_is_one_pass_whose_axles_keep_their_identity() {
         }
     }
 }
+
+/// Source time from the last axle's last crib to the pass end, per pass.
+fn close_delays(run: &wayside::accuracy::CoreRun) -> Vec<f64> {
+    let mut delays = Vec::new();
+    let mut last_axle = i64::MIN;
+    for e in &run.events {
+        match e.event_kind() {
+            Some(DetectorEventKind::Axle) => {
+                let n = e.n_stations as usize;
+                last_axle = e.station_t_ns[..n]
+                    .iter()
+                    .copied()
+                    .filter(|&t| t != wayside_types::payload::DetectorEvent::NO_TIME)
+                    .max()
+                    .unwrap_or(e.t_ns);
+            }
+            Some(DetectorEventKind::PassEnd) => {
+                delays.push((e.t_ns - last_axle) as f64 * 1e-9);
+            }
+            _ => {}
+        }
+    }
+    delays
+}
+
+#[test]
+fn a_pass_ends_once_the_announced_consist_has_crossed() {
+    let mut site = LoadedSite::reference().expect("site");
+    let model = wayside_sim_rig::SiteModel::build(&site.site).expect("model");
+    let load = |name: &str| {
+        wayside_sim_rig::Scenario::from_file(&repo().join(format!("scenarios/{name}.toml")))
+            .expect("scenario")
+    };
+    let quiet_s = site.site.detection.pass_end_quiet_ms as f64 * 1e-3;
+
+    // With the consist telegram: closed within the settling time, not the
+    // 3 s quiet rule.
+    let commuter = load("commuter-4car-80kmh");
+    assert!(commuter.beacon.as_ref().is_some_and(|b| b.consist));
+    let run = wayside::accuracy::run_cores(&site, &model, &commuter, "c").expect("run");
+    let d = close_delays(&run);
+    assert_eq!(d.len(), 1, "{d:?}");
+    assert!(d[0] < 0.3, "closed {:.3} s after the last axle", d[0]);
+    assert_eq!(count_events(&run, DetectorEventKind::Axle), 16);
+
+    // Without it, the quiet rule.
+    let mut plain = commuter.clone();
+    if let Some(b) = plain.beacon.as_mut() {
+        b.consist = false;
+    }
+    let run = wayside::accuracy::run_cores(&site, &model, &plain, "p").expect("run");
+    let d = close_delays(&run);
+    assert_eq!(d.len(), 1, "{d:?}");
+    assert!(d[0] >= quiet_s, "closed {:.3} s after the last axle", d[0]);
+
+    // A tag announcing fewer axles than come (3 cars of 4, consistently):
+    // with the early close the train would be cut in two; a site that does
+    // not trust its tags turns it off and gets one flagged pass.
+    let mut short = commuter.clone();
+    if let Some(b) = short.beacon.as_mut() {
+        b.consist_axles = Some(12);
+        b.consist_vehicles = Some(3);
+    }
+    site.site.detection.close_on_consist = false;
+    let run = wayside::accuracy::run_cores(&site, &model, &short, "s").expect("run");
+    let ends: Vec<_> = run
+        .events
+        .iter()
+        .filter(|e| e.event_kind() == Some(DetectorEventKind::PassEnd))
+        .collect();
+    assert_eq!(ends.len(), 1);
+    assert_eq!(ends[0].axle_count, 16);
+    assert!(ends[0].flags & wayside_types::payload::result_flags::CONSIST_MISMATCH != 0);
+}

@@ -247,6 +247,15 @@ fn status_shows_a_silent_bus() {
     assert!(row(&text, "A-V1").contains(" ok "), "{text}");
 }
 
+/// The stages whose own figures `wayside status` shows.
+const STAGES_SHOWN: [&str; 5] = [
+    "acquisition",
+    "pass-detector",
+    "analyzers",
+    "storage",
+    "uplink",
+];
+
 #[test]
 fn status_reads_live_health_and_serves_it_as_prometheus_text() {
     use std::io::{BufRead as _, Read as _, Write as _};
@@ -276,10 +285,57 @@ fn status_reads_live_health_and_serves_it_as_prometheus_text() {
             .expect("status");
         String::from_utf8_lossy(&out.stdout).into_owned()
     };
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let mut text = status();
-    while !text.contains("health source: live") && Instant::now() < deadline {
+    // Live, with each stage's own figures (name, pid, in, out, dropped,
+    // backlog) while it runs, and the uplink connected. Acquisition ends
+    // with the log; the others run on.
+    let figures = |t: &str, stage: &str| -> Option<Vec<u64>> {
+        let l = t.lines().find(|l| {
+            l.split_whitespace().next() == Some(stage)
+                && l.split_whitespace()
+                    .nth(1)
+                    .is_some_and(|p| p.parse::<u32>().is_ok())
+        })?;
+        l.split_whitespace()
+            .skip(1)
+            .take(5)
+            .map(|v| v.parse().ok())
+            .collect()
+    };
+    let mut seen: std::collections::HashMap<&str, Vec<u64>> = Default::default();
+    let mut connected = false;
+    let mut text = String::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        text = status();
+        if text.contains("health source: live") {
+            for stage in STAGES_SHOWN {
+                if let Some(f) = figures(&text, stage) {
+                    seen.insert(stage, f);
+                }
+            }
+            connected |= text.lines().any(|l| {
+                l.trim_start().starts_with("uplink ") && l.contains(" connected, last ack")
+            });
+        }
+        let moving = |s: &str| seen.get(s).is_some_and(|f| f[1] > 0);
+        if seen.len() == STAGES_SHOWN.len()
+            && connected
+            && moving("acquisition")
+            && moving("pass-detector")
+        {
+            break;
+        }
         std::thread::sleep(Duration::from_millis(300));
+    }
+    assert!(connected, "uplink never shown connected: {text}");
+    assert_eq!(seen.len(), STAGES_SHOWN.len(), "{seen:?}\n{text}");
+    let acq = &seen["acquisition"];
+    assert!(acq[1] > 0 && acq[2] > 0, "frames and blocks: {acq:?}");
+    assert!(seen["pass-detector"][1] > 0, "{seen:?}");
+    for (stage, f) in &seen {
+        assert_eq!(f[3], 0, "{stage} dropped: {seen:?}");
+    }
+    while !text.contains("health source: live") && Instant::now() < deadline {
         text = status();
     }
     assert!(text.contains("health source: live"), "{text}");
@@ -339,4 +395,127 @@ fn status_reads_live_health_and_serves_it_as_prometheus_text() {
         body.contains("wayside_stage_up{stage=\"analyzers\"} 1"),
         "{body}"
     );
+    assert!(body.contains("wayside_uplink_connected 1"), "{body}");
+    assert!(
+        body.contains("wayside_stage_received_total{stage=\"analyzers\""),
+        "{body}"
+    );
+    assert!(
+        body.contains("wayside_stage_backlog{stage=\"storage\""),
+        "{body}"
+    );
+}
+
+/// Under systemd the logs go to the journal with their fields. The test is
+/// the journal: a datagram socket bind-mounted on `/run/systemd/journal` in
+/// a mount namespace of the daemon's own (`unshare`, as root like the rest
+/// of the suite), so the host's journal is not touched.
+#[test]
+fn under_systemd_the_logs_reach_the_journal_with_the_pass_id_as_a_field() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (log, _) = crate::common::simulate("commuter-4car-80kmh.toml", dir.path());
+    let journal = dir.path().join("journal");
+    std::fs::create_dir(&journal).expect("dir");
+    let sock = UnixDatagram::bind(journal.join("socket")).expect("bind the journal socket");
+    sock.set_read_timeout(Some(Duration::from_millis(200)))
+        .expect("timeout");
+    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    let script = "mount -t tmpfs none /run && mkdir -p /run/systemd/journal \
+                  && mount --bind \"$0\" /run/systemd/journal && shift && exec \"$@\"";
+    let mut child = Command::new("unshare")
+        .args(["--mount", "--propagation", "private", "sh", "-c", script])
+        .arg(&journal)
+        .arg("-")
+        .arg(env!("CARGO_BIN_EXE_wayside"))
+        .arg("replay")
+        .arg(&log)
+        .arg("--data-dir")
+        .arg(dir.path().join("data"))
+        .args([
+            "--broker",
+            &broker.url(),
+            "--namespace",
+            &unique_namespace("journal"),
+        ])
+        .env("JOURNAL_STREAM", "8:12345")
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("unshare");
+    let mut got: Vec<Vec<(String, String)>> = Vec::new();
+    let mut buf = vec![0u8; 1 << 16];
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while Instant::now() < deadline {
+        if let Ok(n) = sock.recv(&mut buf) {
+            got.push(journal_fields(&buf[..n]));
+        }
+        if let Ok(Some(_)) = child.try_wait() {
+            // Take what is still queued, then stop.
+            while let Ok(n) = sock.recv(&mut buf) {
+                got.push(journal_fields(&buf[..n]));
+            }
+            break;
+        }
+    }
+    let out = child.wait_with_output().expect("replay");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let field =
+        |d: &[(String, String)], k: &str| d.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone());
+    let stored = got
+        .iter()
+        .find(|d| field(d, "MESSAGE").as_deref() == Some("pass stored"))
+        .unwrap_or_else(|| panic!("no 'pass stored' entry in {got:?}"));
+    let pass_id = field(stored, "PASS_ID").unwrap_or_else(|| panic!("{stored:?}"));
+    assert_eq!(pass_id.len(), 36, "{stored:?}");
+    assert_eq!(
+        field(stored, "TRAIN").as_deref(),
+        Some("1234M"),
+        "{stored:?}"
+    );
+    assert_eq!(
+        field(stored, "PRIORITY").as_deref(),
+        Some("5"),
+        "{stored:?}"
+    );
+    // The detector's entries of the same pass carry the same ID.
+    assert!(
+        got.iter().any(|d| {
+            field(d, "MESSAGE").as_deref() == Some("train has left the site")
+                && field(d, "PASS_ID").as_deref() == Some(pass_id.as_str())
+        }),
+        "{got:?}"
+    );
+    // Nothing went to stderr as text meanwhile (the journal took it).
+    assert!(!stderr.contains("pass stored"), "{stderr}");
+}
+
+/// The fields of one datagram of the journal's native protocol: `NAME=value`
+/// lines, or `NAME`, a newline, a 64-bit little-endian length and the value
+/// (for values that hold newlines).
+fn journal_fields(mut d: &[u8]) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    while !d.is_empty() {
+        let Some(end) = d.iter().position(|&b| b == b'=' || b == b'\n') else {
+            break;
+        };
+        let name = String::from_utf8_lossy(&d[..end]).into_owned();
+        if d[end] == b'=' {
+            let rest = &d[end + 1..];
+            let stop = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
+            out.push((name, String::from_utf8_lossy(&rest[..stop]).into_owned()));
+            d = rest.get(stop + 1..).unwrap_or_default();
+        } else {
+            let rest = &d[end + 1..];
+            let Some(len) = rest.get(..8) else { break };
+            let len = u64::from_le_bytes(len.try_into().unwrap_or([0; 8])) as usize;
+            let Some(value) = rest.get(8..8 + len) else {
+                break;
+            };
+            out.push((name, String::from_utf8_lossy(value).into_owned()));
+            d = rest.get(8 + len + 1..).unwrap_or_default();
+        }
+    }
+    out
 }

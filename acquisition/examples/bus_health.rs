@@ -62,7 +62,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     use std::io::Write as _;
     let mut out = std::io::stdout().lock();
     while until.is_none_or(|t| Instant::now() < t) {
-        if node.wait(Duration::from_millis(100)).is_err() {
+        if !services::wait(&node, Duration::from_millis(100)) {
             break;
         }
         while let Some(s) = sub.receive()? {

@@ -20,6 +20,13 @@ use crate::frame::FrameRecord;
 /// so that slow channels (ambient temperature) still flow.
 pub const MAX_BLOCK_SPAN_NS: i64 = 250_000_000;
 
+/// The block span for a live source (a bus, a device, a log at real-time
+/// pace): a sample reaches the detector and the analysers at most this long
+/// after it was taken, instead of a full block (64 ms at 2 kHz) later. It
+/// bounds the alarm latency; replays as fast as possible keep full blocks
+/// (fewer, larger messages).
+pub const LIVE_BLOCK_SPAN_NS: i64 = 10_000_000;
+
 /// A gap longer than this (by the timestamps) restarts the group's timeline
 /// instead of filling it with NaN samples.
 pub const MAX_FILL_NS: i64 = 2_000_000_000;
@@ -158,6 +165,8 @@ pub struct Assembler {
     next_seq: u64,
     stats: AcquisitionStats,
     clock: Instant,
+    /// Blocks close once they span this long (source time).
+    max_span_ns: i64,
 }
 
 impl Assembler {
@@ -195,7 +204,15 @@ impl Assembler {
             next_seq: 0,
             stats: AcquisitionStats::default(),
             clock: Instant::now(),
+            max_span_ns: MAX_BLOCK_SPAN_NS,
         }
+    }
+
+    /// Closes blocks once they span `span_ns` of source time (at most
+    /// [`MAX_BLOCK_SPAN_NS`]; at least one sample period): shorter blocks for
+    /// live sources, see [`LIVE_BLOCK_SPAN_NS`].
+    pub fn set_max_block_span(&mut self, span_ns: i64) {
+        self.max_span_ns = span_ns.clamp(1, MAX_BLOCK_SPAN_NS);
     }
 
     pub fn wire(&self) -> &WireFormat {
@@ -563,7 +580,7 @@ impl Assembler {
         state.last_t_ns = t_sample;
         self.stats.decoded_frames += 1;
         let span = t_sample.saturating_sub(state.block.t0_ns);
-        if state.block.n_samples as usize == BLOCK_CAPACITY || span >= MAX_BLOCK_SPAN_NS {
+        if state.block.n_samples as usize == BLOCK_CAPACITY || span >= self.max_span_ns {
             close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
         }
         true

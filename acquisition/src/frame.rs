@@ -95,7 +95,28 @@ pub struct LogLine<'a> {
     pub id: CanId,
     pub fd: bool,
     pub brs: bool,
-    pub payload: Vec<u8>,
+    pub payload: LinePayload,
+}
+
+/// A log line's data bytes, held inline (no allocation per line: a log is
+/// millions of lines).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct LinePayload {
+    bytes: [u8; MAX_PAYLOAD],
+    len: u8,
+}
+
+impl std::ops::Deref for LinePayload {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.bytes[..self.len as usize]
+    }
+}
+
+impl std::fmt::Debug for LinePayload {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list().entries(self.iter()).finish()
+    }
 }
 
 fn parse_timestamp(s: &str) -> Option<i64> {
@@ -115,14 +136,34 @@ fn parse_timestamp(s: &str) -> Option<i64> {
     secs.checked_mul(1_000_000_000)?.checked_add(nanos)
 }
 
-fn parse_hex(s: &str) -> Option<Vec<u8>> {
-    if !s.len().is_multiple_of(2) {
+fn nibble(c: u8) -> Option<u8> {
+    match c {
+        b'0'..=b'9' => Some(c - b'0'),
+        b'a'..=b'f' => Some(c - b'a' + 10),
+        b'A'..=b'F' => Some(c - b'A' + 10),
+        _ => None,
+    }
+}
+
+/// Hex pairs into bytes; `Err(n)` for a payload of `n` bytes, too long to hold.
+fn parse_hex(s: &str) -> Option<Result<LinePayload, usize>> {
+    let b = s.as_bytes();
+    if !b.len().is_multiple_of(2) {
         return None;
     }
-    (0..s.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok())
-        .collect()
+    let n = b.len() / 2;
+    let mut p = LinePayload {
+        bytes: [0; MAX_PAYLOAD],
+        len: 0,
+    };
+    if n > MAX_PAYLOAD {
+        return b.iter().all(|&c| nibble(c).is_some()).then_some(Err(n));
+    }
+    for (i, pair) in b.chunks_exact(2).enumerate() {
+        p.bytes[i] = nibble(pair[0])? << 4 | nibble(pair[1])?;
+    }
+    p.len = n as u8;
+    Some(Ok(p))
 }
 
 /// Parses one `candump -L` line: `(1700000000.123456) can0 123#11223344`,
@@ -158,7 +199,9 @@ pub fn parse_candump_line(line: &str) -> Result<LogLine<'_>, LineError> {
         }
         (false, false, rest)
     };
-    let payload = parse_hex(hex).ok_or_else(|| LineError::Payload(hex.into()))?;
+    let payload = parse_hex(hex)
+        .ok_or_else(|| LineError::Payload(hex.into()))?
+        .map_err(LineError::TooLong)?;
     let max = if fd { 64 } else { 8 };
     if payload.len() > max {
         return Err(LineError::TooLong(payload.len()));
@@ -183,7 +226,7 @@ mod tests {
         assert_eq!(l.t_ns, 1_700_000_000_123_456_000);
         assert_eq!(l.iface, "can0");
         assert_eq!(l.id, CanId::standard(0x101).expect("std"));
-        assert_eq!(l.payload, vec![0, 0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77]);
+        assert_eq!(*l.payload, [0, 0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77]);
         assert!(!l.fd);
     }
 
@@ -228,6 +271,6 @@ mod tests {
         assert_eq!(line, "(1700000000.000500) can0 101#010203");
         let back = parse_candump_line(&line).expect("valid");
         assert_eq!(back.t_ns, f.t_ns);
-        assert_eq!(back.payload, vec![1, 2, 3]);
+        assert_eq!(*back.payload, [1, 2, 3]);
     }
 }

@@ -399,4 +399,8 @@ impl FrameSource for IioSource {
             .collect();
         format!("iio {}", devs.join(","))
     }
+
+    fn live(&self) -> bool {
+        self.pacer.pace == Pace::RealTime || self.readers.iter().any(|r| r.char_device)
+    }
 }

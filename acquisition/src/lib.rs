@@ -32,7 +32,9 @@ mod stage;
 #[doc(hidden)]
 pub mod testing;
 
-pub use assembler::{AcquisitionStats, Assembler, MAX_BLOCK_SPAN_NS, Output, ScanRecord};
+pub use assembler::{
+    AcquisitionStats, Assembler, LIVE_BLOCK_SPAN_NS, MAX_BLOCK_SPAN_NS, Output, ScanRecord,
+};
 pub use can_health::{
     Backoff, BusCounters, BusEvent, BusMonitor, ErrorFrame, FaultChange, RawFrame, RawFrameError,
     parse_raw_frame,

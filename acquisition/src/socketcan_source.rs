@@ -275,6 +275,10 @@ impl FrameSource for SocketCanSource {
         format!("socketcan {}", v.join(","))
     }
 
+    fn live(&self) -> bool {
+        true
+    }
+
     fn bus_health(&mut self) -> Option<BusHealth> {
         let now = Instant::now();
         let due = self.health_due

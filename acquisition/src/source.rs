@@ -6,7 +6,6 @@
 //! - [`SocketCanSource`](crate::SocketCanSource): live SocketCAN interfaces.
 //! - [`IioSource`](crate::IioSource): Linux IIO ADCs.
 
-use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -77,6 +76,12 @@ pub trait FrameSource {
     fn stats(&self) -> SourceStats;
     /// A short description for logs (`candump log x.log`, `socketcan can0,can1`).
     fn describe(&self) -> String;
+    /// Whether samples arrive as they are taken (a bus, a device, a log at
+    /// real-time pace): the stage then publishes short blocks
+    /// ([`crate::LIVE_BLOCK_SPAN_NS`]) for latency.
+    fn live(&self) -> bool {
+        false
+    }
     /// A snapshot of the CAN buses' health when one is due (a fault changed,
     /// or a second has passed); sources without live buses have none.
     fn bus_health(&mut self) -> Option<BusHealth> {
@@ -93,11 +98,14 @@ pub enum Pace {
     RealTime,
 }
 
+/// A paced record is released this long before it is due, at most.
+pub(crate) const PACE_QUANTUM: Duration = Duration::from_millis(2);
+
 /// Holds recorded samples back until their time has come (relative to the
 /// first one).
 #[derive(Debug)]
 pub(crate) struct Pacer {
-    pace: Pace,
+    pub(crate) pace: Pace,
     start: Option<(Instant, i64)>,
 }
 
@@ -107,6 +115,11 @@ impl Pacer {
     }
 
     /// Waits until `t_ns` is due, at most `timeout`; false if it is not due yet.
+    ///
+    /// A record due within [`PACE_QUANTUM`] is released at once: a bus at
+    /// 12 000 frames/s would otherwise cost a `sleep` per frame (8.6 % of a
+    /// core measured), and a frame's time is its recorded one, not its
+    /// release, so releasing it up to a quantum early changes no sample.
     pub(crate) fn wait(&mut self, t_ns: i64, timeout: Duration) -> bool {
         if self.pace != Pace::RealTime {
             return true;
@@ -114,7 +127,7 @@ impl Pacer {
         let (t0, first) = *self.start.get_or_insert((Instant::now(), t_ns));
         let due = t0 + Duration::from_nanos(t_ns.saturating_sub(first).max(0) as u64);
         let now = Instant::now();
-        if due > now {
+        if due > now + PACE_QUANTUM {
             let wait = due - now;
             if wait > timeout {
                 std::thread::sleep(timeout);
@@ -126,11 +139,15 @@ impl Pacer {
     }
 }
 
-fn bus_lookup(site: &SiteConfig) -> HashMap<String, usize> {
-    let mut m = HashMap::new();
+/// Interface and bus names → bus index. A site has a handful of buses, so a
+/// scan beats hashing the name of every line.
+fn bus_lookup(site: &SiteConfig) -> Vec<(String, usize)> {
+    let mut m = Vec::new();
     for (i, b) in site.buses.iter().enumerate() {
-        m.insert(b.interface.clone(), i);
-        m.insert(b.name.clone(), i);
+        m.push((b.interface.clone(), i));
+        if b.name != b.interface {
+            m.push((b.name.clone(), i));
+        }
     }
     m
 }
@@ -147,7 +164,7 @@ pub struct BadLine {
 pub struct CandumpSource {
     path: PathBuf,
     reader: BufReader<File>,
-    buses: HashMap<String, usize>,
+    buses: Vec<(String, usize)>,
     pacer: Pacer,
     line_no: u64,
     buf: Vec<u8>,
@@ -202,7 +219,11 @@ impl CandumpSource {
             }
             match parse_candump_line(line) {
                 Ok(l) => {
-                    let Some(&bus) = self.buses.get(l.iface) else {
+                    let Some(bus) = self
+                        .buses
+                        .iter()
+                        .find_map(|(name, i)| (name == l.iface).then_some(*i))
+                    else {
                         self.stats.unknown_bus_frames += 1;
                         continue;
                     };
@@ -252,6 +273,10 @@ impl FrameSource for CandumpSource {
 
     fn describe(&self) -> String {
         format!("candump log {}", self.path.display())
+    }
+
+    fn live(&self) -> bool {
+        self.pacer.pace == Pace::RealTime
     }
 }
 
@@ -328,6 +353,10 @@ impl FrameSource for MergedSource {
     fn describe(&self) -> String {
         let d: Vec<String> = self.sources.iter().map(|s| s.describe()).collect();
         d.join(" + ")
+    }
+
+    fn live(&self) -> bool {
+        self.sources.iter().any(|s| s.live())
     }
 }
 

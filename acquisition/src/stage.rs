@@ -56,6 +56,11 @@ pub fn run(
     let health_service = services::open_edge::<BusHealth>(&node, &BUS_HEALTH)?;
     let health_drops = Arc::new(DropCounter::default());
     let health = services::publisher(&health_service, &BUS_HEALTH, stop.clone(), health_drops)?;
+    let mut report = services::StageReporter::new(
+        &node,
+        wayside_types::liveness::Stage::Acquisition,
+        stop.clone(),
+    )?;
 
     let seen = services::wait_for_subscribers(
         &node,
@@ -77,6 +82,11 @@ pub fn run(
 
     tracing::info!(source = %source.describe(), "acquisition started");
     let mut driver = Driver::new(wire);
+    if source.live() {
+        driver
+            .asm
+            .set_max_block_span(crate::assembler::LIVE_BLOCK_SPAN_NS);
+    }
     let mut last_health: Option<BusHealth> = None;
     let mut out = Vec::with_capacity(16);
     let mut last_check = Instant::now();
@@ -122,7 +132,7 @@ pub fn run(
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Acquisition);
         if last_check.elapsed() >= Duration::from_millis(20) {
             last_check = Instant::now();
-            if node.wait(Duration::ZERO).is_err() {
+            if !services::wait(&node, Duration::ZERO) {
                 stop.store(true, Ordering::Relaxed);
             }
         }
@@ -147,6 +157,13 @@ pub fn run(
             }
             last_health = Some(h);
         }
+        if report.due() {
+            let s = driver.asm.stats();
+            report.health.received = s.frames + s.scans;
+            report.health.sent = s.blocks;
+            report.health.dropped = drops.dropped.load(Ordering::Relaxed);
+        }
+        report.publish_if_due();
         if !more {
             break;
         }

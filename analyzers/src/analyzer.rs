@@ -24,10 +24,16 @@ use wayside_types::units::{Rail, kn_to_tonnes};
 /// train, plus the quiet window before it).
 const RING_SECONDS: f64 = 120.0;
 /// Quiet window used for the zero: from 1.5 s to 0.3 s before the first
-/// wheel, and again from 1.5 s to 0.2 s before the pass ends (which is at
-/// least the detector's quiet time after the last wheel left).
+/// wheel, and again from 1.5 s to 0.2 s before the pass ends (which is
+/// usually the detector's quiet time after the last wheel left; see
+/// `correct_zero` for a pass closed early).
 const ZERO_WINDOW_NS: (i64, i64) = (1_500_000_000, 300_000_000);
 const ZERO_AFTER_NS: (i64, i64) = (1_500_000_000, 200_000_000);
+/// The shortest quiet window after a train that gives it a zero.
+const MIN_ZERO_AFTER_NS: i64 = 100_000_000;
+/// Beyond a crib's ends, a wheel still loads it over about a rail height
+/// (the load spreads through the rail; `sim-rig/PHYSICS.md`), with margin.
+const LOAD_SPREAD_M: f64 = 0.3;
 /// A channel this far behind the newest one has gone silent.
 const SILENT_NS: i64 = 2_000_000_000;
 /// Half the axlebox zone a scanner reads (the simulator's and a typical
@@ -270,6 +276,11 @@ impl Analyzer {
         self.drain(out);
     }
 
+    /// Detector events waiting for their samples.
+    pub fn pending_events(&self) -> usize {
+        self.pending.len()
+    }
+
     /// Takes a detector event; results it completes go to `out`.
     pub fn push_event(&mut self, ev: &DetectorEvent, out: &mut Vec<ResultMessage>) {
         self.pending.push_back(*ev);
@@ -467,6 +478,14 @@ impl Analyzer {
                             r.rail_load_kn[k] += w.vertical_kn;
                         }
                     }
+                    // A wheel without any measurement leaves the train's
+                    // totals incomplete: said in the report, not hidden.
+                    if p.axles
+                        .iter()
+                        .any(|a| a.wheels.iter().any(|w| w.flags & wheel_flags::NO_DATA != 0))
+                    {
+                        r.flags |= wayside_types::payload::result_flags::DATA_GAP;
+                    }
                 }
                 r.total_load_kn = r.rail_load_kn[0] + r.rail_load_kn[1];
                 r.mass_t = kn_to_tonnes(r.total_load_kn as f64) as f32;
@@ -486,19 +505,38 @@ impl Analyzer {
     /// drift with temperature during a long train) and publishes the
     /// corrected values, which replace the first ones.
     fn correct_zero(&mut self, p: &mut PassState, end_t: i64, out: &mut Vec<ResultMessage>) {
+        // The quiet track after the train: the window before the pass end,
+        // but never reaching back to the last wheel. A pass closed on its
+        // consist telegram ends a fraction of a second after its last axle,
+        // so its window is short (or, for a slow train, absent: the zero
+        // from before the train stands).
+        let half = self.cribs.iter().map(|c| c.length_m).fold(0.3, f64::max) / 2.0;
+        let last_exit = p.axle_events.last().map_or(i64::MIN, |ev| {
+            let v = (ev.speed_mps as f64).max(0.05);
+            let t = ev.station_t_ns[..ev.n_stations as usize]
+                .iter()
+                .copied()
+                .filter(|&t| t != DetectorEvent::NO_TIME)
+                .max()
+                .unwrap_or(ev.t_ns);
+            t.saturating_add(((half + LOAD_SPREAD_M) / v * 1e9) as i64)
+        });
+        let from = end_t.saturating_sub(ZERO_AFTER_NS.0).max(last_exit);
+        let mut to = end_t.saturating_sub(ZERO_AFTER_NS.1);
+        if to.saturating_sub(from) < MIN_ZERO_AFTER_NS {
+            to = end_t;
+        }
+        let usable = to.saturating_sub(from) >= MIN_ZERO_AFTER_NS;
         let after: Vec<Option<f64>> = self
             .rings
             .iter()
             .map(|r| {
-                r.as_ref().and_then(|r| {
-                    median(&mut r.window(
-                        end_t.saturating_sub(ZERO_AFTER_NS.0),
-                        end_t.saturating_sub(ZERO_AFTER_NS.1),
-                    ))
-                })
+                r.as_ref()
+                    .filter(|_| usable)
+                    .and_then(|r| median(&mut r.window(from, to)))
             })
             .collect();
-        let t_after = end_t.saturating_sub((ZERO_AFTER_NS.0 + ZERO_AFTER_NS.1) / 2);
+        let t_after = from + (to - from) / 2;
         let (z0, t0) = (p.zero.clone(), p.zero_t);
         let zero_at = |ch: usize, t: i64| -> f64 {
             let before = z0.get(ch).copied().unwrap_or(0.0);

@@ -48,7 +48,13 @@ pub fn run(
     let samples = services::subscriber(&samples_svc, &SAMPLES)?;
     let events = services::subscriber(&events_svc, &DETECTOR_EVENTS)?;
     let drops = Arc::new(DropCounter::default());
-    let results = services::publisher(&results_svc, &RESULTS, stop.clone(), drops)?;
+    let results = services::publisher(&results_svc, &RESULTS, stop.clone(), drops.clone())?;
+    let bell = services::ringer(&node, &services::RESULTS_BELL)?;
+    let mut report = services::StageReporter::new(
+        &node,
+        wayside_types::liveness::Stage::Analyzers,
+        stop.clone(),
+    )?;
     use iceoryx2::port::update_connections::UpdateConnections as _;
     let _ = samples.update_connections();
     let _ = events.update_connections();
@@ -71,6 +77,7 @@ pub fn run(
                 break;
             };
             busy = true;
+            report.health.received += 1;
             an.push_block(s.payload(), &mut out);
         }
         while let Some(e) = events
@@ -80,6 +87,8 @@ pub fn run(
             busy = true;
             an.push_event(e.payload(), &mut out);
         }
+        let sent = !out.is_empty();
+        report.health.sent += out.len() as u64;
         for r in out.drain(..) {
             if r.result_kind() == Some(ResultKind::EndOfStream) {
                 ended = true;
@@ -91,15 +100,25 @@ pub fn run(
                 .send()
                 .map_err(|e| err(RESULTS.name)(format!("{e:?}")))?;
         }
+        if sent {
+            // Storage sleeps until results come (an alarm is on its way).
+            bell.ring();
+        }
+        if report.due() {
+            report.health.backlog = an.pending_events() as u64;
+            report.health.dropped = drops.dropped.load(Ordering::Relaxed);
+        }
+        report.publish_if_due();
         if ended && options.exit_on_end_of_stream {
             break;
         }
-        // 5 ms: sample blocks come every ~64 ms; waking more often only burns CPU.
+        // 5 ms: live sample blocks come every 10 ms per group; waking more
+        // often only burns CPU.
         if !busy {
             // A storage stage that (re)started gets the publisher's history now.
             let _ = results.update_connections();
         }
-        if !busy && node.wait(Duration::from_millis(5)).is_err() {
+        if !busy && !services::wait(&node, Duration::from_millis(5)) {
             break;
         }
     }

@@ -36,6 +36,29 @@ const STANDING_NS: i64 = 2_000_000_000;
 /// horizon (see `Detector::horizon`).
 const SILENT_NS: i64 = 2_000_000_000;
 
+/// Bogies of a train's axles, as (first axle index, axle count): consecutive
+/// axles at most `bogie_max_m` apart.
+fn bogies(axles: &[AxleInfo], bogie_max_m: f64) -> Vec<(usize, usize)> {
+    let mut bogies: Vec<(usize, usize)> = Vec::new();
+    for (i, a) in axles.iter().enumerate() {
+        match bogies.last_mut() {
+            Some((_, c)) if i > 0 && a.spacing_m <= bogie_max_m => *c += 1,
+            _ => bogies.push((i, 1)),
+        }
+    }
+    bogies
+}
+
+/// Vehicles of a train's axles: two bogies to a vehicle.
+fn vehicle_count(axles: &[AxleInfo], bogie_max_m: f64) -> usize {
+    bogies(axles, bogie_max_m).len().div_ceil(2)
+}
+
+/// A pass whose announced axles have all crossed is closed once every crib
+/// has been quiet this long: the last pulse has settled, and the analysers
+/// have a short quiet window after the train for the bridges' zeros.
+const CONSIST_CLOSE_QUIET_NS: i64 = 200_000_000;
+
 /// Hard limit on how long a pass may stay quiet before it is closed anyway.
 const MAX_QUIET_NS: i64 = 600_000_000_000;
 
@@ -124,6 +147,8 @@ pub struct DetectorStats {
     pub orphan_beacons: u64,
     /// Passes whose channels disagreed on the axle count.
     pub count_disagreements: u64,
+    /// Passes closed as soon as the consist telegram's axles had crossed.
+    pub consist_closes: u64,
 }
 
 /// Generates pass IDs. Production uses UUID v7 (time-ordered); tests may
@@ -139,6 +164,8 @@ pub struct Detector {
     on_kn: f64,
     off_kn: f64,
     quiet_ns: i64,
+    /// Close a pass once its consist telegram's axles have crossed.
+    close_on_consist: bool,
     /// Time of the first sample of any bridge.
     first_t: Option<i64>,
     beacon_window_ns: i64,
@@ -209,6 +236,7 @@ impl Detector {
             on_kn: d.wheel_on_kn,
             off_kn: d.wheel_off_kn,
             quiet_ns: d.pass_end_quiet_ms as i64 * 1_000_000,
+            close_on_consist: d.close_on_consist,
             first_t: None,
             beacon_window_ns: (d.beacon_window_s * 1e9) as i64,
             min_valid_mps: kmh_to_mps(d.min_valid_speed_kmh),
@@ -932,8 +960,39 @@ impl Detector {
         } else {
             self.quiet_ns.max(gap_ns)
         };
-        if (quiet >= wait && balanced && !pending) || quiet >= MAX_QUIET_NS.max(wait) {
+        // A consist telegram announced the axle count, and every working
+        // crib has counted exactly that many axles going one way: the train
+        // has left, and its report need not wait for the quiet time. A
+        // braking train may still come back; it waits as before.
+        let announced = self.pass.as_ref().map_or(0, |p| {
+            if self.close_on_consist && p.train.has_consist() && p.reversals == 0 {
+                p.train.axle_count as usize
+            } else {
+                0
+            }
+        });
+        let complete = announced > 0
+            && !braking
+            && balanced
+            && !pending
+            && !live.is_empty()
+            && live
+                .iter()
+                .all(|&i| self.channels[i].pulses.len() == announced)
+            && quiet >= CONSIST_CLOSE_QUIET_NS
+            && self.pass.as_ref().is_some_and(|p| {
+                // The vehicles formed so far must be the announced ones too
+                // (axles not yet emitted are the ones just counted).
+                p.train.vehicle_count == 0
+                    || (p.emitted_axles == announced
+                        && vehicle_count(&p.axles, self.bogie_max_m)
+                            == p.train.vehicle_count as usize)
+            });
+        if complete || (quiet >= wait && balanced && !pending) || quiet >= MAX_QUIET_NS.max(wait) {
             self.settle_held();
+            if complete {
+                self.stats.consist_closes += 1;
+            }
             self.close_pass(now, 0, out);
         }
     }
@@ -993,13 +1052,7 @@ impl Detector {
         let n_axles = pass.axles.len();
 
         // Vehicles: bogies from short spacings, two bogies to a vehicle.
-        let mut bogies: Vec<(usize, usize)> = Vec::new(); // (first axle idx, count)
-        for (i, a) in pass.axles.iter().enumerate() {
-            match bogies.last_mut() {
-                Some((_, c)) if i > 0 && a.spacing_m <= self.bogie_max_m => *c += 1,
-                _ => bogies.push((i, 1)),
-            }
-        }
+        let bogies = bogies(&pass.axles, self.bogie_max_m);
         for (vi, pair) in bogies.chunks(2).enumerate() {
             let first = pair[0].0;
             let count: usize = pair.iter().map(|b| b.1).sum();

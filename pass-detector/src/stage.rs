@@ -59,6 +59,11 @@ pub fn run(
     let health_svc = services::open_edge::<ChannelHealth>(&node, &HEALTH)?;
     let health = services::publisher(&health_svc, &HEALTH, stop.clone(), drops.clone())?;
     let mut last_health = i64::MIN;
+    let mut report = services::StageReporter::new(
+        &node,
+        wayside_types::liveness::Stage::PassDetector,
+        stop.clone(),
+    )?;
     // Attach to the publishers at once so that nothing sent meanwhile is lost.
     use iceoryx2::port::update_connections::UpdateConnections as _;
     let _ = samples.update_connections();
@@ -105,6 +110,18 @@ pub fn run(
                     train = ev.train.train_number_text().unwrap_or_default(),
                     "a beacon announced a train that never came"
                 ),
+                Some(wayside_types::DetectorEventKind::PassStart) => tracing::info!(
+                    pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
+                    train = ev.train.train_number_text().unwrap_or_default(),
+                    "train entering the site"
+                ),
+                Some(wayside_types::DetectorEventKind::PassEnd) => tracing::info!(
+                    pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
+                    train = ev.train.train_number_text().unwrap_or_default(),
+                    axles = ev.axle_count,
+                    flags = ev.flags,
+                    "train has left the site"
+                ),
                 kind => tracing::debug!(?kind, axle = ev.axle_index, "detector event"),
             }
             let s = events
@@ -113,7 +130,13 @@ pub fn run(
             s.write_payload(ev)
                 .send()
                 .map_err(|e| transport(DETECTOR_EVENTS.name)(format!("{e:?}")))?;
+            report.health.sent += 1;
         }
+        if report.due() {
+            report.health.received = det.stats().blocks;
+            report.health.dropped = drops.dropped.load(Ordering::Relaxed);
+        }
+        report.publish_if_due();
         // Bridge health every 10 s of source time and at every pass end.
         let now = det.time_ns();
         if now != i64::MIN && (now.saturating_sub(last_health) >= HEALTH_EVERY_NS || pass_ended) {
@@ -131,8 +154,9 @@ pub fn run(
             // A `wayside status` that subscribed gets the last snapshot (history 1) now.
             let _ = health.update_connections();
         }
-        // 5 ms: sample blocks come every ~64 ms; waking more often only burns CPU.
-        if !busy && node.wait(Duration::from_millis(5)).is_err() {
+        // 5 ms: live sample blocks come every 10 ms per group; waking more
+        // often only burns CPU.
+        if !busy && !services::wait(&node, Duration::from_millis(5)) {
             break;
         }
     }

@@ -173,6 +173,7 @@ pub fn flag_names(flags: u32) -> Vec<String> {
         (result_flags::INCOMPLETE_STATIONS, "incomplete_stations"),
         (result_flags::DIRECTION_UNKNOWN, "direction_unknown"),
         (result_flags::CONSIST_MISMATCH, "consist_mismatch"),
+        (result_flags::DATA_GAP, "data_gap"),
     ] {
         if flags & bit != 0 {
             v.push(name.to_string());
@@ -361,8 +362,10 @@ pub fn train_report(
             }
         }
     }
-    let invalid =
-        result_flags::LOW_SPEED | result_flags::TRUNCATED | result_flags::DIRECTION_UNKNOWN;
+    let invalid = result_flags::LOW_SPEED
+        | result_flags::TRUNCATED
+        | result_flags::DIRECTION_UNKNOWN
+        | result_flags::DATA_GAP;
     Ok(TrainReport {
         schema: TRAIN_REPORT_SCHEMA.to_string(),
         message_id: message_id.to_string(),

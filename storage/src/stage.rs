@@ -139,6 +139,13 @@ const RETRY_MAX: Duration = Duration::from_secs(5);
 /// How often a refusal is logged again, and health is reported at the least.
 const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(60);
 const HEALTH_EVERY: Duration = Duration::from_secs(5);
+/// The longest storage sleeps between turns when idle: results wake it at
+/// once (the analysers ring [`services::RESULTS_BELL`]); acknowledgements,
+/// health snapshots and retention are taken at the next turn.
+const IDLE_WAIT: Duration = Duration::from_millis(50);
+/// The sampler's poll: the ring need only be current for raw windows,
+/// which are cut after their alarm has gone out.
+const SAMPLER_POLL: Duration = Duration::from_millis(20);
 /// How long a stopping stage goes on writing what it holds.
 const STOP_DRAIN: Duration = Duration::from_secs(5);
 /// An I/O error with less than this free on the data directory's file
@@ -201,7 +208,13 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), 
             let id = store.complete_pass_with_trace(r, &q.traces)?;
             stats.passes.fetch_add(1, Ordering::Relaxed);
             count_samples(q, stats);
-            tracing::info!(pass_id = %uuid_text(&r.pass_id), message_id = %id, axles = r.axle_count, "pass stored");
+            tracing::info!(
+                pass_id = %uuid_text(&r.pass_id),
+                train = r.train.train_number_text().unwrap_or_default(),
+                message_id = %id,
+                axles = r.axle_count,
+                "pass stored"
+            );
         }
         Some(ResultKind::Alarm) => {
             let id = store.record_alarm_with_windows(r, &q.windows)?;
@@ -209,6 +222,7 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), 
             count_samples(q, stats);
             tracing::warn!(
                 pass_id = %uuid_text(&r.pass_id),
+                train = r.train.train_number_text().unwrap_or_default(),
                 message_id = %id,
                 kind = wayside_types::payload::alarm_codes::name(r.alarm.code),
                 level = r.alarm.level,
@@ -266,9 +280,7 @@ fn sampler(
             }
         }
         if blocks.is_empty() {
-            // Blocks arrive every ~64 ms per group; 5 ms keeps the ring
-            // current without waking 1000 times a second.
-            if node.wait(Duration::from_millis(5)).is_err() {
+            if !services::wait(&node, SAMPLER_POLL) {
                 break;
             }
             continue;
@@ -311,6 +323,8 @@ struct Writer<'a> {
     last_health: Instant,
     last_state: u8,
     outbox_len: u64,
+    /// Rung after rows were committed to the outbox.
+    outbox_bell: Option<services::Ringer>,
     db_bytes: u64,
     next_retention: Instant,
 }
@@ -663,6 +677,12 @@ impl Writer<'_> {
         if written > 0 || acked > 0 {
             self.outbox_len = store.outbox_len().unwrap_or(0).max(0) as u64;
         }
+        if written > 0
+            && let Some(b) = &self.outbox_bell
+        {
+            // Uplink sleeps until the outbox has rows for it.
+            b.ring();
+        }
         if let Some(e) = failed {
             self.refused(&e);
         }
@@ -833,6 +853,9 @@ pub fn run(
     )?;
     let _ = results.update_connections();
     let _ = acks.update_connections();
+    let results_bell = services::bell_listener(&node, &services::RESULTS_BELL)?;
+    let mut report =
+        services::StageReporter::new(&node, wayside_types::liveness::Stage::Storage, stop.clone())?;
 
     let ring = Arc::new(Mutex::new(SampleRing::new(
         site.channels.len(),
@@ -889,6 +912,7 @@ pub fn run(
         last_health: Instant::now(),
         last_state: u8::MAX,
         outbox_len: 0,
+        outbox_bell: Some(services::ringer(&node, &services::OUTBOX_BELL)?),
         db_bytes: 0,
         // The first run soon after start, then at the configured interval.
         next_retention: Instant::now() + Duration::from_secs(5),
@@ -919,6 +943,7 @@ pub fn run(
                 busy = true;
                 let r = *s.payload();
                 drop(s);
+                report.health.received += 1;
                 w.accept(r);
             }
             while let Some(a) = acks
@@ -947,18 +972,31 @@ pub fn run(
             busy |= w.queue.len() != before;
             w.retention();
             w.publish_health(false);
+            if report.due() {
+                // Outbox rows made: one per train report and per alarm.
+                report.health.sent =
+                    w.stats.passes.load(Ordering::Relaxed) + w.stats.alarms.load(Ordering::Relaxed);
+                report.health.backlog = (w.queue.len() + w.later.len()) as u64;
+                report.health.dropped = w.stats.acks_dropped.load(Ordering::Relaxed)
+                    + w.stats.health_dropped.load(Ordering::Relaxed);
+            }
+            report.publish_if_due();
             let idle = if w.refusal.is_some() || w.pending_captures > 0 {
                 Duration::from_millis(20)
             } else {
-                // Idle wake-ups are most of storage's cost at live pace.
-                Duration::from_millis(5)
+                // The analysers ring when they send results; acknowledgements
+                // and health snapshots wait for the next turn.
+                IDLE_WAIT
             };
             if !busy && let Some(p) = &w.health_pub {
                 // A `wayside status` that subscribed gets the last report now.
                 let _ = p.update_connections();
             }
-            if !busy && node.wait(idle).is_err() {
-                break;
+            if !busy {
+                results_bell.wait(idle);
+                if !services::wait(&node, Duration::ZERO) {
+                    break;
+                }
             }
         }
         Ok(())

@@ -320,6 +320,12 @@ pub struct RawDetection {
     /// the revolution frequency v/(πD) of flat impacts are computed from it.
     #[serde(default = "default_wheel_diameter")]
     pub nominal_wheel_diameter_m: f64,
+    /// End the pass as soon as the axles the beacon's consist telegram
+    /// announced have crossed every crib (both its axle and vehicle counts
+    /// must agree), instead of waiting `pass_end_quiet_ms`. A site whose
+    /// tags may under-announce a train sets this false.
+    #[serde(default = "default_true")]
+    pub close_on_consist: bool,
 }
 
 fn default_wheel_diameter() -> f64 {
@@ -873,6 +879,7 @@ pub struct Detection {
     pub beacon_window_s: f64,
     pub min_valid_speed_kmh: f64,
     pub zero_tracking_tau_s: f64,
+    pub close_on_consist: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -1915,6 +1922,7 @@ impl RawSiteConfig {
                 beacon_window_s: d.beacon_window_s,
                 min_valid_speed_kmh: d.min_valid_speed_kmh,
                 zero_tracking_tau_s: d.zero_tracking_tau_s,
+                close_on_consist: d.close_on_consist,
             },
             thresholds: Thresholds {
                 imbalance_percent: t.imbalance_percent,

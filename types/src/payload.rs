@@ -221,6 +221,9 @@ pub mod result_flags {
     /// The beacon announced a consist the axles and vehicles contradict
     /// (a wrong or wrongly mounted tag, or a wrong consist).
     pub const CONSIST_MISMATCH: u32 = 1 << 5;
+    /// Some wheels of the pass have no measurement (a bus went down or fell
+    /// silent while the train passed): the train's totals are incomplete.
+    pub const DATA_GAP: u32 = 1 << 6;
 }
 
 /// Pass boundaries, axles and vehicles, from the pass detector.
@@ -653,6 +656,55 @@ pub struct StorageHealth {
     pub write_errors: u64,
     /// Bytes free on the data directory's file system (`u64::MAX`: unknown).
     pub disk_free_bytes: u64,
+}
+
+/// One stage's own figures, published by each stage every second: what it
+/// took in and sent on, what its publishers had to drop, and the work it
+/// holds. `wayside status` and the metrics endpoint show them per stage.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("wayside::StageHealth.v1")]
+#[repr(C)]
+pub struct StageHealth {
+    /// Wall-clock time of the report, ns since the UNIX epoch.
+    pub t_ns: i64,
+    /// The stage ([`crate::liveness::Stage`] as a number).
+    pub stage: u8,
+    /// Uplink: 1 while connected to the broker. Other stages: 0.
+    pub connected: u8,
+    pub _reserved: [u8; 2],
+    pub pid: u32,
+    /// Inputs taken since start: frames (acquisition), sample blocks
+    /// (pass detector, analysers), results (storage), messages published
+    /// (uplink).
+    pub received: u64,
+    /// Outputs sent since start: sample blocks, detector events, results,
+    /// outbox rows written, acknowledgements.
+    pub sent: u64,
+    /// Outputs its publishers dropped (a lossless edge gave up, or a
+    /// loss-tolerant one was full).
+    pub dropped: u64,
+    /// Work held now: detector events waiting for samples (analysers),
+    /// results not yet written (storage), messages in flight (uplink).
+    pub backlog: u64,
+    /// Uplink: when the broker last acknowledged a message (0: never).
+    pub last_ack_ns: i64,
+}
+
+impl StageHealth {
+    pub fn new(stage: crate::liveness::Stage) -> StageHealth {
+        StageHealth {
+            t_ns: 0,
+            stage: stage as u8,
+            connected: 0,
+            _reserved: [0; 2],
+            pid: std::process::id(),
+            received: 0,
+            sent: 0,
+            dropped: 0,
+            backlog: 0,
+            last_ack_ns: 0,
+        }
+    }
 }
 
 /// Buses one [`BusHealth`] snapshot describes.

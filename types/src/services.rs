@@ -19,7 +19,7 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use crate::payload::{
     BeaconEvent, BusHealth, ChannelHealth, DetectorEvent, OutboxAck, ResultMessage, SampleBlock,
-    StorageHealth,
+    StageHealth, StorageHealth,
 };
 
 /// The iceoryx2 service flavour used by all stages (inter-process; each stage
@@ -144,6 +144,17 @@ pub const BUS_HEALTH: Edge = Edge {
     subscriber_buffer: 64,
     history: 1,
     max_publishers: 2,
+    max_subscribers: 8,
+    when_full: WhenFull::DropNewest,
+};
+
+/// Every stage → tools: each stage's own figures ([`StageHealth`]), every
+/// second. One publisher per stage, each keeping its last report.
+pub const STAGE_HEALTH: Edge = Edge {
+    name: "wayside/stage-health/v1",
+    subscriber_buffer: 64,
+    history: 1,
+    max_publishers: 16,
     max_subscribers: 8,
     when_full: WhenFull::DropNewest,
 };
@@ -282,6 +293,33 @@ pub fn open_edge<T: Debug + ZeroCopySend>(
     }
 }
 
+/// Set once a SIGTERM or SIGINT has reached the process.
+static TERMINATION: AtomicBool = AtomicBool::new(false);
+
+/// Sleeps on `node` for `cycle`; false once the process has been asked to
+/// terminate (SIGTERM, SIGINT).
+///
+/// iceoryx2 reports a termination request to the first `Node::wait` of the
+/// process that sees it and then forgets it, so a thread that saw it and
+/// ended quietly (storage's sampler) left every other stage of the process
+/// running: the daemon then ignored its SIGTERM. The first sighting is
+/// latched here for every stage and thread; all loops wait through this.
+pub fn wait(node: &Node<Svc>, cycle: Duration) -> bool {
+    if TERMINATION.load(Ordering::SeqCst) {
+        return false;
+    }
+    if node.wait(cycle).is_err() {
+        TERMINATION.store(true, Ordering::SeqCst);
+        return false;
+    }
+    !TERMINATION.load(Ordering::SeqCst)
+}
+
+/// Whether the process has been asked to terminate (see [`wait`]).
+pub fn termination_requested() -> bool {
+    TERMINATION.load(Ordering::SeqCst)
+}
+
 /// Drop counters shared between a publisher's backpressure handler and its stage.
 #[derive(Debug, Default)]
 pub struct DropCounter {
@@ -358,7 +396,7 @@ pub fn wait_for_subscribers<T: Debug + ZeroCopySend>(
         if seen >= n || start.elapsed() >= timeout || stop.load(Ordering::Relaxed) {
             return seen;
         }
-        if node.wait(Duration::from_millis(10)).is_err() {
+        if !wait(node, Duration::from_millis(10)) {
             stop.store(true, Ordering::Relaxed);
             return seen;
         }
@@ -387,9 +425,176 @@ pub type StorageHealthPublisher = Publisher<Svc, StorageHealth, ()>;
 pub type StorageHealthSubscriber = Subscriber<Svc, StorageHealth, ()>;
 pub type BusHealthPublisher = Publisher<Svc, BusHealth, ()>;
 pub type BusHealthSubscriber = Subscriber<Svc, BusHealth, ()>;
+pub type StageHealthPublisher = Publisher<Svc, StageHealth, ()>;
+
+/// A stage's [`StageHealth`] reporter: publishes at most once a second.
+#[derive(Debug)]
+pub struct StageReporter {
+    publisher: StageHealthPublisher,
+    last: Option<Instant>,
+    last_connections: Instant,
+    pub health: StageHealth,
+}
+
+impl StageReporter {
+    pub fn new(
+        node: &Node<Svc>,
+        stage: crate::liveness::Stage,
+        stop: Arc<AtomicBool>,
+    ) -> Result<StageReporter, PortError> {
+        let svc = open_edge::<StageHealth>(node, &STAGE_HEALTH)?;
+        let publisher = publisher(&svc, &STAGE_HEALTH, stop, Arc::new(DropCounter::default()))?;
+        Ok(StageReporter {
+            publisher,
+            last: None,
+            last_connections: Instant::now(),
+            health: StageHealth::new(stage),
+        })
+    }
+
+    /// Whether a report is due (a second since the last one).
+    pub fn due(&self) -> bool {
+        self.last
+            .is_none_or(|t| t.elapsed() >= Duration::from_secs(1))
+    }
+
+    /// Publishes the current figures if a report is due (call it every
+    /// turn of the stage's loop). Loss-tolerant: a failed send is replaced
+    /// by the next report. Between reports, a `wayside status` that
+    /// subscribed meanwhile gets the last one within 100 ms.
+    pub fn publish_if_due(&mut self) {
+        use iceoryx2::port::update_connections::UpdateConnections as _;
+        if self.due() {
+            self.last = Some(Instant::now());
+            self.health.t_ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as i64);
+            if let Ok(s) = self.publisher.loan_uninit() {
+                let _ = s.write_payload(self.health).send();
+            }
+        } else if self.last_connections.elapsed() >= Duration::from_millis(100) {
+            self.last_connections = Instant::now();
+            let _ = self.publisher.update_connections();
+        }
+    }
+}
 
 /// Quiets iceoryx2's own logger (it logs failures at debug level, which our
 /// error types already report). `IOX2_LOG_LEVEL` overrides.
 pub fn quiet_iceoryx_logs() {
     set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// A doorbell beside an edge: an iceoryx2 event service its producer rings
+/// after sending, so that the consumer sleeps until there is work instead of
+/// polling. Only for edges that carry occasional messages on the latency
+/// path (results, the outbox): sample blocks flow all the time and their
+/// consumers poll them.
+#[derive(Debug, Clone, Copy)]
+pub struct Bell {
+    pub name: &'static str,
+}
+
+/// Analysers → storage: results were sent.
+pub const RESULTS_BELL: Bell = Bell {
+    name: "wayside/results-bell/v1",
+};
+
+/// Storage → uplink: rows were committed to the outbox.
+pub const OUTBOX_BELL: Bell = Bell {
+    name: "wayside/outbox-bell/v1",
+};
+
+fn open_bell(
+    node: &Node<Svc>,
+    bell: &Bell,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, PortError> {
+    let name: ServiceName = bell.name.try_into().map_err(|e| PortError::Service {
+        service: bell.name,
+        detail: format!("{e:?}"),
+    })?;
+    // As for the edges: a concurrent create or remove fails transiently.
+    let mut attempt = 0;
+    loop {
+        let r = node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(8)
+            .max_listeners(8)
+            .max_nodes(32)
+            .open_or_create();
+        match r {
+            Ok(f) => return Ok(f),
+            Err(e) if attempt >= 50 => {
+                return Err(PortError::Service {
+                    service: bell.name,
+                    detail: format!("{e:?}"),
+                });
+            }
+            Err(_) => {
+                attempt += 1;
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+}
+
+/// The producer's side of a [`Bell`].
+#[derive(Debug)]
+pub struct Ringer {
+    notifier: iceoryx2::port::notifier::Notifier<Svc>,
+}
+
+impl Ringer {
+    /// Wakes the bell's listeners. A failure only costs the consumer its
+    /// fallback poll, so it is ignored.
+    pub fn ring(&self) {
+        let _ = self.notifier.notify();
+    }
+}
+
+/// Creates the producer's side of a bell.
+pub fn ringer(node: &Node<Svc>, bell: &Bell) -> Result<Ringer, PortError> {
+    let svc = open_bell(node, bell)?;
+    let notifier = svc
+        .notifier_builder()
+        .create()
+        .map_err(|e| PortError::Port {
+            service: bell.name,
+            detail: format!("{e:?}"),
+        })?;
+    Ok(Ringer { notifier })
+}
+
+/// The consumer's side of a [`Bell`].
+#[derive(Debug)]
+pub struct BellListener {
+    listener: iceoryx2::port::listener::Listener<Svc>,
+}
+
+impl BellListener {
+    /// Sleeps until the bell rings or `timeout` has passed; true if it rang.
+    /// Rings that came meanwhile are all taken.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => n > 0,
+            Err(_) => {
+                // An interrupted wait (a signal): the caller checks its node.
+                false
+            }
+        }
+    }
+}
+
+/// Creates the consumer's side of a bell.
+pub fn bell_listener(node: &Node<Svc>, bell: &Bell) -> Result<BellListener, PortError> {
+    let svc = open_bell(node, bell)?;
+    let listener = svc
+        .listener_builder()
+        .create()
+        .map_err(|e| PortError::Port {
+            service: bell.name,
+            detail: format!("{e:?}"),
+        })?;
+    Ok(BellListener { listener })
 }

@@ -28,7 +28,7 @@ mod tracker;
 use std::collections::HashSet;
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use rumqttc::{
@@ -60,7 +60,9 @@ pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 #[derive(Debug, Clone)]
 pub struct UplinkOptions {
     pub namespace: String,
-    /// How often the outbox is read for new messages.
+    /// How often the outbox is read when storage has not rung its bell
+    /// (storage rings [`services::OUTBOX_BELL`] after each commit, so this
+    /// is only the fallback; housekeeping and the stop check run at it too).
     pub poll_interval: Duration,
 }
 
@@ -68,7 +70,7 @@ impl UplinkOptions {
     pub fn new(namespace: &str) -> UplinkOptions {
         UplinkOptions {
             namespace: namespace.to_string(),
-            poll_interval: Duration::from_millis(20),
+            poll_interval: Duration::from_millis(100),
         }
     }
 }
@@ -94,6 +96,9 @@ pub struct UplinkStats {
     pub ack_latency_us_sum: AtomicU64,
     pub ack_latency_us_max: AtomicU64,
     pub connected: AtomicBool,
+    /// When the broker last acknowledged a message, ns since the UNIX epoch
+    /// (0: never).
+    pub last_ack_ns: AtomicI64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -381,6 +386,12 @@ impl Uplink<'_> {
                     return;
                 };
                 let us = done.latency.as_micros() as u64;
+                self.stats.last_ack_ns.store(
+                    std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map_or(0, |d| d.as_nanos() as i64),
+                    Ordering::Relaxed,
+                );
                 self.stats
                     .ack_latency_us_sum
                     .fetch_add(us, Ordering::Relaxed);
@@ -681,6 +692,55 @@ pub fn run(
     let health_sub = services::subscriber(&health_svc, &HEALTH)?;
     let storage_svc = services::open_edge::<StorageHealth>(&node, &STORAGE_HEALTH)?;
     let storage_sub = services::subscriber(&storage_svc, &STORAGE_HEALTH)?;
+    let mut report =
+        services::StageReporter::new(&node, wayside_types::liveness::Stage::Uplink, stop.clone())?;
+    // Storage's outbox bell, heard by a thread of its own (iceoryx2 ports
+    // stay on the thread that made them) and passed to the runtime.
+    let outbox_rang = Arc::new(tokio::sync::Notify::new());
+    let bell_stop = Arc::new(AtomicBool::new(false));
+    let bell_thread = {
+        let (ns, rang, halt) = (
+            options.namespace.clone(),
+            outbox_rang.clone(),
+            bell_stop.clone(),
+        );
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let t = std::thread::Builder::new()
+            .name("uplink-bell".into())
+            .spawn(move || {
+                let listener = services::create_node(&ns, "uplink-bell").and_then(|node| {
+                    Ok((
+                        services::bell_listener(&node, &services::OUTBOX_BELL)?,
+                        node,
+                    ))
+                });
+                let (listener, _node) = match listener {
+                    Ok(x) => {
+                        let _ = ready_tx.send(Ok(()));
+                        x
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
+                while !halt.load(Ordering::Relaxed) {
+                    if listener.wait(Duration::from_millis(200)) {
+                        rang.notify_one();
+                    }
+                }
+            })
+            .map_err(UplinkError::Runtime)?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                let _ = t.join();
+                return Err(e.into());
+            }
+            Err(_) => tracing::warn!("the outbox bell's thread ended; the outbox is polled"),
+        }
+        t
+    };
 
     let u = &site.uplink;
     let health_topic = u.topic(&site.site.id, "health");
@@ -732,14 +792,24 @@ pub fn run(
                     Some(l) => up.on_link(l),
                     None => break,
                 },
+                _ = outbox_rang.notified() => up.pump(),
                 _ = tick.tick() => {
                     wayside_types::liveness::beat(wayside_types::liveness::Stage::Uplink);
-                    if stop.load(Ordering::Relaxed) || node.wait(Duration::ZERO).is_err() {
+                    if stop.load(Ordering::Relaxed) || !services::wait(&node, Duration::ZERO) {
                         break;
                     }
                     up.take_health(&health_sub, &storage_sub);
                     up.pump();
                     up.housekeeping(ack_timeout, &reconnect_tx);
+                    if report.due() {
+                        let h = &mut report.health;
+                        h.received = stats.published.load(Ordering::Relaxed);
+                        h.sent = stats.acknowledged.load(Ordering::Relaxed);
+                        h.backlog = up.tracker.in_flight() as u64;
+                        h.connected = u8::from(up.connected);
+                        h.last_ack_ns = stats.last_ack_ns.load(Ordering::Relaxed);
+                    }
+                    report.publish_if_due();
                 }
             }
         }
@@ -782,6 +852,8 @@ pub fn run(
         let _ = shutdown_tx.send(true);
         let _ = tokio::time::timeout(Duration::from_secs(2), driver).await;
     });
+    bell_stop.store(true, Ordering::Relaxed);
+    let _ = bell_thread.join();
     stats.connected.store(false, Ordering::Relaxed);
     tracing::info!("uplink stopped");
     Ok(())
