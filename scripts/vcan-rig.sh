@@ -290,6 +290,9 @@ else:
     compare("freight", live[1], rep["freight"][0])
     compare("commuter after the faults", live[3], rep["commuter"][0])
     print(f"vcan rig: the train with vcan0 down for {marks['up'] - marks['down']:.1f} s: {live[2]['axle_count']} axles, validity {live[2].get('validity')}")
+    # Its wheels over rail A had no samples: the report must say so.
+    if "data_gap" not in (live[2].get("validity") or {}).get("flags", []):
+        fail("the train that passed while vcan0 was down is not flagged data_gap")
 
 # 4. Bus health as published over iceoryx2.
 snaps = [json.loads(l) for l in open(f"{W}/health.jsonl") if l.strip()]

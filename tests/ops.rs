@@ -519,3 +519,56 @@ fn journal_fields(mut d: &[u8]) -> Vec<(String, String)> {
     }
     out
 }
+
+/// Every stage thread of `wayside run` and storage's sampler wait on nodes
+/// of their own; a SIGTERM must stop the process whichever of them sees it
+/// (iceoryx2 tells only the first). Several runs, since which thread sees
+/// it first is chance.
+#[test]
+fn sigterm_stops_the_whole_daemon_whichever_thread_sees_it() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (log, _) = crate::common::simulate("commuter-4car-80kmh.toml", dir.path());
+    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    for attempt in 0..8 {
+        let data = dir.path().join(format!("data{attempt}"));
+        let mut run = Command::new(env!("CARGO_BIN_EXE_wayside"))
+            .args(["run", "--config"])
+            .arg(repo().join("config/site.toml"))
+            .args([
+                "--broker",
+                &broker.url(),
+                "--namespace",
+                &unique_namespace("sigterm"),
+                "--data-dir",
+            ])
+            .arg(&data)
+            .arg("--log")
+            .arg(&log)
+            .args(["--pace", "realtime"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("run");
+        // Mid-train: samples flowing through every stage.
+        std::thread::sleep(Duration::from_millis(2500 + 300 * attempt));
+        let _ = Command::new("kill")
+            .args(["-TERM", &run.id().to_string()])
+            .status();
+        let deadline = Instant::now() + Duration::from_secs(40);
+        let status = loop {
+            if let Some(s) = run.try_wait().expect("wait") {
+                break Some(s);
+            }
+            if Instant::now() > deadline {
+                let _ = run.kill();
+                let _ = run.wait();
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let status =
+            status.unwrap_or_else(|| panic!("run {attempt}: still running 40 s after SIGTERM"));
+        assert!(status.success(), "run {attempt}: {status}");
+    }
+}
