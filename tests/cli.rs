@@ -339,7 +339,11 @@ fn logs_are_structured_with_the_pass_id_and_train_as_fields() {
             .find(|e| e["message"] == message && e["pass_id"] == pass_id.as_str())
             .unwrap_or_else(|| panic!("no {message:?} with pass_id {pass_id} in\n{stderr}"))
     };
-    assert_eq!(with_id("train entering the site")["train"], "1234M");
-    assert_eq!(with_id("train has left the site")["axles"], 16);
+    // The beacon may be read after the first axle: the entry carries the
+    // pass ID, the pass end and the stored pass the train as well.
+    with_id("train entering the site");
+    let left = with_id("train has left the site");
+    assert_eq!(left["axles"], 16);
+    assert_eq!(left["train"], "1234M");
     assert_eq!(with_id("pass stored")["train"], "1234M");
 }

@@ -132,6 +132,14 @@ pub fn run(
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Acquisition);
         if last_check.elapsed() >= Duration::from_millis(20) {
             last_check = Instant::now();
+            // Not every frame: the clock reads would cost more than the frame.
+            if report.due() {
+                let s = driver.asm.stats();
+                report.health.received = s.frames + s.scans;
+                report.health.sent = s.blocks;
+                report.health.dropped = drops.dropped.load(Ordering::Relaxed);
+            }
+            report.publish_if_due();
             if !services::wait(&node, Duration::ZERO) {
                 stop.store(true, Ordering::Relaxed);
             }
@@ -157,13 +165,6 @@ pub fn run(
             }
             last_health = Some(h);
         }
-        if report.due() {
-            let s = driver.asm.stats();
-            report.health.received = s.frames + s.scans;
-            report.health.sent = s.blocks;
-            report.health.dropped = drops.dropped.load(Ordering::Relaxed);
-        }
-        report.publish_if_due();
         if !more {
             break;
         }

@@ -49,7 +49,7 @@ pub fn run(
     let events = services::subscriber(&events_svc, &DETECTOR_EVENTS)?;
     let drops = Arc::new(DropCounter::default());
     let results = services::publisher(&results_svc, &RESULTS, stop.clone(), drops.clone())?;
-    let bell = services::ringer(&node, &services::RESULTS_BELL)?;
+    let bell = services::ringer(&node, &services::STORAGE_BELL)?;
     let mut report = services::StageReporter::new(
         &node,
         wayside_types::liveness::Stage::Analyzers,

@@ -139,13 +139,15 @@ const RETRY_MAX: Duration = Duration::from_secs(5);
 /// How often a refusal is logged again, and health is reported at the least.
 const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(60);
 const HEALTH_EVERY: Duration = Duration::from_secs(5);
-/// The longest storage sleeps between turns when idle: results wake it at
-/// once (the analysers ring [`services::RESULTS_BELL`]); acknowledgements,
-/// health snapshots and retention are taken at the next turn.
-const IDLE_WAIT: Duration = Duration::from_millis(50);
-/// The sampler's poll: the ring need only be current for raw windows,
-/// which are cut after their alarm has gone out.
-const SAMPLER_POLL: Duration = Duration::from_millis(20);
+/// The longest storage sleeps between turns when idle: results and
+/// acknowledgements wake it at once (the analysers and uplink ring
+/// [`services::STORAGE_BELL`]); health snapshots, retention and a stop are
+/// taken at the next turn.
+const IDLE_WAIT: Duration = Duration::from_millis(20);
+/// The sampler's poll. It sleeps only when no block is waiting; 20 ms let a
+/// replay fill its 512-block queue and stall acquisition (measured: 3.03
+/// against 2.51 CPU-s for the library on one core).
+const SAMPLER_POLL: Duration = Duration::from_millis(5);
 /// How long a stopping stage goes on writing what it holds.
 const STOP_DRAIN: Duration = Duration::from_secs(5);
 /// An I/O error with less than this free on the data directory's file
@@ -853,7 +855,7 @@ pub fn run(
     )?;
     let _ = results.update_connections();
     let _ = acks.update_connections();
-    let results_bell = services::bell_listener(&node, &services::RESULTS_BELL)?;
+    let storage_bell = services::bell_listener(&node, &services::STORAGE_BELL)?;
     let mut report =
         services::StageReporter::new(&node, wayside_types::liveness::Stage::Storage, stop.clone())?;
 
@@ -993,7 +995,7 @@ pub fn run(
                 let _ = p.update_connections();
             }
             if !busy {
-                results_bell.wait(idle);
+                storage_bell.wait(idle);
                 if !services::wait(&node, Duration::ZERO) {
                     break;
                 }

@@ -495,9 +495,9 @@ pub struct Bell {
     pub name: &'static str,
 }
 
-/// Analysers → storage: results were sent.
-pub const RESULTS_BELL: Bell = Bell {
-    name: "wayside/results-bell/v1",
+/// Analysers and uplink → storage: results, or acknowledgements, were sent.
+pub const STORAGE_BELL: Bell = Bell {
+    name: "wayside/storage-bell/v1",
 };
 
 /// Storage → uplink: rows were committed to the outbox.

@@ -60,17 +60,20 @@ pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 #[derive(Debug, Clone)]
 pub struct UplinkOptions {
     pub namespace: String,
+    /// The loop's tick: stop check, health, acknowledgement housekeeping.
+    pub poll_interval: Duration,
     /// How often the outbox is read when storage has not rung its bell
     /// (storage rings [`services::OUTBOX_BELL`] after each commit, so this
-    /// is only the fallback; housekeeping and the stop check run at it too).
-    pub poll_interval: Duration,
+    /// is only the fallback).
+    pub outbox_poll: Duration,
 }
 
 impl UplinkOptions {
     pub fn new(namespace: &str) -> UplinkOptions {
         UplinkOptions {
             namespace: namespace.to_string(),
-            poll_interval: Duration::from_millis(100),
+            poll_interval: Duration::from_millis(20),
+            outbox_poll: Duration::from_millis(250),
         }
     }
 }
@@ -160,7 +163,7 @@ fn jittered(base: Duration) -> Duration {
     base.mul_f64(0.75 + 0.5 * rand::random::<f64>())
 }
 
-fn send_ack(acks: &AckPublisher, message_id: &str) {
+fn send_ack(acks: &AckPublisher, bell: &services::Ringer, message_id: &str) {
     let Ok(id) = uuid::Uuid::parse_str(message_id) else {
         tracing::warn!(
             message_id,
@@ -174,8 +177,10 @@ fn send_ack(acks: &AckPublisher, message_id: &str) {
     };
     match acks.loan_uninit() {
         Ok(s) => {
-            if let Err(e) = s.write_payload(ack).send() {
-                tracing::warn!(error = ?e, "cannot pass an acknowledgement to storage");
+            match s.write_payload(ack).send() {
+                // Storage sleeps until there is work.
+                Ok(_) => bell.ring(),
+                Err(e) => tracing::warn!(error = ?e, "cannot pass an acknowledgement to storage"),
             }
         }
         Err(e) => tracing::warn!(error = ?e, "cannot pass an acknowledgement to storage"),
@@ -280,6 +285,12 @@ async fn drive(
         {
             return;
         }
+        // Stopping: the change that ended the connection has been seen, so
+        // `changed()` below would not fire again and the back-off would be
+        // slept out.
+        if *shutdown.borrow() {
+            return;
+        }
         let wait = jittered(backoff);
         backoff = (backoff * 2).min(conn.max_backoff);
         tokio::select! {
@@ -307,6 +318,7 @@ struct Uplink<'a> {
     site: &'a SiteConfig,
     stats: &'a UplinkStats,
     acks: &'a AckPublisher,
+    storage_bell: &'a services::Ringer,
     health_topic: String,
     db_path: std::path::PathBuf,
     outbox: Option<Connection>,
@@ -400,7 +412,7 @@ impl Uplink<'_> {
                     .fetch_max(us, Ordering::Relaxed);
                 match done.item {
                     Item::Outbox(id) => {
-                        send_ack(self.acks, &id);
+                        send_ack(self.acks, self.storage_bell, &id);
                         self.stats.acknowledged.fetch_add(1, Ordering::Relaxed);
                     }
                     Item::Health(id) => {
@@ -618,7 +630,7 @@ impl Uplink<'_> {
                     }
                     Ok(true) => {
                         if self.tracker.ack_due_again(&id, now, Duration::from_secs(2)) {
-                            send_ack(self.acks, &id);
+                            send_ack(self.acks, self.storage_bell, &id);
                         }
                     }
                     Err(e) => {
@@ -694,6 +706,9 @@ pub fn run(
     let storage_sub = services::subscriber(&storage_svc, &STORAGE_HEALTH)?;
     let mut report =
         services::StageReporter::new(&node, wayside_types::liveness::Stage::Uplink, stop.clone())?;
+    let storage_bell = services::ringer(&node, &services::STORAGE_BELL)?;
+    // Rung on the way out to wake the bell's thread.
+    let own_bell = services::ringer(&node, &services::OUTBOX_BELL)?;
     // Storage's outbox bell, heard by a thread of its own (iceoryx2 ports
     // stay on the thread that made them) and passed to the runtime.
     let outbox_rang = Arc::new(tokio::sync::Notify::new());
@@ -768,6 +783,7 @@ pub fn run(
             site,
             stats: &stats,
             acks: &acks,
+            storage_bell: &storage_bell,
             health_topic,
             db_path: site.storage.database_path(),
             outbox: None,
@@ -785,6 +801,7 @@ pub fn run(
             last_housekeeping: Instant::now(),
         };
         let mut tick = tokio::time::interval(options.poll_interval);
+        let mut last_pump = Instant::now();
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
             tokio::select! {
@@ -792,14 +809,20 @@ pub fn run(
                     Some(l) => up.on_link(l),
                     None => break,
                 },
-                _ = outbox_rang.notified() => up.pump(),
+                _ = outbox_rang.notified() => {
+                    up.pump();
+                    last_pump = Instant::now();
+                }
                 _ = tick.tick() => {
                     wayside_types::liveness::beat(wayside_types::liveness::Stage::Uplink);
                     if stop.load(Ordering::Relaxed) || !services::wait(&node, Duration::ZERO) {
                         break;
                     }
                     up.take_health(&health_sub, &storage_sub);
-                    up.pump();
+                    if last_pump.elapsed() >= options.outbox_poll {
+                        up.pump();
+                        last_pump = Instant::now();
+                    }
                     up.housekeeping(ack_timeout, &reconnect_tx);
                     if report.due() {
                         let h = &mut report.health;
@@ -853,6 +876,7 @@ pub fn run(
         let _ = tokio::time::timeout(Duration::from_secs(2), driver).await;
     });
     bell_stop.store(true, Ordering::Relaxed);
+    own_bell.ring();
     let _ = bell_thread.join();
     stats.connected.store(false, Ordering::Relaxed);
     tracing::info!("uplink stopped");
