@@ -1059,6 +1059,7 @@ fn vehicle_result(ev: &DetectorEvent, axles: &[ResultMessage]) -> ResultMessage 
     r.axle_index = ev.axle_index;
     r.axle_count = ev.axle_count;
     r.direction = ev.direction;
+    r.train = ev.train;
     let first = ev.axle_index as usize;
     let last = first + ev.axle_count as usize;
     for a in axles
