@@ -258,3 +258,59 @@ fn a_pass_ends_once_the_announced_consist_has_crossed() {
     assert_eq!(ends[0].axle_count, 16);
     assert!(ends[0].flags & wayside_types::payload::result_flags::CONSIST_MISMATCH != 0);
 }
+
+/// Scenario logs one after the other on one clock, `gap_s` apart (no frames
+/// in between), as a running appliance sees its traffic.
+fn back_to_back(names: &[&str], gap_s: f64) -> String {
+    let site = LoadedSite::reference().expect("site");
+    let model = wayside_sim_rig::SiteModel::build(&site.site).expect("model");
+    let mut out = String::new();
+    let mut last: Option<f64> = None;
+    for name in names {
+        let sc =
+            wayside_sim_rig::Scenario::from_file(&repo().join(format!("scenarios/{name}.toml")))
+                .expect("scenario");
+        let mut sink = wayside_sim_rig::LogSink { out: Vec::new() };
+        wayside_sim_rig::generate_into(&site.site, &site.wire, &model, &sc, name, &mut sink)
+            .expect("generate");
+        let text = String::from_utf8(sink.out).expect("utf-8");
+        let mut shift = None;
+        for line in text.lines() {
+            let Some((t, tail)) = line.strip_prefix('(').and_then(|r| r.split_once(')')) else {
+                continue;
+            };
+            let Ok(t) = t.parse::<f64>() else { continue };
+            let s = *shift.get_or_insert_with(|| last.map_or(0.0, |l| l + gap_s - t));
+            let t = t + s;
+            last = Some(last.map_or(t, |l| l.max(t)));
+            out.push_str(&format!("({t:.6}){tail}\n"));
+        }
+    }
+    out
+}
+
+#[test]
+fn a_train_that_stopped_and_reversed_out_is_closed_before_the_next_train() {
+    // The reversing train leaves wheels' pulses held while it stands; once it
+    // has gone and the site has been quiet, its pass must end, not wait for
+    // (and swallow) the next train.
+    let site = LoadedSite::reference().expect("site");
+    let text = back_to_back(&["stop-and-reverse", "commuter-4car-80kmh"], 150.0);
+    let run = wayside::accuracy::run_log(&site, &text);
+    let ends: Vec<(u32, String)> = run
+        .events
+        .iter()
+        .filter(|e| e.event_kind() == Some(DetectorEventKind::PassEnd))
+        .map(|e| {
+            (
+                e.axle_count,
+                e.train.train_number_text().unwrap_or_default(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        ends,
+        vec![(6, "941".to_string()), (16, "1234M".to_string())],
+        "passes (axles, train)"
+    );
+}

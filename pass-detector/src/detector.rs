@@ -988,7 +988,17 @@ impl Detector {
                         && vehicle_count(&p.axles, self.bogie_max_m)
                             == p.train.vehicle_count as usize)
             });
-        if complete || (quiet >= wait && balanced && !pending) || quiet >= MAX_QUIET_NS.max(wait) {
+        // Counts that do not balance (a wheel may stand between cribs) or
+        // pulses still held wait as long as a train may stand on the site;
+        // then the pass ends. A train that stopped and reversed out can
+        // leave them so for good, and waiting longer would let the next
+        // train run into its pass (seen with the library as one log).
+        let unsettled = self.standstill_timeout_ns.max(wait);
+        if complete
+            || (quiet >= wait && balanced && !pending)
+            || quiet >= unsettled
+            || quiet >= MAX_QUIET_NS.max(wait)
+        {
             self.settle_held();
             if complete {
                 self.stats.consist_closes += 1;
