@@ -291,10 +291,15 @@ impl Analyzer {
     fn horizon(&self) -> i64 {
         // Every channel with samples must have caught up; a channel that has
         // fallen silent (a dead bus) does not hold the results back.
+        // The ambient temperature (10 Hz, read as a 30 s median) need not be
+        // current: waiting for its next sample held every axle's results back
+        // by up to its sample period (the alarm latency's tail).
         let ends: Vec<i64> = self
             .rings
             .iter()
-            .flatten()
+            .enumerate()
+            .filter(|(i, _)| Some(*i) != self.ambient)
+            .filter_map(|(_, r)| r.as_ref())
             .filter(|r| !r.data.is_empty())
             .map(|r| r.end_t())
             .collect();
@@ -325,22 +330,42 @@ impl Analyzer {
                     .filter_map(|s| self.time_at(ev, s.2))
                     .max()
                     .unwrap_or(i64::MIN);
-                let reach = accel::half_window_m(self.wheel_diameter_m);
-                let accels = self
-                    .accels
-                    .iter()
-                    .filter_map(|a| {
-                        let t1 = self.time_at(ev, a.2 - reach)?;
-                        let t2 = self.time_at(ev, a.2 + reach)?;
-                        Some(t1.max(t2) + (accel::PAD_S * 1e9) as i64)
-                    })
-                    .max()
-                    .unwrap_or(i64::MIN);
-                cribs.max(scanners).max(accels).saturating_add(margin)
+                // The rail accelerometers' revolution windows reach beyond
+                // the last crib (in the decreasing direction, half a wheel
+                // circumference past it): their evidence is added to the
+                // corrected axles at the pass end, so that an axle's alarms
+                // do not wait for it (60 ms at 75 km/h).
+                cribs.max(scanners).saturating_add(margin)
             }
             Some(DetectorEventKind::PassStart) => ev.t_ns,
+            // The corrected axles carry the accelerometers' evidence.
+            Some(DetectorEventKind::PassEnd) => self
+                .pass
+                .as_ref()
+                .filter(|p| p.id == ev.pass_id)
+                .map_or(i64::MIN, |p| {
+                    p.axle_events
+                        .iter()
+                        .map(|a| self.accel_needs(a))
+                        .max()
+                        .unwrap_or(i64::MIN)
+                }),
             _ => i64::MIN,
         }
+    }
+
+    /// Time until which the accelerometers' samples for an axle must be in.
+    fn accel_needs(&self, ev: &DetectorEvent) -> i64 {
+        let reach = accel::half_window_m(self.wheel_diameter_m);
+        self.accels
+            .iter()
+            .filter_map(|a| {
+                let t1 = self.time_at(ev, a.2 - reach)?;
+                let t2 = self.time_at(ev, a.2 + reach)?;
+                Some(t1.max(t2) + (accel::PAD_S * 1e9) as i64)
+            })
+            .max()
+            .unwrap_or(i64::MIN)
     }
 
     fn drain(&mut self, out: &mut Vec<ResultMessage>) {
@@ -967,6 +992,11 @@ impl Analyzer {
                 };
                 let (t0, t1) = (ta.min(tb), ta.max(tb));
                 let pad = (accel::PAD_S * 1e9) as i64;
+                if ring.end_t() < t1 + pad {
+                    // Not all in yet: judged with the corrected axle at the
+                    // pass end.
+                    continue;
+                }
                 let samples = ring.window_t(t0 - pad, t1 + pad);
                 if samples.len() < 16 {
                     continue;
