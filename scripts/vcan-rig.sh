@@ -36,8 +36,6 @@ KERNEL=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
 # host), and the daemon must keep up with two 1 Mbit/s buses in real time.
 cargo build --release --locked --bin wayside --bin sim-rig -p wayside -p wayside-sim-rig
 cargo build --release --locked -p wayside-acquisition --example socketcan_conformance --example bus_health
-BIN=$ROOT/target/release
-EX=$ROOT/target/release/examples
 MOSQUITTO=$(command -v mosquitto || echo /usr/sbin/mosquitto)
 
 # Under target/: the guest mounts a /tmp of its own but shares the rest.
@@ -56,6 +54,13 @@ mkdir -p "$ROOT/target"
 WORK=$(mktemp -d "$ROOT/target/vcan-rig.XXXXXX") || return 1
 chmod 755 "$WORK"
 WORKS+=("$WORK")
+# The guest runs copies: a build on the host while the VM runs does not
+# change the binaries under it.
+BIN=$WORK/bin
+EX=$WORK/bin
+mkdir -p "$BIN"
+cp "$ROOT/target/release/wayside" "$ROOT/target/release/sim-rig" \
+    "$ROOT/target/release/examples/socketcan_conformance" "$ROOT/target/release/examples/bus_health" "$BIN/" || return 1
 
 # The reference site on vcan0/vcan1.
 "$BIN/wayside" config default | python3 -c '
@@ -335,6 +340,20 @@ rc = open(f"{W}/daemon.rc").read().strip()
 if rc != "0":
     fail(f"the daemon exited with {rc} on SIGTERM")
 if errors:
+    # What the daemon did when, against the guest script's marks.
+    t0 = marks["daemon-started"]
+    print("vcan rig: timeline (s after the daemon started):")
+    for k, v in sorted(marks.items(), key=lambda kv: kv[1]):
+        print(f"  {v - t0:8.3f}  mark {k}")
+    from datetime import datetime
+    for line in log.splitlines():
+        if any(n in line for n in ("entering the site", "left the site", "pass stored", "fault raised", "fault cleared", "ERROR")):
+            ts = line.split()[0]
+            try:
+                t = datetime.fromisoformat(ts.replace("Z", "+00:00")).timestamp()
+            except ValueError:
+                continue
+            print(f"  {t - t0:8.3f}  " + " ".join(line.split()[1:])[:200])
     # Runs 0, 1, 2 and 4 are compared; a guest that fell far behind real
     # time (an overloaded host) stretched what the daemon saw.
     lag = max(int(x) for i, x in enumerate(late) if i != 3) / 1000
