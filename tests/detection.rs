@@ -3,7 +3,7 @@
 
 use wayside::accuracy::{Stat, count_events, evaluate_library};
 use wayside_acquisition::LoadedSite;
-use wayside_types::payload::DetectorEventKind;
+use wayside_types::payload::{DetectorEventKind, ResultKind, result_flags};
 
 use crate::common::repo;
 
@@ -313,4 +313,111 @@ fn a_train_that_stopped_and_reversed_out_is_closed_before_the_next_train() {
         vec![(6, "941".to_string()), (16, "1234M".to_string())],
         "passes (axles, train)"
     );
+}
+
+/// `text` without the frames of bus `iface` from `from_s` to `to_s` after
+/// its first frame: the bus was down.
+fn without_bus(text: &str, iface: &str, from_s: f64, to_s: f64) -> String {
+    let mut t0 = None;
+    let mut out = String::with_capacity(text.len());
+    for line in text.lines() {
+        let t = line
+            .strip_prefix('(')
+            .and_then(|r| r.split_once(')'))
+            .and_then(|(t, _)| t.parse::<f64>().ok());
+        if let Some(t) = t {
+            let rel = t - *t0.get_or_insert(t);
+            if (from_s..to_s).contains(&rel) && line.split_whitespace().nth(1) == Some(iface) {
+                continue;
+            }
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    out
+}
+
+#[test]
+fn a_bus_outage_in_the_middle_of_a_train_neither_merges_trains_nor_invents_one() {
+    // can0 carries one rail's bridges. It goes down at moments spread over
+    // the first commuter's time on the site (some with a wheel in a can0
+    // crib), and comes back either 2 s later, in the middle of the train, or
+    // only with the next commuter 9.5 s after the first one's log ended. The
+    // standstill timeout is 10 s, as on the vcan rig, where a bridge that
+    // went down under a wheel and resumed low with the next train dated the
+    // first train's last wheel to the next train's arrival: the two merged.
+    // A bridge back in the middle of a train saw only its last wheels, which
+    // formed a pass without axles, reported as a train.
+    let mut site = LoadedSite::reference().expect("site");
+    site.site.detection.standstill_timeout_s = 10.0;
+    let text = back_to_back(&["commuter-4car-80kmh", "commuter-4car-80kmh"], 9.5);
+    // When the first train's axles crossed, after the log's first frame.
+    let clean = wayside::accuracy::run_log(&site, &text);
+    let t0 = text
+        .lines()
+        .next()
+        .and_then(|l| l.strip_prefix('(')?.split_once(')')?.0.parse::<f64>().ok())
+        .expect("first frame time");
+    // (Each axle is published when it has crossed and again, corrected, at
+    // the pass end.)
+    let mut axles: Vec<f64> = clean
+        .results
+        .iter()
+        .filter(|r| r.result_kind() == Some(ResultKind::Axle))
+        .map(|r| r.t_ns as f64 * 1e-9 - t0)
+        .collect();
+    axles.sort_by(f64::total_cmp);
+    axles.dedup();
+    assert_eq!(axles.len(), 32, "two commuters of 16 axles");
+    let (first_s, last_s) = (axles[0], axles[15]);
+    // The bus comes back with the second log's first frames.
+    let times: Vec<f64> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix('(')?.split_once(')')?.0.parse::<f64>().ok())
+        .collect();
+    let next_train_s = times
+        .windows(2)
+        .find(|w| w[1] - w[0] > 5.0)
+        .map(|w| w[1] - t0 - 0.001)
+        .expect("the gap between the logs");
+    let mut problems = Vec::new();
+    for k in 0..16 {
+        let down_s = first_s - 0.05 + (last_s - first_s) * k as f64 / 15.0;
+        for up_s in [down_s + 2.0, next_train_s - 0.01] {
+            let run = wayside::accuracy::run_log(&site, &without_bus(&text, "can0", down_s, up_s));
+            let passes: Vec<_> = run
+                .results
+                .iter()
+                .filter(|r| r.result_kind() == Some(ResultKind::Pass))
+                .collect();
+            let case = format!("can0 down {down_s:.2}-{up_s:.2} s");
+            let [first, second] = passes.as_slice() else {
+                problems.push(format!(
+                    "{case}: {} passes reported ({:?} axles)",
+                    passes.len(),
+                    passes.iter().map(|p| p.axle_count).collect::<Vec<_>>()
+                ));
+                continue;
+            };
+            // The first train: its can0 wheels without data, said so.
+            let cut = down_s < last_s && first.flags & result_flags::DATA_GAP == 0;
+            if cut || first.train.train_number_text().as_deref() != Some("1234M") {
+                problems.push(format!(
+                    "{case}: the first train is not 1234M flagged data_gap (flags {:#x})",
+                    first.flags
+                ));
+            }
+            // The second: whole, untouched by the first.
+            if second.axle_count != 16
+                || second.flags & (result_flags::DATA_GAP | result_flags::CONSIST_MISMATCH) != 0
+                || second.train.train_number_text().as_deref() != Some("1234M")
+            {
+                problems.push(format!(
+                    "{case}: the second train has {} axles, flags {:#x}",
+                    second.axle_count, second.flags
+                ));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
 }

@@ -167,7 +167,12 @@ pub struct Assembler {
     clock: Instant,
     /// Blocks close once they span this long (source time).
     max_span_ns: i64,
+    /// Receive time of the last look for groups that went quiet.
+    quiet_checked_ns: i64,
 }
+
+/// How often (receive time) the assembler looks for groups that went quiet.
+const QUIET_CHECK_NS: i64 = 5_000_000;
 
 impl Assembler {
     pub fn new(wire: WireFormat) -> Assembler {
@@ -205,6 +210,7 @@ impl Assembler {
             stats: AcquisitionStats::default(),
             clock: Instant::now(),
             max_span_ns: MAX_BLOCK_SPAN_NS,
+            quiet_checked_ns: i64::MIN,
         }
     }
 
@@ -236,6 +242,25 @@ impl Assembler {
             Some(Target::Consist) => self.push_consist(f, out),
             Some(Target::Group(g)) => self.push_frame(g as usize, f, out),
         }
+        self.close_quiet_groups(f.t_ns, out);
+    }
+
+    /// Closes the open block of every group that has received nothing for
+    /// four of its sample periods (at least a block span) by `now_ns`: a
+    /// bus that went down while another talks must not hold its last
+    /// samples back until it returns, perhaps with the next train, when
+    /// they would arrive out of their time.
+    fn close_quiet_groups(&mut self, now_ns: i64, out: &mut Vec<Output>) {
+        if now_ns.saturating_sub(self.quiet_checked_ns) < QUIET_CHECK_NS {
+            return;
+        }
+        self.quiet_checked_ns = now_ns;
+        for state in &mut self.groups {
+            let quiet_ns = (4 * state.meta.period_ns).max(self.max_span_ns);
+            if state.block.n_samples > 0 && now_ns.saturating_sub(state.last_rx_ns) > quiet_ns {
+                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+            }
+        }
     }
 
     /// Takes one IIO scan.
@@ -256,6 +281,7 @@ impl Assembler {
         if self.push_sample(gi, s.t_ns, None, &values, sat, false, out) {
             self.stats.saturated_samples += u64::from(sat.count_ones());
         }
+        self.close_quiet_groups(s.t_ns, out);
     }
 
     fn push_beacon(&mut self, f: &FrameRecord, out: &mut Vec<Output>) {

@@ -152,6 +152,8 @@ pub struct AnalyzerStats {
     pub vehicles: u64,
     pub passes: u64,
     pub wheels_without_data: u64,
+    /// Passes the detector ended without an axle (not reported).
+    pub passes_without_axles: u64,
 }
 
 /// The analyser.
@@ -440,6 +442,12 @@ impl Analyzer {
                 if let Some(p) = self.pass.as_mut().filter(|p| p.id == ev.pass_id) {
                     p.vehicle_events.push(*ev);
                 }
+            }
+            // Pulses that formed no axle are not a train: nothing to report
+            // (the detector logs them).
+            Some(DetectorEventKind::PassEnd) if ev.axle_count == 0 => {
+                self.pass = None;
+                self.stats.passes_without_axles += 1;
             }
             Some(DetectorEventKind::PassEnd) => {
                 let mut r = ResultMessage::new(ResultKind::Pass, ev.pass_id);
@@ -1345,6 +1353,44 @@ mod tests {
         // A jump back in time starts afresh.
         r.push_block(1_000, &[1.0]);
         assert_eq!(r.end_t(), 2_000);
+    }
+
+    #[test]
+    fn a_pass_that_formed_no_axle_is_not_reported() {
+        let site = SiteConfig::from_toml_str(
+            wayside_types::REFERENCE_SITE_TOML,
+            std::path::Path::new("/etc/wayside"),
+        )
+        .expect("reference site");
+        let mut an = Analyzer::new(&site);
+        let mut out = Vec::new();
+        let mut eos = SampleBlock::empty();
+        eos.flags = wayside_types::payload::block_flags::END_OF_STREAM;
+        an.push_block(&eos, &mut out);
+        let id = [7; 16];
+        an.push_event(
+            &DetectorEvent::new(DetectorEventKind::PassStart, id, 1_000),
+            &mut out,
+        );
+        let end = DetectorEvent::new(DetectorEventKind::PassEnd, id, 2_000);
+        an.push_event(&end, &mut out);
+        assert!(out.is_empty(), "{out:?}");
+        assert_eq!(an.stats().passes_without_axles, 1);
+        assert_eq!(an.stats().passes, 0);
+        // The same pass with an axle counted is reported.
+        let mut end = end;
+        end.axle_count = 1;
+        an.push_event(
+            &DetectorEvent::new(DetectorEventKind::PassStart, id, 3_000),
+            &mut out,
+        );
+        an.push_event(&end, &mut out);
+        assert_eq!(
+            out.iter()
+                .filter(|r| r.result_kind() == Some(ResultKind::Pass))
+                .count(),
+            1
+        );
     }
 
     fn thresholds() -> Thresholds {

@@ -149,6 +149,11 @@ pub struct DetectorStats {
     pub count_disagreements: u64,
     /// Passes closed as soon as the consist telegram's axles had crossed.
     pub consist_closes: u64,
+    /// Pulses whose wheel left while the channel's samples were missing.
+    pub pulses_cut_by_gaps: u64,
+    /// Passes that formed no axle (pulses on too few bridges: noise, or
+    /// bridges back from an outage in the middle of a train).
+    pub passes_without_axles: u64,
 }
 
 /// Generates pass IDs. Production uses UUID v7 (time-ordered); tests may
@@ -448,6 +453,26 @@ impl Detector {
                 ch.zero += alpha * x;
                 ch.noise_ms += alpha * (x * x - ch.noise_ms);
             }
+        } else if x < self.off_kn && t - ch.last_t > OFF_DEBOUNCE_NS {
+            // The samples stopped while a wheel was in the crib (its bus went
+            // down) and resume low: the wheel left unseen, after the last
+            // sample before the gap. Ending the pulse now, at the resumption,
+            // would date the site's last activity to whenever the bus came
+            // back, possibly the next train, which then ran into this pass.
+            let left_by = ch.last_t;
+            ch.on = false;
+            ch.below_since = None;
+            if ch.t_down < ch.t_up {
+                ch.t_down = left_by;
+            }
+            ch.last_off_t = left_by;
+            let (t_up, t_down, station) = (ch.t_up, ch.t_down, ch.station);
+            ch.damaged = false;
+            ch.last_value = x;
+            ch.last_t = t;
+            self.stats.pulses_cut_by_gaps += 1;
+            self.pulse_done(ci, station, t_up, t_down, true);
+            return;
         } else {
             if ch.last_value > self.on_kn && x <= self.on_kn {
                 ch.t_down = interpolate(ch.last_t, ch.last_value, t, x, self.on_kn);
@@ -1060,6 +1085,11 @@ impl Detector {
         };
         pass.flags |= flags;
         let n_axles = pass.axles.len();
+        if n_axles == 0 {
+            // Not a train: the analysers drop the pass (its end still goes
+            // out, so that nothing waits for it).
+            self.stats.passes_without_axles += 1;
+        }
 
         // Vehicles: bogies from short spacings, two bogies to a vehicle.
         let bogies = bogies(&pass.axles, self.bogie_max_m);

@@ -115,6 +115,13 @@ pub fn run(
                     train = ev.train.train_number_text().unwrap_or_default(),
                     "train entering the site"
                 ),
+                Some(wayside_types::DetectorEventKind::PassEnd) if ev.axle_count == 0 => {
+                    tracing::warn!(
+                        pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
+                        "pulses that formed no axle (noise, or bridges back from an outage \
+                         in the middle of a train): no train is recorded"
+                    )
+                }
                 Some(wayside_types::DetectorEventKind::PassEnd) => tracing::info!(
                     pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
                     train = ev.train.train_number_text().unwrap_or_default(),
