@@ -256,6 +256,23 @@ const STAGES_SHOWN: [&str; 5] = [
     "uplink",
 ];
 
+/// `wayside run` of the reference site (all stages in one process) reading
+/// `log` at real-time pace, as if it came from the buses.
+fn live_run(log: &std::path::Path, data: &std::path::Path, ns: &str, broker: &str) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_wayside"));
+    c.args(["run", "--config"])
+        .arg(repo().join("config/site.toml"))
+        .args(["--broker", broker, "--namespace", ns, "--data-dir"])
+        .arg(data)
+        .arg("--log")
+        .arg(log)
+        .args(["--pace", "realtime"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    c
+}
+
 #[test]
 fn status_reads_live_health_and_serves_it_as_prometheus_text() {
     use std::io::{BufRead as _, Read as _, Write as _};
@@ -264,17 +281,7 @@ fn status_reads_live_health_and_serves_it_as_prometheus_text() {
     let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
     let data = dir.path().join("data");
     let ns = unique_namespace("live");
-    let mut run = Command::new(env!("CARGO_BIN_EXE_wayside"))
-        .args(["run", "--config"])
-        .arg(repo().join("config/site.toml"))
-        .args(["--broker", &broker.url(), "--namespace", &ns, "--data-dir"])
-        .arg(&data)
-        .arg("--log")
-        .arg(&log)
-        .args(["--pace", "realtime"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
+    let mut run = live_run(&log, &data, &ns, &broker.url())
         .spawn()
         .expect("run");
     let status = || {
@@ -531,23 +538,7 @@ fn sigterm_stops_the_whole_daemon_whichever_thread_sees_it() {
     let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
     for attempt in 0..8 {
         let data = dir.path().join(format!("data{attempt}"));
-        let mut run = Command::new(env!("CARGO_BIN_EXE_wayside"))
-            .args(["run", "--config"])
-            .arg(repo().join("config/site.toml"))
-            .args([
-                "--broker",
-                &broker.url(),
-                "--namespace",
-                &unique_namespace("sigterm"),
-                "--data-dir",
-            ])
-            .arg(&data)
-            .arg("--log")
-            .arg(&log)
-            .args(["--pace", "realtime"])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
+        let mut run = live_run(&log, &data, &unique_namespace("sigterm"), &broker.url())
             .spawn()
             .expect("run");
         // Mid-train: samples flowing through every stage.
@@ -571,4 +562,95 @@ fn sigterm_stops_the_whole_daemon_whichever_thread_sees_it() {
             status.unwrap_or_else(|| panic!("run {attempt}: still running 40 s after SIGTERM"));
         assert!(status.success(), "run {attempt}: {status}");
     }
+}
+
+/// Waits for `child` to exit, at most `limit`; None if it did not (killed).
+fn exit_within(
+    child: &mut std::process::Child,
+    limit: Duration,
+) -> Option<std::process::ExitStatus> {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            return Some(s);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A stop while a train is on the site: acquisition ends the stream, and the
+/// pass detector, the analysers and storage drain up to its end, so the
+/// train's axles so far are stored (the report saying it is not whole),
+/// not dropped with the stages' queues.
+#[test]
+fn a_train_on_the_site_when_the_daemon_is_stopped_is_stored_not_lost() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (log, _) = crate::common::simulate("commuter-4car-80kmh.toml", dir.path());
+    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    let data = dir.path().join("data");
+    let stderr_path = dir.path().join("daemon.log");
+    let mut run = live_run(&log, &data, &unique_namespace("midtrain"), &broker.url())
+        .env("RUST_LOG", "info")
+        .env("WAYSIDE_LOG_FORMAT", "json")
+        .stderr(std::fs::File::create(&stderr_path).expect("log file"))
+        .spawn()
+        .expect("run");
+    let entered = Instant::now() + Duration::from_secs(60);
+    while !std::fs::read_to_string(&stderr_path)
+        .unwrap_or_default()
+        .contains("train entering the site")
+    {
+        assert!(Instant::now() < entered, "no train entered within 60 s");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // The 16 axles take 3.4 s to pass at 80 km/h: stop in the middle.
+    std::thread::sleep(Duration::from_millis(1200));
+    let _ = Command::new("kill")
+        .args(["-TERM", &run.id().to_string()])
+        .status();
+    let stopped = Instant::now();
+    let status =
+        exit_within(&mut run, Duration::from_secs(40)).expect("exit within 40 s of SIGTERM");
+    println!("stopped {} ms after SIGTERM", stopped.elapsed().as_millis());
+    let log_text = std::fs::read_to_string(&stderr_path).unwrap_or_default();
+    assert!(status.success(), "{status}: {log_text}");
+    let out = Command::new(env!("CARGO_BIN_EXE_wayside"))
+        .args(["passes", "--json", "--db"])
+        .arg(data.join("wayside.db"))
+        .output()
+        .expect("passes");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let passes: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let passes = passes.as_array().expect("array");
+    assert_eq!(passes.len(), 1, "{passes:?}\n{log_text}");
+    let p = &passes[0];
+    let axles = p["axle_count"].as_u64().expect("axle_count");
+    assert!(
+        (1..16).contains(&axles),
+        "{axles} axles of 16 stored: not stopped mid-train"
+    );
+    assert_eq!(
+        p["axles"].as_array().map(Vec::len),
+        Some(axles as usize),
+        "{p}"
+    );
+    let flags: Vec<&str> = p["validity"]["flags"]
+        .as_array()
+        .map(|f| f.iter().filter_map(|x| x.as_str()).collect())
+        .unwrap_or_default();
+    assert_eq!(p["validity"]["valid"], false, "{p}");
+    assert!(
+        flags.contains(&"truncated"),
+        "the report does not say the train was cut: {flags:?}"
+    );
+    println!("{axles} of 16 axles stored, flags {flags:?}");
 }

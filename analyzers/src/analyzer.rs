@@ -269,6 +269,8 @@ impl Analyzer {
         if b.is_end_of_stream() {
             self.ended = true;
         } else {
+            // A restarted acquisition stage streams on after its marker.
+            self.ended = false;
             for col in 0..b.n_channels as usize {
                 if let Some(Some(ring)) = self.rings.get_mut(b.channels[col] as usize) {
                     ring.push_block(b.t0_ns, b.column(col));

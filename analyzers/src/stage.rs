@@ -65,7 +65,9 @@ pub fn run(
     let mut out = Vec::new();
     let mut ended = false;
     tracing::info!("analysers started");
-    while !stop.load(Ordering::Relaxed) {
+    let mut shutdown = services::Shutdown::new(stop.clone());
+    // After a stop, the end of the stream brings the last pass's results.
+    while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Analyzers);
         let mut busy = false;
         // Samples first: an event is only complete once its samples are in.
@@ -90,9 +92,8 @@ pub fn run(
         let sent = !out.is_empty();
         report.health.sent += out.len() as u64;
         for r in out.drain(..) {
-            if r.result_kind() == Some(ResultKind::EndOfStream) {
-                ended = true;
-            }
+            // (A restarted acquisition stage streams on after its marker.)
+            ended = r.result_kind() == Some(ResultKind::EndOfStream);
             let s = results
                 .loan_uninit()
                 .map_err(|e| err(RESULTS.name)(format!("{e:?}")))?;
@@ -118,8 +119,8 @@ pub fn run(
             // A storage stage that (re)started gets the publisher's history now.
             let _ = results.update_connections();
         }
-        if !busy && !services::wait(&node, Duration::from_millis(5)) {
-            break;
+        if !busy {
+            shutdown.idle(&node, Duration::from_millis(5));
         }
     }
     let stats = an.stats().clone();

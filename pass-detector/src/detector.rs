@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 use wayside_types::config::{ChannelKind, SiteConfig};
 use wayside_types::payload::{
     BeaconEvent, ChannelHealth, DetectorEvent, DetectorEventKind, MAX_HEALTH_CHANNELS,
-    MAX_STATIONS, SampleBlock, TrainId, result_flags,
+    MAX_STATIONS, SampleBlock, TrainId, block_flags, result_flags,
 };
 use wayside_types::units::kmh_to_mps;
 
@@ -380,7 +380,11 @@ impl Detector {
     /// Takes a sample block; appends the events it completes to `out`.
     pub fn push(&mut self, block: &SampleBlock, out: &mut Vec<DetectorEvent>) {
         if block.is_end_of_stream() {
-            self.finish(out);
+            if block.flags & block_flags::STOPPED != 0 {
+                self.finish_stopped(out);
+            } else {
+                self.finish(out);
+            }
             self.expire_beacons(block.t0_ns, true, out);
             out.push(DetectorEvent::new(
                 DetectorEventKind::EndOfStream,
@@ -1034,9 +1038,19 @@ impl Detector {
 
     /// Ends an open pass at the end of the stream.
     pub fn finish(&mut self, out: &mut Vec<DetectorEvent>) {
+        let truncated = self.channels.iter().any(|c| c.on);
+        self.finish_with(truncated, out);
+    }
+
+    /// Ends an open pass when the source was stopped: the train may still
+    /// be on the site, so the pass is truncated.
+    pub fn finish_stopped(&mut self, out: &mut Vec<DetectorEvent>) {
+        self.finish_with(true, out);
+    }
+
+    fn finish_with(&mut self, truncated: bool, out: &mut Vec<DetectorEvent>) {
         if self.pass.is_some() {
             self.settle_held();
-            let truncated = self.channels.iter().any(|c| c.on);
             let flags = if truncated {
                 result_flags::TRUNCATED
             } else {

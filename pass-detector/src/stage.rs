@@ -76,7 +76,9 @@ pub fn run(
     let mut ended = false;
     let mut pass_ended = false;
     tracing::info!("pass detector started");
-    while !stop.load(Ordering::Relaxed) {
+    let mut shutdown = services::Shutdown::new(stop.clone());
+    // After a stop, the end of the stream closes the pass on the site.
+    while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::PassDetector);
         let mut busy = false;
         while let Some(b) = beacons
@@ -96,9 +98,8 @@ pub fn run(
             };
             busy = true;
             let block = s.payload();
-            if block.is_end_of_stream() {
-                ended = true;
-            }
+            // (A restarted acquisition stage streams on after its marker.)
+            ended = block.is_end_of_stream();
             det.push(block, &mut out);
         }
         for ev in out.drain(..) {
@@ -163,8 +164,8 @@ pub fn run(
         }
         // 5 ms: live sample blocks come every 10 ms per group; waking more
         // often only burns CPU.
-        if !busy && !services::wait(&node, Duration::from_millis(5)) {
-            break;
+        if !busy {
+            shutdown.idle(&node, Duration::from_millis(5));
         }
     }
     let stats = det.stats().clone();

@@ -930,7 +930,10 @@ pub fn run(
         move |e: String| StorageStageError::Transport { service, detail: e }
     };
     let result = (|| -> Result<(), StorageStageError> {
-        while !stop.load(Ordering::Relaxed) {
+        let mut shutdown = services::Shutdown::new(stop.clone());
+        // After a stop, the results up to the end-of-stream marker are taken.
+        let mut ended = false;
+        while !shutdown.finished(ended) {
             wayside_types::liveness::beat(wayside_types::liveness::Stage::Storage);
             let mut busy = false;
             // Take results while memory allows; beyond it the lossless
@@ -945,6 +948,8 @@ pub fn run(
                 busy = true;
                 let r = *s.payload();
                 drop(s);
+                // (A restarted acquisition stage streams on after its marker.)
+                ended = r.result_kind() == Some(ResultKind::EndOfStream);
                 report.health.received += 1;
                 w.accept(r);
             }
@@ -995,9 +1000,12 @@ pub fn run(
                 let _ = p.update_connections();
             }
             if !busy {
-                storage_bell.wait(idle);
-                if !services::wait(&node, Duration::ZERO) {
-                    break;
+                if shutdown.requested() {
+                    shutdown.idle(&node, Duration::from_millis(2));
+                } else {
+                    storage_bell.wait(idle);
+                    // A signal is seen here (and the loop drains).
+                    let _ = services::wait(&node, Duration::ZERO);
                 }
             }
         }

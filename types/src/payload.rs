@@ -37,6 +37,9 @@ pub mod status {
 pub mod block_flags {
     /// The source has ended (end of a log); no more blocks follow.
     pub const END_OF_STREAM: u16 = 1 << 0;
+    /// With [`END_OF_STREAM`]: the source was stopped (the daemon's stop),
+    /// not read to its end; a train still on the site is cut short.
+    pub const STOPPED: u16 = 1 << 1;
 }
 
 /// A run of calibrated samples of the channels carried by one DBC message.

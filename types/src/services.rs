@@ -320,6 +320,52 @@ pub fn termination_requested() -> bool {
     TERMINATION.load(Ordering::SeqCst)
 }
 
+/// How long a stopping stage goes on taking what its upstream still sends.
+pub const DRAIN_LIMIT: Duration = Duration::from_secs(3);
+
+/// A stage's way out after a stop (its flag or a signal). Acquisition
+/// sends the end-of-stream marker when it stops; each stage downstream goes
+/// on until the marker has come through it (at most [`DRAIN_LIMIT`], for an
+/// upstream that died), so that the train on the site when the daemon was
+/// stopped is closed, analysed and stored, not dropped on the way.
+#[derive(Debug)]
+pub struct Shutdown {
+    stop: Arc<AtomicBool>,
+    since: Option<Instant>,
+}
+
+impl Shutdown {
+    pub fn new(stop: Arc<AtomicBool>) -> Shutdown {
+        Shutdown { stop, since: None }
+    }
+
+    /// Whether a stop has been asked for.
+    pub fn requested(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || termination_requested()
+    }
+
+    /// Whether the stage's loop ends now; `drained`: the end-of-stream
+    /// marker has come through since the stage last took data.
+    pub fn finished(&mut self, drained: bool) -> bool {
+        if !self.requested() {
+            return false;
+        }
+        if drained {
+            return true;
+        }
+        let since = *self.since.get_or_insert_with(Instant::now);
+        since.elapsed() >= DRAIN_LIMIT
+    }
+
+    /// An idle turn of `cycle`: on the node until a stop is asked for (a
+    /// signal ends the node's wait), then a plain sleep while draining.
+    pub fn idle(&self, node: &Node<Svc>, cycle: Duration) {
+        if self.requested() || !wait(node, cycle) {
+            std::thread::sleep(cycle.clamp(Duration::from_millis(1), Duration::from_millis(5)));
+        }
+    }
+}
+
 /// Drop counters shared between a publisher's backpressure handler and its stage.
 #[derive(Debug, Default)]
 pub struct DropCounter {
