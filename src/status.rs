@@ -270,20 +270,6 @@ fn all_latest<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
     }
 }
 
-/// The stage's name of a [`StageHealth::stage`] number.
-fn stage_name(n: u8) -> &'static str {
-    [
-        "acquisition",
-        "pass-detector",
-        "analyzers",
-        "storage",
-        "uplink",
-    ]
-    .get(n as usize)
-    .copied()
-    .unwrap_or("?")
-}
-
 /// Collects the status of the appliance of `namespace`.
 pub fn collect(site: &LoadedSite, namespace: &str, wait: Duration) -> Status {
     let mut st = Status {
@@ -404,7 +390,7 @@ pub fn render(st: &Status) -> String {
             let _ = writeln!(
                 s,
                 "  {:<14} {:>7} {:>12} {:>12} {:>8} {:>8}  {uplink}",
-                stage_name(h.stage),
+                wayside_types::liveness::Stage::name_of(h.stage),
                 h.pid,
                 h.received,
                 h.sent,
@@ -547,7 +533,11 @@ pub fn prometheus(st: &Status) -> String {
         let _ = writeln!(s, "# TYPE wayside_stage_dropped_total counter");
         let _ = writeln!(s, "# TYPE wayside_stage_backlog gauge");
         for h in &st.stage_health {
-            let l = format!("stage=\"{}\",pid=\"{}\"", stage_name(h.stage), h.pid);
+            let l = format!(
+                "stage=\"{}\",pid=\"{}\"",
+                wayside_types::liveness::Stage::name_of(h.stage),
+                h.pid
+            );
             let _ = writeln!(s, "wayside_stage_received_total{{{l}}} {}", h.received);
             let _ = writeln!(s, "wayside_stage_sent_total{{{l}}} {}", h.sent);
             let _ = writeln!(s, "wayside_stage_dropped_total{{{l}}} {}", h.dropped);

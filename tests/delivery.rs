@@ -218,6 +218,31 @@ fn broker_down_while_twenty_trains_pass_then_back_everything_arrives_once() {
     assert_eq!(health[0].0, "wayside/REF-K12/health");
     assert_eq!(health[0].1["status"], "online");
     assert_valid_message(&health[0].0, &health[0].1);
+    // It carries every stage's own figures.
+    let stages = health[0].1["stages"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    let mut names: Vec<&str> = stages.iter().filter_map(|s| s["stage"].as_str()).collect();
+    names.sort_unstable();
+    assert_eq!(
+        names,
+        [
+            "acquisition",
+            "analyzers",
+            "pass-detector",
+            "storage",
+            "uplink"
+        ],
+        "{stages:?}"
+    );
+    let stage = |n: &str| stages.iter().find(|s| s["stage"] == n).expect("stage");
+    assert!(
+        stage("acquisition")["received"].as_u64() > Some(0),
+        "{stages:?}"
+    );
+    assert!(stage("uplink")["connected"].is_boolean(), "{stages:?}");
+    assert!(stage("storage")["connected"].is_null(), "{stages:?}");
     eprintln!(
         "delivery[{}]: broker down for 20 trains: {} reports + {} alarms ({} messages) at the depot {:.2} s after the link returned; {} duplicates received and ignored",
         broker.name,

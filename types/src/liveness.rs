@@ -29,6 +29,20 @@ impl Stage {
             _ => return None,
         })
     }
+
+    /// The `--stage` name of a stage's number (as in [`crate::payload::StageHealth`]).
+    pub fn name_of(n: u8) -> &'static str {
+        [
+            "acquisition",
+            "pass-detector",
+            "analyzers",
+            "storage",
+            "uplink",
+        ]
+        .get(n as usize)
+        .copied()
+        .unwrap_or("?")
+    }
 }
 
 static BEATS: [AtomicU64; 5] = [const { AtomicU64::new(0) }; 5];

@@ -472,6 +472,7 @@ pub type StorageHealthSubscriber = Subscriber<Svc, StorageHealth, ()>;
 pub type BusHealthPublisher = Publisher<Svc, BusHealth, ()>;
 pub type BusHealthSubscriber = Subscriber<Svc, BusHealth, ()>;
 pub type StageHealthPublisher = Publisher<Svc, StageHealth, ()>;
+pub type StageHealthSubscriber = Subscriber<Svc, StageHealth, ()>;
 
 /// A stage's [`StageHealth`] reporter: publishes at most once a second.
 #[derive(Debug)]

@@ -38,10 +38,10 @@ use rusqlite::{Connection, OpenFlags, OptionalExtension as _};
 use tokio::sync::{mpsc, watch};
 use wayside_types::config::SiteConfig;
 use wayside_types::outbox::{COUNT_PENDING, MESSAGE_PENDING, SELECT_MESSAGE, SELECT_PENDING_IDS};
-use wayside_types::payload::{ChannelHealth, OutboxAck, StorageHealth};
+use wayside_types::payload::{ChannelHealth, OutboxAck, StageHealth, StorageHealth};
 use wayside_types::services::{
     self, AckPublisher, DropCounter, HEALTH, HealthSubscriber, OUTBOX_ACKS, PortError,
-    STORAGE_HEALTH, StorageHealthSubscriber,
+    STORAGE_HEALTH, StageHealthSubscriber, StorageHealthSubscriber,
 };
 
 pub use messages::{
@@ -332,6 +332,8 @@ struct Uplink<'a> {
     /// The newest bridge snapshot and storage report the health message is made of.
     last_channels: Option<ChannelHealth>,
     last_storage: Option<StorageHealth>,
+    /// Each stage's last own report, by stage number.
+    last_stages: [Option<StageHealth>; 5],
     /// An `online` status to announce on this connection (no snapshot yet).
     announce: bool,
     /// ID of the `offline` status sent on stopping, and whether it was acknowledged.
@@ -456,7 +458,28 @@ impl Uplink<'_> {
     /// Takes the newest health snapshot, if the detector sent one, and the
     /// newest storage report; a new snapshot, or storage changing its state
     /// (a full disk, space returning), makes a new health message.
-    fn take_health(&mut self, sub: &HealthSubscriber, storage: &StorageHealthSubscriber) {
+    fn take_health(
+        &mut self,
+        sub: &HealthSubscriber,
+        storage: &StorageHealthSubscriber,
+        stages: &StageHealthSubscriber,
+    ) {
+        // The stages' own figures go out with the next health message.
+        loop {
+            match stages.receive() {
+                Ok(Some(s)) => {
+                    let h = *s.payload();
+                    if let Some(slot) = self.last_stages.get_mut(h.stage as usize) {
+                        *slot = Some(h);
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "cannot receive the stages' figures");
+                    break;
+                }
+            }
+        }
         let mut newest: Option<ChannelHealth> = None;
         loop {
             match sub.receive() {
@@ -506,6 +529,12 @@ impl Uplink<'_> {
             self.site,
             self.last_channels.as_ref(),
             self.last_storage.as_ref(),
+            &self
+                .last_stages
+                .iter()
+                .flatten()
+                .copied()
+                .collect::<Vec<_>>(),
             pending,
         );
         match serde_json::to_string(&msg) {
@@ -704,6 +733,8 @@ pub fn run(
     let health_sub = services::subscriber(&health_svc, &HEALTH)?;
     let storage_svc = services::open_edge::<StorageHealth>(&node, &STORAGE_HEALTH)?;
     let storage_sub = services::subscriber(&storage_svc, &STORAGE_HEALTH)?;
+    let stages_svc = services::open_edge::<StageHealth>(&node, &services::STAGE_HEALTH)?;
+    let stages_sub = services::subscriber(&stages_svc, &services::STAGE_HEALTH)?;
     let mut report =
         services::StageReporter::new(&node, wayside_types::liveness::Stage::Uplink, stop.clone())?;
     let storage_bell = services::ringer(&node, &services::STORAGE_BELL)?;
@@ -795,6 +826,7 @@ pub fn run(
             health: None,
             last_channels: None,
             last_storage: None,
+            last_stages: [None; 5],
             announce: false,
             farewell: None,
             outbox_warned: false,
@@ -818,7 +850,7 @@ pub fn run(
                     if stop.load(Ordering::Relaxed) || !services::wait(&node, Duration::ZERO) {
                         break;
                     }
-                    up.take_health(&health_sub, &storage_sub);
+                    up.take_health(&health_sub, &storage_sub, &stages_sub);
                     if last_pump.elapsed() >= options.outbox_poll {
                         up.pump();
                         last_pump = Instant::now();

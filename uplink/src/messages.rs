@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 use wayside_types::config::SiteConfig;
-use wayside_types::payload::{ChannelHealth, StorageHealth, storage_state};
+use wayside_types::payload::{ChannelHealth, StageHealth, StorageHealth, storage_state};
 use wayside_types::units::format_rfc3339_utc;
 
 /// Schema name and version of the health message.
@@ -29,6 +29,47 @@ pub struct HealthMessage {
     pub channels: Vec<ChannelHealthReport>,
     /// Whether the site's database takes writes (null until storage reported).
     pub storage: Option<StorageHealthReport>,
+    /// Each stage's own figures, as it last reported them (every second).
+    #[serde(default)]
+    pub stages: Vec<StageReport>,
+}
+
+/// A stage's own figures ([`StageHealth`]).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct StageReport {
+    /// `acquisition`, `pass-detector`, `analyzers`, `storage` or `uplink`.
+    pub stage: String,
+    pub pid: u32,
+    /// When the stage made the report (wall clock).
+    pub time: String,
+    /// Inputs taken since the stage started.
+    pub received: u64,
+    /// Outputs sent since the stage started.
+    pub sent: u64,
+    /// Outputs its publishers dropped.
+    pub dropped: u64,
+    /// Work held when it reported.
+    pub backlog: u64,
+    /// Uplink only: connected to the broker.
+    pub connected: Option<bool>,
+    /// Uplink only: the broker's last acknowledgement (null: none yet).
+    pub last_ack: Option<String>,
+}
+
+/// The report of a [`StageHealth`].
+pub fn stage_report(h: &StageHealth) -> StageReport {
+    let uplink = h.stage == wayside_types::liveness::Stage::Uplink as u8;
+    StageReport {
+        stage: wayside_types::liveness::Stage::name_of(h.stage).into(),
+        pid: h.pid,
+        time: format_rfc3339_utc(h.t_ns),
+        received: h.received,
+        sent: h.sent,
+        dropped: h.dropped,
+        backlog: h.backlog,
+        connected: uplink.then_some(h.connected != 0),
+        last_ack: (uplink && h.last_ack_ns != 0).then(|| format_rfc3339_utc(h.last_ack_ns)),
+    }
 }
 
 /// Storage's own health: a full disk or failing writes are a health alarm
@@ -128,6 +169,7 @@ pub fn health_message(
     site: &SiteConfig,
     h: Option<&ChannelHealth>,
     storage: Option<&StorageHealth>,
+    stages: &[StageHealth],
     outbox_pending: i64,
 ) -> HealthMessage {
     let channels = h
@@ -161,6 +203,7 @@ pub fn health_message(
         outbox_pending,
         channels,
         storage: storage.map(storage_report),
+        stages: stages.iter().map(stage_report).collect(),
     }
 }
 
