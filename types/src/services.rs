@@ -258,17 +258,9 @@ pub fn open_edge<T: Debug + ZeroCopySend>(
     node: &Node<Svc>,
     edge: &Edge,
 ) -> Result<PortFactory<Svc, T, ()>, PortError> {
-    let name: ServiceName = edge.name.try_into().map_err(|e| PortError::Service {
-        service: edge.name,
-        detail: format!("{e:?}"),
-    })?;
-    // Another stage creating (or the last one removing) the service at the
-    // same moment makes open_or_create fail transiently (seen as
-    // `DoesNotExist` under load): try again for a while.
-    let mut attempt = 0;
-    loop {
-        let r = node
-            .service_builder(&name)
+    let name = service_name(edge.name)?;
+    open_or_create_retrying(edge.name, || {
+        node.service_builder(&name)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(edge.subscriber_buffer)
             .history_size(edge.history)
@@ -276,12 +268,31 @@ pub fn open_edge<T: Debug + ZeroCopySend>(
             .max_publishers(edge.max_publishers)
             .max_subscribers(edge.max_subscribers)
             .max_nodes(32)
-            .open_or_create();
-        match r {
+            .open_or_create()
+    })
+}
+
+fn service_name(name: &'static str) -> Result<ServiceName, PortError> {
+    name.try_into().map_err(|e| PortError::Service {
+        service: name,
+        detail: format!("{e:?}"),
+    })
+}
+
+/// Runs `open` until it succeeds, for about a second: another stage
+/// creating (or the last one removing) a service at the same moment makes
+/// `open_or_create` fail transiently (seen as `DoesNotExist` under load).
+fn open_or_create_retrying<F, E: Debug>(
+    service: &'static str,
+    mut open: impl FnMut() -> Result<F, E>,
+) -> Result<F, PortError> {
+    let mut attempt = 0;
+    loop {
+        match open() {
             Ok(f) => return Ok(f),
             Err(e) if attempt >= 50 => {
                 return Err(PortError::Service {
-                    service: edge.name,
+                    service,
                     detail: format!("{e:?}"),
                 });
             }
@@ -556,34 +567,15 @@ fn open_bell(
     node: &Node<Svc>,
     bell: &Bell,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, PortError> {
-    let name: ServiceName = bell.name.try_into().map_err(|e| PortError::Service {
-        service: bell.name,
-        detail: format!("{e:?}"),
-    })?;
-    // As for the edges: a concurrent create or remove fails transiently.
-    let mut attempt = 0;
-    loop {
-        let r = node
-            .service_builder(&name)
+    let name = service_name(bell.name)?;
+    open_or_create_retrying(bell.name, || {
+        node.service_builder(&name)
             .event()
             .max_notifiers(8)
             .max_listeners(8)
             .max_nodes(32)
-            .open_or_create();
-        match r {
-            Ok(f) => return Ok(f),
-            Err(e) if attempt >= 50 => {
-                return Err(PortError::Service {
-                    service: bell.name,
-                    detail: format!("{e:?}"),
-                });
-            }
-            Err(_) => {
-                attempt += 1;
-                std::thread::sleep(Duration::from_millis(20));
-            }
-        }
-    }
+            .open_or_create()
+    })
 }
 
 /// The producer's side of a [`Bell`].
