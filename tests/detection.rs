@@ -421,3 +421,117 @@ fn a_bus_outage_in_the_middle_of_a_train_neither_merges_trains_nor_invents_one()
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));
 }
+
+/// `text` with the frames of bus `iface` whose times fall in
+/// `[from_s, from_s + stall_s)` after the first frame delivered only at the
+/// end of that window, after the other bus's frames (their times kept): the
+/// bus's reader stalled and then read its socket's queue in a burst.
+fn with_stalled_bus(text: &str, iface: &str, from_s: f64, stall_s: f64) -> String {
+    let mut t0 = None;
+    let mut lines: Vec<(f64, usize, &str)> = Vec::new();
+    for (k, line) in text.lines().enumerate() {
+        let Some(t) = line
+            .strip_prefix('(')
+            .and_then(|r| r.split_once(')'))
+            .and_then(|(t, _)| t.parse::<f64>().ok())
+        else {
+            continue;
+        };
+        let rel = t - *t0.get_or_insert(t);
+        let stalled = (from_s..from_s + stall_s).contains(&rel)
+            && line.split_whitespace().nth(1) == Some(iface);
+        let delivered = if stalled { from_s + stall_s } else { rel };
+        lines.push((delivered, k, line));
+    }
+    lines.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    lines.iter().map(|(_, _, l)| format!("{l}\n")).collect()
+}
+
+#[test]
+fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
+    // On the vcan rig can0 fell silent for 0.4 s in the middle of a
+    // commuter (the guest under emulation) and the pass came out with 14
+    // axles in 6 vehicles. A reader that stalls and then reads its queue
+    // (the frames keep their kernel times) leaves the bridges of one bus
+    // several axles behind the other's for a while: that alone must not
+    // cost an axle or a wheel load. (It does not: what went wrong on the
+    // rig is still open; this guards the delivery order.)
+    let site = LoadedSite::reference().expect("site");
+    let text = back_to_back(&["commuter-4car-80kmh"], 0.0);
+    let clean = wayside::accuracy::run_log(&site, &text);
+    let loads = |run: &wayside::accuracy::LogRun| -> Vec<f32> {
+        // The corrected axles (published again at the pass end) replace the first ones.
+        let mut by_axle = std::collections::BTreeMap::new();
+        for r in run
+            .results
+            .iter()
+            .filter(|r| r.result_kind() == Some(ResultKind::Axle))
+        {
+            by_axle.insert(r.axle_index, r.wheels.map(|w| w.vertical_kn));
+        }
+        by_axle.values().flatten().copied().collect()
+    };
+    let reference = loads(&clean);
+    assert_eq!(reference.len(), 32);
+    let first_s = {
+        let t0 = text
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix('(')?.split_once(')')?.0.parse::<f64>().ok())
+            .expect("first frame time");
+        let t = clean
+            .results
+            .iter()
+            .filter(|r| r.result_kind() == Some(ResultKind::Axle))
+            .map(|r| r.t_ns)
+            .min()
+            .expect("axles");
+        t as f64 * 1e-9 - t0
+    };
+    let mut problems = Vec::new();
+    for stall_s in [0.2, 0.4, 0.7] {
+        for k in 0..6 {
+            let from_s = first_s - 0.2 + 0.5 * k as f64;
+            let run = wayside::accuracy::run_log(
+                &site,
+                &with_stalled_bus(&text, "can0", from_s, stall_s),
+            );
+            let case = format!("can0 stalled {stall_s} s from {from_s:.2} s");
+            let passes: Vec<_> = run
+                .results
+                .iter()
+                .filter(|r| r.result_kind() == Some(ResultKind::Pass))
+                .collect();
+            let [p] = passes.as_slice() else {
+                problems.push(format!("{case}: {} passes", passes.len()));
+                continue;
+            };
+            let vehicles = run
+                .results
+                .iter()
+                .filter(|r| r.result_kind() == Some(ResultKind::Vehicle))
+                .count();
+            if p.axle_count != 16 || vehicles != 4 || p.flags & result_flags::CONSIST_MISMATCH != 0
+            {
+                problems.push(format!(
+                    "{case}: {} axles, {vehicles} vehicles, flags {:#x}",
+                    p.axle_count, p.flags
+                ));
+                continue;
+            }
+            let got = loads(&run);
+            let worst = got
+                .iter()
+                .zip(&reference)
+                .map(|(a, b)| ((a - b) / b).abs())
+                .fold(0.0f32, f32::max);
+            if got.len() != reference.len() || worst > 1e-3 {
+                problems.push(format!(
+                    "{case}: wheel loads differ by up to {:.3} %",
+                    worst * 100.0
+                ));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}

@@ -4,7 +4,7 @@ use std::os::unix::net::UnixDatagram;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{repo, unique_namespace};
+use crate::common::{exit_within, repo, unique_namespace};
 
 /// Reads datagrams from a bound socket until `until` says stop or time runs out.
 fn collect(
@@ -546,40 +546,9 @@ fn sigterm_stops_the_whole_daemon_whichever_thread_sees_it() {
         let _ = Command::new("kill")
             .args(["-TERM", &run.id().to_string()])
             .status();
-        let deadline = Instant::now() + Duration::from_secs(40);
-        let status = loop {
-            if let Some(s) = run.try_wait().expect("wait") {
-                break Some(s);
-            }
-            if Instant::now() > deadline {
-                let _ = run.kill();
-                let _ = run.wait();
-                break None;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        };
-        let status =
-            status.unwrap_or_else(|| panic!("run {attempt}: still running 40 s after SIGTERM"));
+        let status = exit_within(&mut run, Duration::from_secs(40))
+            .unwrap_or_else(|| panic!("run {attempt}: still running 40 s after SIGTERM"));
         assert!(status.success(), "run {attempt}: {status}");
-    }
-}
-
-/// Waits for `child` to exit, at most `limit`; None if it did not (killed).
-fn exit_within(
-    child: &mut std::process::Child,
-    limit: Duration,
-) -> Option<std::process::ExitStatus> {
-    let deadline = Instant::now() + limit;
-    loop {
-        if let Some(s) = child.try_wait().expect("wait") {
-            return Some(s);
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(20));
     }
 }
 

@@ -464,18 +464,8 @@ impl Detector {
             // would date the site's last activity to whenever the bus came
             // back, possibly the next train, which then ran into this pass.
             let left_by = ch.last_t;
-            ch.on = false;
-            ch.below_since = None;
-            if ch.t_down < ch.t_up {
-                ch.t_down = left_by;
-            }
-            ch.last_off_t = left_by;
-            let (t_up, t_down, station) = (ch.t_up, ch.t_down, ch.station);
-            ch.damaged = false;
-            ch.last_value = x;
-            ch.last_t = t;
             self.stats.pulses_cut_by_gaps += 1;
-            self.pulse_done(ci, station, t_up, t_down, true);
+            self.end_pulse(ci, t, x, left_by, left_by, true);
             return;
         } else {
             if ch.last_value > self.on_kn && x <= self.on_kn {
@@ -486,17 +476,7 @@ impl Detector {
                 // impact can unload the wheel for a millisecond mid-crib.
                 let since = *ch.below_since.get_or_insert(t);
                 if t - since >= OFF_DEBOUNCE_NS {
-                    ch.on = false;
-                    ch.below_since = None;
-                    if ch.t_down < ch.t_up {
-                        ch.t_down = since;
-                    }
-                    ch.last_off_t = t;
-                    let (t_up, t_down, station) = (ch.t_up, ch.t_down, ch.station);
-                    let damaged = std::mem::take(&mut ch.damaged);
-                    ch.last_value = x;
-                    ch.last_t = t;
-                    self.pulse_done(ci, station, t_up, t_down, damaged);
+                    self.end_pulse(ci, t, x, since, t, false);
                     return;
                 }
             } else {
@@ -508,6 +488,24 @@ impl Detector {
         if started && self.pass.is_none() {
             self.open_pass(t, out);
         }
+    }
+
+    /// Ends channel `ci`'s pulse at sample (`t`, `x`): the wheel left at
+    /// `left_t` (the pulse's down time if no fall was seen) and the site's
+    /// activity is dated `off_t`; `damaged` forces the timing untrusted.
+    fn end_pulse(&mut self, ci: usize, t: i64, x: f64, left_t: i64, off_t: i64, damaged: bool) {
+        let ch = &mut self.channels[ci];
+        ch.on = false;
+        ch.below_since = None;
+        if ch.t_down < ch.t_up {
+            ch.t_down = left_t;
+        }
+        ch.last_off_t = off_t;
+        let (t_up, t_down, station) = (ch.t_up, ch.t_down, ch.station);
+        let damaged = std::mem::take(&mut ch.damaged) || damaged;
+        ch.last_value = x;
+        ch.last_t = t;
+        self.pulse_done(ci, station, t_up, t_down, damaged);
     }
 
     /// A channel's pulse is complete: decide which way the wheel crossed the

@@ -169,3 +169,22 @@ pub fn schema_file(topic: &str, message: &serde_json::Value) -> &'static str {
 pub fn assert_valid_message(topic: &str, message: &serde_json::Value) {
     assert_matches_schema(schema_file(topic, message), message);
 }
+
+/// Waits for `child` to exit, at most `limit`; None if it did not (killed).
+pub fn exit_within(
+    child: &mut std::process::Child,
+    limit: Duration,
+) -> Option<std::process::ExitStatus> {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            return Some(s);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
