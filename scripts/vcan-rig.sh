@@ -364,12 +364,16 @@ if errors:
 PY
 }
 
-for n in 1 2; do
+# A run whose guest could not keep real time proves nothing either way
+# (the daemon saw a stretched and bunched stream); up to three are made.
+# The emulated guest's lag varies with the host: 80-240 ms in one morning's
+# run, 280-4800 ms on the same machine hours later.
+for n in 1 2 3; do
     rc=0
     attempt || rc=$?
     [ $rc -eq 0 ] && break
-    if [ $rc -eq 2 ] && [ $n -eq 1 ]; then
-        echo "vcan rig: the guest fell behind real time; running the VM part once more"
+    if [ $rc -eq 2 ] && [ $n -lt 3 ]; then
+        echo "vcan rig: the guest fell behind real time; running the VM part again"
         continue
     fi
     exit 1
