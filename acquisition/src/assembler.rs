@@ -638,12 +638,22 @@ impl Assembler {
 
     /// Closes every open block and appends the end-of-stream marker.
     pub fn finish(&mut self, out: &mut Vec<Output>) {
+        self.end_stream(block_flags::END_OF_STREAM, out);
+    }
+
+    /// [`Assembler::finish`] when the source is stopped, not at its end: the
+    /// marker says so, and a train still on the site is cut short.
+    pub fn finish_stopped(&mut self, out: &mut Vec<Output>) {
+        self.end_stream(block_flags::END_OF_STREAM | block_flags::STOPPED, out);
+    }
+
+    fn end_stream(&mut self, flags: u16, out: &mut Vec<Output>) {
         self.flush(out);
         let mut eos = Box::new(SampleBlock::empty());
         eos.seq = self.next_seq;
         self.next_seq += 1;
         eos.group = u16::MAX;
-        eos.flags = block_flags::END_OF_STREAM;
+        eos.flags = flags;
         eos.t0_ns = self.groups.iter().map(|g| g.last_t_ns).max().unwrap_or(0);
         eos.mono_ns = self.clock.elapsed().as_nanos() as u64;
         out.push(Output::Block(eos));

@@ -147,14 +147,7 @@ pub fn run(
         if stop.load(Ordering::Relaxed) {
             // The end-of-stream marker tells the stages downstream that
             // nothing follows: the pass on the site is closed and stored.
-            driver.asm.finish(&mut out);
-            for o in &mut out {
-                if let Output::Block(b) = o
-                    && b.is_end_of_stream()
-                {
-                    b.flags |= wayside_types::payload::block_flags::STOPPED;
-                }
-            }
+            driver.asm.finish_stopped(&mut out);
             publish(&mut out)?;
             break;
         }
