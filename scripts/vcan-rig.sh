@@ -24,6 +24,13 @@
 # `wayside replay` of the same logs; the bus health it
 # published reports vcan0 down and recovered, and the injected error
 # frames counted; the daemon ran throughout.
+#
+# KEEP_VCAN_WORK=1 keeps the work directory (target/vcan-rig.*);
+# VCAN_RIG_CAPTURE=1 also records with candump what the daemon received in
+# trains 1, 2 and 4 (captured-daemon.log, captured-recovery.log: the frames
+# with their kernel times), so that a failed comparison can be run again
+# on the host through the cores (`wayside::accuracy::run_log_spanned` with
+# the live block span).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -88,6 +95,7 @@ persistence false
 user root
 CONF
 
+CAPTURE=${VCAN_RIG_CAPTURE:-}
 cat > "$WORK/guest.sh" <<GUEST
 set -eu
 W=$WORK
@@ -120,6 +128,17 @@ wait \$conf || true
 prev=-1
 while [ "\$(wc -l < /tmp/captured.log)" != "\$prev" ]; do prev=\$(wc -l < /tmp/captured.log); sleep 1; done
 kill \$dump
+# VCAN_RIG_CAPTURE=1: record what the daemon receives in trains 1, 2 and 4
+# too (candump costs the guest CPU, and exits when its interface goes
+# down), so that a failed comparison can be replayed on the host from the
+# frames and kernel times the daemon saw.
+capture=
+cap_start() { [ -z "$CAPTURE" ] || { candump -L -r 268435456 vcan0 vcan1 > /tmp/captured-\$1.log & capture=\$!; }; }
+cap_stop() {
+    [ -z "\$capture" ] && return
+    p=-1; while [ "\$(wc -c < /tmp/captured-\$1.log)" != "\$p" ]; do p=\$(wc -c < /tmp/captured-\$1.log); sleep 2; done
+    kill \$capture; capture=; cp /tmp/captured-\$1.log \$W/
+}
 mkdir -p /tmp/wayside-live
 RUST_LOG=info "$BIN/wayside" run --config \$W/site.toml --data-dir /tmp/wayside-live --broker mqtt://127.0.0.1:1883 --namespace vcanrig > /tmp/daemon.log 2>&1 &
 daemon=\$!
@@ -133,11 +152,13 @@ mark daemon-started
 "$EX/bus_health" vcanrig > /tmp/health.jsonl 2> \$W/bus_health.err &
 health=\$!
 # Let the stages finish starting (the uplink connects, storage opens).
+cap_start daemon
 sleep 5
 mark commuter-start; live commuter; mark commuter-end
 sleep 1
 mark freight-start; live freight; mark freight-end
 cp /proc/net/softnet_stat \$W/softnet_stat.before-fault
+cap_stop daemon
 sleep 1
 # Train 3 with vcan0 down for two seconds while the axles pass.
 mark fault-start
@@ -159,7 +180,9 @@ cansend vcan1 7F0##1\$(printf '%02X' \$(seq 1 48))
 sleep 1.5
 # Past the standstill timeout of the cut train.
 sleep 6
+cap_start recovery
 mark recovery-start; live commuter; mark recovery-end
+cap_stop recovery
 sleep 2
 for t in /proc/\$daemon/task/*; do echo "\$(cat \$t/comm) \$(cut -d' ' -f14,15 \$t/stat)"; done > \$W/daemon-threads.txt
 cp /proc/net/softnet_stat \$W/softnet_stat

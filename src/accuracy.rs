@@ -62,7 +62,16 @@ pub fn run_cores(
 /// Runs a `candump -L` log's text through the cores (assembler, detector,
 /// analyser), in one thread.
 pub fn run_log(site: &LoadedSite, text: &str) -> LogRun {
+    run_log_spanned(site, text, None)
+}
+
+/// [`run_log`] with the assembler's blocks closed at `span_ns` of source
+/// time, as for a live source (`Some(LIVE_BLOCK_SPAN_NS)`).
+pub fn run_log_spanned(site: &LoadedSite, text: &str, span_ns: Option<i64>) -> LogRun {
     let mut asm = Assembler::new(site.wire.clone());
+    if let Some(span) = span_ns {
+        asm.set_max_block_span(span);
+    }
     let mut n = 0u64;
     let mut det = Detector::new(
         &site.site,

@@ -535,3 +535,93 @@ fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));
 }
+
+/// The log as a sender that cannot keep up would put it on the buses:
+/// frames in their order, none before its time, each `cost_us(k)` after the
+/// previous one at the earliest (`k`: the frame's sample period), and the
+/// second frame `stall_ms` late (the sender stalled right after its first).
+fn as_sent_by_a_slow_sender(text: &str, stall_ms: f64, cost_us: impl Fn(i64) -> f64) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut t0 = None;
+    let mut sent = f64::NEG_INFINITY;
+    for (n, line) in text.lines().enumerate() {
+        let Some((t, rest)) = line
+            .strip_prefix('(')
+            .and_then(|r| r.split_once(')'))
+            .and_then(|(t, rest)| Some((t.parse::<f64>().ok()?, rest)))
+        else {
+            continue;
+        };
+        let k = ((t - *t0.get_or_insert(t)) / 0.0005) as i64;
+        sent = match n {
+            0 => t,
+            1 => t + stall_ms * 1e-3,
+            _ => t.max(sent + cost_us(k) * 1e-6),
+        };
+        out.push_str(&format!("({sent:.6}){rest}\n"));
+    }
+    out
+}
+
+#[test]
+fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() {
+    // On the vcan rig, with the emulated guest up to 1.9 s behind: the
+    // simulator stalled right after its first frame and then fell behind
+    // and caught up, on time only briefly each time. The buses' clocks
+    // settled milliseconds apart, so each rail's crib windows slid off its
+    // flat tops and every wheel of the commuter read up to 0.7 % low. The
+    // clocks must settle on the earliest frames together: live blocks, the
+    // loads within 0.1 % (or one signal count) of the log's own times.
+    let site = LoadedSite::reference().expect("site");
+    let text = back_to_back(&["commuter-4car-80kmh"], 0.0);
+    let clean = wayside::accuracy::run_log(&site, &text);
+    let loads = |run: &wayside::accuracy::LogRun| -> Vec<f32> {
+        let mut by_axle = std::collections::BTreeMap::new();
+        for r in run
+            .results
+            .iter()
+            .filter(|r| r.result_kind() == Some(ResultKind::Axle))
+        {
+            by_axle.insert(r.axle_index, r.wheels.map(|w| w.vertical_kn));
+        }
+        by_axle.values().flatten().copied().collect()
+    };
+    let reference = loads(&clean);
+    assert_eq!(reference.len(), 32);
+    // One signal count of a vertical bridge (0.2 uV/V at 0.36 kN per uV/V).
+    let count_kn = 0.2 * 0.36;
+    let mut problems = Vec::new();
+    for stall_ms in [5.0, 10.0] {
+        // 90 us a frame (12 000 frames/s come every 83 us) for 435 ms of
+        // every 500, then 30 us: 35 ms behind, then on time for about 20 ms.
+        let sent =
+            as_sent_by_a_slow_sender(
+                &text,
+                stall_ms,
+                |k| {
+                    if k % 1000 < 870 { 90.0 } else { 30.0 }
+                },
+            );
+        let run = wayside::accuracy::run_log_spanned(
+            &site,
+            &sent,
+            Some(wayside_acquisition::LIVE_BLOCK_SPAN_NS),
+        );
+        let got = loads(&run);
+        if got.len() != reference.len() {
+            problems.push(format!("stall {stall_ms} ms: {} wheel loads", got.len()));
+            continue;
+        }
+        for (i, (a, b)) in got.iter().zip(&reference).enumerate() {
+            let d = (a - b).abs();
+            if d > (1e-3 * b.abs()).max(count_kn + 1e-4) {
+                problems.push(format!(
+                    "stall {stall_ms} ms: axle {} rail {}: {a:.3} kN against {b:.3}",
+                    i / 2 + 1,
+                    ["A", "B"][i % 2]
+                ));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}

@@ -110,6 +110,17 @@ struct GroupState {
     /// Where the previous block's uniform spacing puts the open block's
     /// start (`None` at the start of a timeline).
     expected_t0: Option<i64>,
+    /// How far the clock is known to run ahead of the converter's: the
+    /// largest amount a receive time came before it, less what the clock
+    /// has since moved back. The clock moves back at a bounded rate (see
+    /// `push_sample`); remembering the rest keeps it moving back after the
+    /// one early frame, so that every group of the site settles at its
+    /// earliest receive times within a second or so, whatever the latency
+    /// of the frames that follow. (Without it a group settled only as far
+    /// as the frames that each came early by more than its clock, and
+    /// groups whose first frames came late by different amounts kept
+    /// their skew: 2.4 to 5 ms between the rails on the vcan rig.)
+    ahead_ns: i64,
     /// Receive time of the previous sample.
     last_rx_ns: i64,
     /// Frames held back after a gap of whole counter laps (see
@@ -199,6 +210,7 @@ impl Assembler {
                 started: false,
                 last_t_ns: 0,
                 expected_t0: None,
+                ahead_ns: 0,
                 last_rx_ns: 0,
                 held: Vec::new(),
             })
@@ -565,11 +577,12 @@ impl Assembler {
         // The sample's time follows the converter's clock, which the receive
         // times only estimate: they are late by bus arbitration, driver and
         // scheduling latency, never early. So a receive time before the
-        // clock moves it back at once, a later one moves it forward by a
-        // small fraction: the clock sits at the earliest receive times. The
-        // open block stays uniformly spaced (its start moves with the
-        // clock), within a quarter period of where its predecessor's spacing
-        // puts it, so that consumers can lay blocks end to end.
+        // clock moves it back (all the way, over the following samples if
+        // need be: `ahead_ns`), a later one moves it forward by a small
+        // fraction: the clock sits at the earliest receive times. The open
+        // block stays uniformly spaced (its start moves with the clock),
+        // within a quarter period of where its predecessor's spacing puts
+        // it, so that consumers can lay blocks end to end.
         let mut t_sample = t_ns;
         if state.started && !restarted {
             let predicted = state.last_t_ns.saturating_add(period);
@@ -579,10 +592,12 @@ impl Assembler {
                 // clock was stepped back. Start a new timeline.
                 close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
                 state.expected_t0 = None;
+                state.ahead_ns = 0;
                 self.stats.timeline_restarts += 1;
             } else {
-                let t = if err < 0 {
-                    t_ns
+                state.ahead_ns = state.ahead_ns.max(-err);
+                let t = if state.ahead_ns > 0 {
+                    predicted - state.ahead_ns
                 } else {
                     predicted + (err / CLOCK_FOLLOW).min((period / MAX_FOLLOW_DIVISOR).max(1))
                 };
@@ -593,9 +608,11 @@ impl Assembler {
                     t0 = t0.clamp(e - reach, e + reach);
                 }
                 t_sample = t0 + i * period;
+                state.ahead_ns = (state.ahead_ns - (predicted - t_sample)).max(0);
             }
-        } else if restarted {
+        } else {
             state.expected_t0 = None;
+            state.ahead_ns = 0;
         }
         let i = i64::from(state.block.n_samples);
         state.block.t0_ns = t_sample - i * period;
@@ -870,6 +887,75 @@ mod tests {
                 blk.t0_ns - nominal
             );
         }
+        assert_eq!(a.stats().lost_frames, 0);
+    }
+
+    #[test]
+    fn groups_whose_first_frames_came_late_settle_on_their_earliest_frames() {
+        // As on the vcan rig: one sender for three groups that stalled
+        // 5 ms after its very first frame (so that one group starts on time
+        // and the others late), and then falls behind (up to 24 ms) and
+        // catches up, again and again, on time only briefly each time.
+        // Every group must settle at its sampling instants, or the rails'
+        // crib windows are milliseconds apart (on the rig: 2.4 to 5 ms, and
+        // the wheel loads 0.5 % low).
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        a.set_max_block_span(LIVE_BLOCK_SPAN_NS);
+        let mut out = Vec::new();
+        let start = 1_000_000_000i64;
+        let phase = |g: usize| g as i64 * 40_000;
+        let mut sent = i64::MIN;
+        for k in 0..6000u64 {
+            // A frame's cost: slower than the frames come for 600 periods,
+            // then much faster (catching up).
+            let cost = if k % 1000 < 600 { 180_000 } else { 50_000 };
+            for g in 0..3 {
+                let sampled = start + k as i64 * period + phase(g);
+                sent = if k == 0 && g == 1 {
+                    sampled + 5_000_000
+                } else {
+                    sampled.max(sent.saturating_add(cost))
+                };
+                a.push(&frame(&w, g, k, sent, 10.0), &mut out);
+            }
+        }
+        // Each block's error against its sampling instant, by group and
+        // block start (in periods), from the second second on.
+        let mut errors: Vec<std::collections::BTreeMap<i64, i64>> = vec![Default::default(); 3];
+        for b in blocks(&out) {
+            let g = w
+                .groups
+                .iter()
+                .position(|x| x.index == b.group)
+                .expect("group");
+            let k = ((b.t0_ns - start - phase(g)) as f64 / period as f64).round() as i64;
+            if k >= 2000 {
+                errors[g].insert(k, b.t0_ns - (start + k * period + phase(g)));
+            }
+        }
+        let worst = errors
+            .iter()
+            .flat_map(|e| e.values())
+            .map(|e| e.abs())
+            .max()
+            .expect("blocks");
+        let mut skew = 0;
+        for (k, e0) in &errors[0] {
+            for e in &errors[1..] {
+                if let Some(x) = e.range(k - 10..=k + 10).next() {
+                    skew = skew.max((x.1 - e0).abs());
+                }
+            }
+        }
+        assert!(skew < 30_000, "the groups' clocks {skew} ns apart");
+        // The clocks follow a late sender forward a little (a converter's
+        // crystal may be slow); they must do so together.
+        assert!(
+            worst < 200_000,
+            "blocks up to {worst} ns off their sampling instants"
+        );
         assert_eq!(a.stats().lost_frames, 0);
     }
 
