@@ -591,17 +591,13 @@ fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() 
     // One signal count of a vertical bridge (0.2 uV/V at 0.36 kN per uV/V).
     let count_kn = 0.2 * 0.36;
     let mut problems = Vec::new();
-    for stall_ms in [5.0, 10.0] {
-        // 90 us a frame (12 000 frames/s come every 83 us) for 435 ms of
-        // every 500, then 30 us: 35 ms behind, then on time for about 20 ms.
-        let sent =
-            as_sent_by_a_slow_sender(
-                &text,
-                stall_ms,
-                |k| {
-                    if k % 1000 < 870 { 90.0 } else { 30.0 }
-                },
-            );
+    // 90 us a frame (12 000 frames/s come every 83 us) for 435 ms of every
+    // 500, then 30 us: 35 ms behind, then on time for about 20 ms. With 450
+    // of every 500 ms slow, the sender is never on time again after its
+    // first frame (before the warm-up anchor: 14 % low).
+    for (stall_ms, slow_periods) in [(5.0, 870), (10.0, 870), (10.0, 900)] {
+        let cost = |k: i64| if k % 1000 < slow_periods { 90.0 } else { 30.0 };
+        let sent = as_sent_by_a_slow_sender(&text, stall_ms, cost);
         let run = wayside::accuracy::run_log_spanned(
             &site,
             &sent,
@@ -609,14 +605,17 @@ fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() 
         );
         let got = loads(&run);
         if got.len() != reference.len() {
-            problems.push(format!("stall {stall_ms} ms: {} wheel loads", got.len()));
+            problems.push(format!(
+                "stall {stall_ms} ms, slow {slow_periods}: {} loads",
+                got.len()
+            ));
             continue;
         }
         for (i, (a, b)) in got.iter().zip(&reference).enumerate() {
             let d = (a - b).abs();
             if d > (1e-3 * b.abs()).max(count_kn + 1e-4) {
                 problems.push(format!(
-                    "stall {stall_ms} ms: axle {} rail {}: {a:.3} kN against {b:.3}",
+                    "stall {stall_ms} ms, slow {slow_periods}: axle {} rail {}: {a:.3} kN, not {b:.3}",
                     i / 2 + 1,
                     ["A", "B"][i % 2]
                 ));

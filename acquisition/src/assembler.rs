@@ -41,6 +41,20 @@ const HOLD_NS: i64 = 100_000_000;
 /// not lost with whole laps (see `whole_laps_missing`).
 const STALL_SEQ_SLACK: i64 = 3;
 
+/// A timeline starts at the median of its first frames' receive times (less
+/// their sampling offsets), taken over this many frames or this long,
+/// whichever comes first. The first frames of a stream are the least
+/// trustworthy: a sender or a path that has just started stalls more, and
+/// the one frame that got out before a stall would put its group
+/// milliseconds before the others, for as long as the path stays late.
+const WARMUP_FRAMES: usize = 32;
+const WARMUP_NS: i64 = 50_000_000;
+
+/// A block may start at most 1/this of its span (and at most a quarter
+/// period) from where its predecessor's spacing puts it: the clock moves by
+/// at most 12.5 ms a second, whatever the blocks' lengths.
+const SLEW_DIVISOR: i64 = 80;
+
 /// Receive times further than this from the converter's clock re-anchor it.
 const MAX_CLOCK_SKEW_NS: i64 = 1_000_000_000;
 /// A late receive time pulls the converter's clock 1/this of the way, and
@@ -121,6 +135,13 @@ struct GroupState {
     /// groups whose first frames came late by different amounts kept
     /// their skew: 2.4 to 5 ms between the rails on the vcan rig.)
     ahead_ns: i64,
+    /// The first frames of a timeline, until its start is known (see
+    /// `WARMUP_FRAMES`).
+    warmup: Vec<Warm>,
+    /// While the warm-up frames are taken: the first one's sample time,
+    /// then the samples follow at the nominal period.
+    pinned: Option<i64>,
+    replaying: bool,
     /// Receive time of the previous sample.
     last_rx_ns: i64,
     /// Frames held back after a gap of whole counter laps (see
@@ -135,6 +156,16 @@ enum LapGap {
     Stall,
     /// Held until the following frames tell.
     Ambiguous,
+}
+
+/// A sample of a timeline's warm-up, with what `push_sample` takes.
+#[derive(Debug, Clone, Copy)]
+struct Warm {
+    t_ns: i64,
+    seq: Option<u64>,
+    values: [f32; MAX_BLOCK_CHANNELS],
+    sat: u8,
+    no_laps: bool,
 }
 
 /// A decoded frame not yet taken.
@@ -211,6 +242,9 @@ impl Assembler {
                 last_t_ns: 0,
                 expected_t0: None,
                 ahead_ns: 0,
+                warmup: Vec::new(),
+                pinned: None,
+                replaying: false,
                 last_rx_ns: 0,
                 held: Vec::new(),
             })
@@ -267,6 +301,7 @@ impl Assembler {
             return;
         }
         self.quiet_checked_ns = now_ns;
+        self.end_all_warm_ups(Some(now_ns), out);
         for state in &mut self.groups {
             let quiet_ns = (4 * state.meta.period_ns).max(self.max_span_ns);
             if state.block.n_samples > 0 && now_ns.saturating_sub(state.last_rx_ns) > quiet_ns {
@@ -491,6 +526,16 @@ impl Assembler {
     ) -> bool {
         let state = &mut self.groups[gi];
         let period = state.meta.period_ns;
+        let warm = Warm {
+            t_ns,
+            seq,
+            values: *values,
+            sat,
+            no_laps,
+        };
+        if !state.started && !state.replaying {
+            return self.warm_up(gi, warm, out);
+        }
 
         // How many samples are missing before this one?
         let mut missing = 0i64;
@@ -534,6 +579,7 @@ impl Assembler {
                         close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
                         state.block.t0_ns = t_ns;
                         restarted = true;
+                        state.started = false;
                         self.stats.timeline_restarts += 1;
                         self.stats.gaps += 1;
                     } else {
@@ -562,6 +608,12 @@ impl Assembler {
                 }
             }
         }
+        if restarted && !self.groups[gi].replaying {
+            let state = &mut self.groups[gi];
+            state.expected_t0 = None;
+            state.ahead_ns = 0;
+            return self.warm_up(gi, warm, out);
+        }
         if missing > 0 {
             self.stats.gaps += 1;
             self.stats.lost_frames += missing as u64;
@@ -584,7 +636,10 @@ impl Assembler {
         // within a quarter period of where its predecessor's spacing puts
         // it, so that consumers can lay blocks end to end.
         let mut t_sample = t_ns;
-        if state.started && !restarted {
+        if state.replaying && state.started && !restarted {
+            // A warm-up frame after the first: at the nominal spacing.
+            t_sample = state.last_t_ns.saturating_add(period);
+        } else if state.started && !restarted {
             let predicted = state.last_t_ns.saturating_add(period);
             let err = t_ns.saturating_sub(predicted);
             if err < -MAX_CLOCK_SKEW_NS {
@@ -604,13 +659,18 @@ impl Assembler {
                 let i = i64::from(state.block.n_samples);
                 let mut t0 = t - i * period;
                 if let Some(e) = state.expected_t0 {
-                    let reach = period / 4;
+                    // By time, not by block: groups whose blocks close at
+                    // different moments move alike.
+                    let reach = (period / 4).min((i + 1) * period / SLEW_DIVISOR).max(1);
                     t0 = t0.clamp(e - reach, e + reach);
                 }
                 t_sample = t0 + i * period;
                 state.ahead_ns = (state.ahead_ns - (predicted - t_sample)).max(0);
             }
         } else {
+            if let Some(t0) = state.pinned.take() {
+                t_sample = t0;
+            }
             state.expected_t0 = None;
             state.ahead_ns = 0;
         }
@@ -629,11 +689,86 @@ impl Assembler {
         true
     }
 
+    /// Holds one of a timeline's first frames; once there are enough (or
+    /// the first is old enough), starts the timeline.
+    fn warm_up(&mut self, gi: usize, w: Warm, out: &mut Vec<Output>) -> bool {
+        let first = self.groups[gi].warmup.first().map(|f| f.t_ns);
+        if first.is_some_and(|t| w.t_ns.saturating_sub(t) >= WARMUP_NS) {
+            // Came long after the others: they start the timeline alone.
+            self.end_warm_up(gi, out);
+            return self.push_sample(gi, w.t_ns, w.seq, &w.values, w.sat, w.no_laps, out);
+        }
+        let state = &mut self.groups[gi];
+        state.warmup.push(w);
+        if state.warmup.len() >= WARMUP_FRAMES {
+            self.end_warm_up(gi, out);
+        }
+        true
+    }
+
+    /// Starts a group's timeline from its warm-up frames: the first sample
+    /// at the median of their receive times less their sampling offsets,
+    /// the others at the nominal period after it.
+    fn end_warm_up(&mut self, gi: usize, out: &mut Vec<Output>) {
+        let state = &mut self.groups[gi];
+        let frames = std::mem::take(&mut state.warmup);
+        let Some(first) = frames.first() else {
+            return;
+        };
+        let period = state.meta.period_ns;
+        // Each frame's sample index after the first: by the counter where
+        // there is one (duplicates and frames from the past count nothing),
+        // by the receive times otherwise.
+        let mut offsets = Vec::with_capacity(frames.len());
+        let mut index = 0i64;
+        let mut prev = first;
+        for f in &frames {
+            let step = match (f.seq, prev.seq, state.meta.seq_modulus) {
+                (Some(s), Some(p), Some(m)) if m > 0 => {
+                    let d = (s % m + m - p % m) % m;
+                    if d > m / 2 { 0 } else { d as i64 }
+                }
+                _ => (f.t_ns.saturating_sub(prev.t_ns) as f64 / period as f64)
+                    .round()
+                    .max(0.0) as i64,
+            };
+            if step > 0 || std::ptr::eq(f, first) {
+                index = index.saturating_add(step);
+                offsets.push(f.t_ns.saturating_sub(index.saturating_mul(period)));
+                prev = f;
+            }
+        }
+        offsets.sort_unstable();
+        state.pinned = Some(offsets[offsets.len() / 2]);
+        state.replaying = true;
+        // (Their saturation was counted when they were held.)
+        for f in frames {
+            self.push_sample(gi, f.t_ns, f.seq, &f.values, f.sat, f.no_laps, out);
+        }
+        let state = &mut self.groups[gi];
+        state.replaying = false;
+        state.pinned = None;
+    }
+
+    fn end_all_warm_ups(&mut self, now_ns: Option<i64>, out: &mut Vec<Output>) {
+        for gi in 0..self.groups.len() {
+            let due = match (now_ns, self.groups[gi].warmup.first()) {
+                (_, None) => false,
+                (None, Some(_)) => true,
+                (Some(now), Some(f)) => now.saturating_sub(f.t_ns) >= WARMUP_NS,
+            };
+            if due {
+                self.end_warm_up(gi, out);
+            }
+        }
+    }
+
     /// Closes every block whose newest sample was received longer than the
     /// block span before `now_ns` (a receive time: for a group that has gone
     /// quiet).
     pub fn flush_older_than(&mut self, now_ns: i64, out: &mut Vec<Output>) {
         self.resolve_all_held(Some(now_ns), out);
+        self.end_all_warm_ups(Some(now_ns), out);
         for state in &mut self.groups {
             if state.block.n_samples > 0
                 && now_ns.saturating_sub(state.last_rx_ns) > MAX_BLOCK_SPAN_NS
@@ -646,6 +781,7 @@ impl Assembler {
     /// Closes every open block.
     pub fn flush(&mut self, out: &mut Vec<Output>) {
         self.resolve_all_held(None, out);
+        self.end_all_warm_ups(None, out);
         for state in &mut self.groups {
             if state.block.n_samples > 0 {
                 close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
@@ -852,6 +988,8 @@ mod tests {
         a.push(&unknown, &mut out);
         let short = FrameRecord::new(0, w.groups[0].bus, w.groups[0].id, &[]).expect("f");
         a.push(&short, &mut out);
+        // (A timeline's first frames are judged once it starts.)
+        a.flush(&mut out);
         let s = a.stats();
         assert_eq!(s.duplicate_frames, 1);
         assert_eq!(s.late_frames, 1);
