@@ -694,9 +694,31 @@ impl Assembler {
     fn warm_up(&mut self, gi: usize, w: Warm, out: &mut Vec<Output>) -> bool {
         let first = self.groups[gi].warmup.first().map(|f| f.t_ns);
         if first.is_some_and(|t| w.t_ns.saturating_sub(t) >= WARMUP_NS) {
-            // Came long after the others: they start the timeline alone.
+            // Came long after the others: they start the timeline alone,
+            // and this frame is judged as any after a gap.
             self.end_warm_up(gi, out);
-            return self.push_sample(gi, w.t_ns, w.seq, &w.values, w.sat, w.no_laps, out);
+            let Some(seq) = w.seq else {
+                return self.push_sample(gi, w.t_ns, None, &w.values, w.sat, w.no_laps, out);
+            };
+            let h = Held {
+                t_ns: w.t_ns,
+                seq,
+                values: w.values,
+                sat: w.sat,
+            };
+            return match self.whole_laps_missing(gi, &h) {
+                LapGap::None => {
+                    self.push_sample(gi, h.t_ns, w.seq, &h.values, h.sat, w.no_laps, out)
+                }
+                LapGap::Stall => {
+                    self.stats.delivery_stalls += 1;
+                    self.push_sample(gi, h.t_ns, w.seq, &h.values, h.sat, true, out)
+                }
+                LapGap::Ambiguous => {
+                    self.groups[gi].held.push(h);
+                    true
+                }
+            };
         }
         let state = &mut self.groups[gi];
         state.warmup.push(w);
@@ -1095,6 +1117,28 @@ mod tests {
             "blocks up to {worst} ns off their sampling instants"
         );
         assert_eq!(a.stats().lost_frames, 0);
+    }
+
+    #[test]
+    fn a_stall_right_after_the_first_frame_loses_nothing() {
+        // The first frame, then the path stalls for 200 ms (more than a lap
+        // of the counter by the receive times) and delivers the rest in a
+        // burst, counters running on: a stall, not laps lost.
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        a.push(&frame(&w, 0, 0, 1_000_000_000, 10.0), &mut out);
+        for k in 1..600u64 {
+            let sampled = 1_000_000_000 + k as i64 * period;
+            let t = sampled.max(1_200_000_000 + k as i64 * 5_000);
+            a.push(&frame(&w, 0, k, t, 10.0), &mut out);
+        }
+        a.flush(&mut out);
+        assert_eq!(a.stats().lost_frames, 0);
+        assert_eq!(a.stats().decoded_frames, 600);
+        let n: usize = blocks(&out).iter().map(|b| b.n_samples as usize).sum();
+        assert_eq!(n, 600);
     }
 
     #[test]
