@@ -447,6 +447,20 @@ fn with_stalled_bus(text: &str, iface: &str, from_s: f64, stall_s: f64) -> Strin
     lines.iter().map(|(_, _, l)| format!("{l}\n")).collect()
 }
 
+/// Vertical wheel loads by axle (rail A, rail B), the corrected axles
+/// (published again at the pass end) replacing the first ones.
+fn wheel_loads(run: &wayside::accuracy::LogRun) -> Vec<f32> {
+    let mut by_axle = std::collections::BTreeMap::new();
+    for r in run
+        .results
+        .iter()
+        .filter(|r| r.result_kind() == Some(ResultKind::Axle))
+    {
+        by_axle.insert(r.axle_index, r.wheels.map(|w| w.vertical_kn));
+    }
+    by_axle.values().flatten().copied().collect()
+}
+
 #[test]
 fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
     // On the vcan rig can0 fell silent for 0.4 s in the middle of a
@@ -459,19 +473,7 @@ fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
     let site = LoadedSite::reference().expect("site");
     let text = back_to_back(&["commuter-4car-80kmh"], 0.0);
     let clean = wayside::accuracy::run_log(&site, &text);
-    let loads = |run: &wayside::accuracy::LogRun| -> Vec<f32> {
-        // The corrected axles (published again at the pass end) replace the first ones.
-        let mut by_axle = std::collections::BTreeMap::new();
-        for r in run
-            .results
-            .iter()
-            .filter(|r| r.result_kind() == Some(ResultKind::Axle))
-        {
-            by_axle.insert(r.axle_index, r.wheels.map(|w| w.vertical_kn));
-        }
-        by_axle.values().flatten().copied().collect()
-    };
-    let reference = loads(&clean);
+    let reference = wheel_loads(&clean);
     assert_eq!(reference.len(), 32);
     let first_s = {
         let t0 = text
@@ -519,7 +521,7 @@ fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
                 ));
                 continue;
             }
-            let got = loads(&run);
+            let got = wheel_loads(&run);
             let worst = got
                 .iter()
                 .zip(&reference)
@@ -575,18 +577,7 @@ fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() 
     let site = LoadedSite::reference().expect("site");
     let text = back_to_back(&["commuter-4car-80kmh"], 0.0);
     let clean = wayside::accuracy::run_log(&site, &text);
-    let loads = |run: &wayside::accuracy::LogRun| -> Vec<f32> {
-        let mut by_axle = std::collections::BTreeMap::new();
-        for r in run
-            .results
-            .iter()
-            .filter(|r| r.result_kind() == Some(ResultKind::Axle))
-        {
-            by_axle.insert(r.axle_index, r.wheels.map(|w| w.vertical_kn));
-        }
-        by_axle.values().flatten().copied().collect()
-    };
-    let reference = loads(&clean);
+    let reference = wheel_loads(&clean);
     assert_eq!(reference.len(), 32);
     // One signal count of a vertical bridge (0.2 uV/V at 0.36 kN per uV/V).
     let count_kn = 0.2 * 0.36;
@@ -603,7 +594,7 @@ fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() 
             &sent,
             Some(wayside_acquisition::LIVE_BLOCK_SPAN_NS),
         );
-        let got = loads(&run);
+        let got = wheel_loads(&run);
         if got.len() != reference.len() {
             problems.push(format!(
                 "stall {stall_ms} ms, slow {slow_periods}: {} loads",

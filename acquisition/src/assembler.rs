@@ -418,22 +418,33 @@ impl Assembler {
             self.resolve_held(gi, f.t_ns, false, out);
             return;
         }
+        self.take_after_gap(gi, sample, out);
+    }
+
+    /// Takes a frame that may follow a gap of whole counter laps: a stall
+    /// (nothing lost), a loss, or held until the next frames tell.
+    fn take_after_gap(&mut self, gi: usize, sample: Held, out: &mut Vec<Output>) -> bool {
         match self.whole_laps_missing(gi, &sample) {
             LapGap::None => self.take_held(gi, sample, false, out),
             LapGap::Stall => {
                 self.stats.delivery_stalls += 1;
-                self.take_held(gi, sample, true, out);
+                self.take_held(gi, sample, true, out)
             }
             // Lost, or only late (a stall of the path, then a burst)? The
             // next frames say.
-            LapGap::Ambiguous => self.groups[gi].held.push(sample),
+            LapGap::Ambiguous => {
+                self.groups[gi].held.push(sample);
+                true
+            }
         }
     }
 
-    fn take_held(&mut self, gi: usize, h: Held, no_laps: bool, out: &mut Vec<Output>) {
-        if self.push_sample(gi, h.t_ns, Some(h.seq), &h.values, h.sat, no_laps, out) {
+    fn take_held(&mut self, gi: usize, h: Held, no_laps: bool, out: &mut Vec<Output>) -> bool {
+        let taken = self.push_sample(gi, h.t_ns, Some(h.seq), &h.values, h.sat, no_laps, out);
+        if taken {
             self.stats.saturated_samples += u64::from(h.sat.count_ones());
         }
+        taken
     }
 
     /// Whether a frame's counter and receive time put whole laps of the
@@ -511,7 +522,8 @@ impl Assembler {
     }
 
     /// One sample instant of group `gi` received at `t_ns`. Returns whether
-    /// it was taken (not a duplicate or late arrival). `no_laps`: a gap is
+    /// the caller is to count it as taken (not a duplicate or late arrival,
+    /// nor taken and counted on the way). `no_laps`: a gap is
     /// known to be a delivery stall, whatever the receive times say.
     #[allow(clippy::too_many_arguments)] // one sample's fields and where it goes
     fn push_sample(
@@ -526,7 +538,7 @@ impl Assembler {
     ) -> bool {
         let state = &mut self.groups[gi];
         let period = state.meta.period_ns;
-        let warm = Warm {
+        let warm = || Warm {
             t_ns,
             seq,
             values: *values,
@@ -534,7 +546,7 @@ impl Assembler {
             no_laps,
         };
         if !state.started && !state.replaying {
-            return self.warm_up(gi, warm, out);
+            return self.warm_up(gi, warm(), out);
         }
 
         // How many samples are missing before this one?
@@ -612,7 +624,7 @@ impl Assembler {
             let state = &mut self.groups[gi];
             state.expected_t0 = None;
             state.ahead_ns = 0;
-            return self.warm_up(gi, warm, out);
+            return self.warm_up(gi, warm(), out);
         }
         if missing > 0 {
             self.stats.gaps += 1;
@@ -706,19 +718,9 @@ impl Assembler {
                 values: w.values,
                 sat: w.sat,
             };
-            return match self.whole_laps_missing(gi, &h) {
-                LapGap::None => {
-                    self.push_sample(gi, h.t_ns, w.seq, &h.values, h.sat, w.no_laps, out)
-                }
-                LapGap::Stall => {
-                    self.stats.delivery_stalls += 1;
-                    self.push_sample(gi, h.t_ns, w.seq, &h.values, h.sat, true, out)
-                }
-                LapGap::Ambiguous => {
-                    self.groups[gi].held.push(h);
-                    true
-                }
-            };
+            // Its saturation is counted where it is taken, not by our caller.
+            self.take_after_gap(gi, h, out);
+            return false;
         }
         let state = &mut self.groups[gi];
         state.warmup.push(w);
