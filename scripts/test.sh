@@ -16,13 +16,14 @@ echo "== cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== cargo doc"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
-echo "== cargo test"
-cargo test --workspace --locked
+echo "== cargo test (profile ci: optimised, with overflow checks and debug assertions)"
+# One optimised build serves the tests and the vcan rig (Cargo.toml, [profile.ci]).
+cargo test --workspace --locked --profile ci
 echo "== delivery and depot tests against mosquitto"
 if [ ! -x /usr/sbin/mosquitto ]; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mosquitto
 fi
-WAYSIDE_TEST_MOSQUITTO=/usr/sbin/mosquitto cargo test --locked --test tests -- delivery:: depot::
+WAYSIDE_TEST_MOSQUITTO=/usr/sbin/mosquitto cargo test --locked --profile ci --test tests -- delivery:: depot::
 echo "== vcan rig (real SocketCAN in a QEMU guest)"
 ./scripts/vcan-rig.sh
 echo "== test suite took $(( $(date +%s) - start )) s"

@@ -39,10 +39,15 @@ start=$(date +%s)
 ./scripts/install-vcan-deps.sh
 KERNEL=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
 
-# Release builds: the guest is software-emulated (~15x slower than the
+# Optimised builds: the guest is software-emulated (~15x slower than the
 # host), and the daemon must keep up with two 1 Mbit/s buses in real time.
-cargo build --release --locked --bin wayside --bin sim-rig -p wayside -p wayside-sim-rig
-cargo build --release --locked -p wayside-acquisition --example socketcan_conformance --example bus_health
+# The ci profile (release, with overflow checks and debug assertions) and
+# the targets `cargo test --workspace` builds: after scripts/test.sh's
+# tests this finds everything built. VCAN_RIG_PROFILE=release for release
+# binaries.
+PROFILE=${VCAN_RIG_PROFILE:-ci}
+cargo build --profile "$PROFILE" --locked --workspace --bins --examples
+OUT=$ROOT/target/$PROFILE
 MOSQUITTO=$(command -v mosquitto || echo /usr/sbin/mosquitto)
 
 # Under target/: the guest mounts a /tmp of its own but shares the rest.
@@ -66,8 +71,8 @@ WORKS+=("$WORK")
 BIN=$WORK/bin
 EX=$WORK/bin
 mkdir -p "$BIN"
-cp "$ROOT/target/release/wayside" "$ROOT/target/release/sim-rig" \
-    "$ROOT/target/release/examples/socketcan_conformance" "$ROOT/target/release/examples/bus_health" "$BIN/" || return 1
+cp "$OUT/wayside" "$OUT/sim-rig" \
+    "$OUT/examples/socketcan_conformance" "$OUT/examples/bus_health" "$BIN/" || return 1
 
 # The reference site on vcan0/vcan1.
 "$BIN/wayside" config default | python3 -c '

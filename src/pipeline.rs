@@ -311,10 +311,13 @@ pub fn replay(
             tail_stop.store(true, Ordering::SeqCst);
             let stored = join("storage", storage);
             let _ = uplink.join();
-            // Say why storage stopped, if it did.
+            // Say why storage stopped too, if it did for a cause of its own
+            // (a bad namespace stops every stage for the same one).
             return Err(match stored {
-                Err(cause) => cause.context(format!("{e:#}")),
-                Ok(_) => e,
+                Err(cause) if cause.root_cause().to_string() != e.root_cause().to_string() => {
+                    anyhow!("{e:#}; and {cause:#}")
+                }
+                _ => e,
             });
         }
     };

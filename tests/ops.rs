@@ -623,3 +623,24 @@ fn a_train_on_the_site_when_the_daemon_is_stopped_is_stored_not_lost() {
     );
     println!("{axles} of 16 axles stored, flags {flags:?}");
 }
+
+/// A namespace iceoryx2 cannot take stops every stage for the same reason:
+/// the error says it once, naming the namespace, and not as if one stage's
+/// failure had caused another's.
+#[test]
+fn a_bad_namespace_is_named_once_in_the_error() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (log, _) = crate::common::simulate("commuter-4car-80kmh.toml", dir.path());
+    let out = Command::new(env!("CARGO_BIN_EXE_wayside"))
+        .args(["replay", "--namespace", "bad/ns", "--data-dir"])
+        .arg(dir.path().join("data"))
+        .arg(&log)
+        .output()
+        .expect("replay");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("\"bad/ns\""), "{err}");
+    assert_eq!(err.matches("bad/ns").count(), 1, "{err}");
+    assert!(!err.contains("storage stage failed"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
