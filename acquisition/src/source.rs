@@ -99,7 +99,7 @@ pub enum Pace {
 }
 
 /// A paced record is released this long before it is due, at most.
-pub(crate) const PACE_QUANTUM: Duration = Duration::from_millis(2);
+pub(crate) const PACE_QUANTUM: Duration = Duration::from_millis(5);
 
 /// Holds recorded samples back until their time has come (relative to the
 /// first one).
@@ -107,11 +107,18 @@ pub(crate) const PACE_QUANTUM: Duration = Duration::from_millis(2);
 pub(crate) struct Pacer {
     pub(crate) pace: Pace,
     start: Option<(Instant, i64)>,
+    /// Records up to this recorded time are known to be due (the clock was
+    /// read at or after their release time less [`PACE_QUANTUM`]).
+    due_until_ns: i64,
 }
 
 impl Pacer {
     pub(crate) fn new(pace: Pace) -> Pacer {
-        Pacer { pace, start: None }
+        Pacer {
+            pace,
+            start: None,
+            due_until_ns: i64::MIN,
+        }
     }
 
     /// Waits until `t_ns` is due, at most `timeout`; false if it is not due yet.
@@ -120,13 +127,18 @@ impl Pacer {
     /// 12 000 frames/s would otherwise cost a `sleep` per frame (8.6 % of a
     /// core measured), and a frame's time is its recorded one, not its
     /// release, so releasing it up to a quantum early changes no sample.
+    /// The clock is read only for a record beyond the last reading's
+    /// quantum, not for every frame.
     pub(crate) fn wait(&mut self, t_ns: i64, timeout: Duration) -> bool {
         if self.pace != Pace::RealTime {
             return true;
         }
+        if t_ns <= self.due_until_ns {
+            return true;
+        }
         let (t0, first) = *self.start.get_or_insert((Instant::now(), t_ns));
         let due = t0 + Duration::from_nanos(t_ns.saturating_sub(first).max(0) as u64);
-        let now = Instant::now();
+        let mut now = Instant::now();
         if due > now + PACE_QUANTUM {
             let wait = due - now;
             if wait > timeout {
@@ -134,7 +146,12 @@ impl Pacer {
                 return false;
             }
             std::thread::sleep(wait);
+            now = Instant::now();
         }
+        // Everything recorded up to `now + quantum` (in the log's time) is due.
+        let elapsed = now.saturating_duration_since(t0) + PACE_QUANTUM;
+        self.due_until_ns =
+            first.saturating_add(i64::try_from(elapsed.as_nanos()).unwrap_or(i64::MAX));
         true
     }
 }
@@ -364,6 +381,37 @@ impl FrameSource for MergedSource {
 mod tests {
     use super::*;
     use crate::site::LoadedSite;
+
+    /// Records 1 ms apart over 60 ms: none is released more than a quantum
+    /// before its time, and the last comes at its time (not at once, and
+    /// not late by more than scheduling). A timeout shorter than the wait
+    /// gives the record back as not due.
+    #[test]
+    fn the_pacer_releases_records_at_their_time_within_a_quantum() {
+        let mut p = Pacer::new(Pace::RealTime);
+        let start = Instant::now();
+        for i in 0..=60i64 {
+            let t_ns = 5_000_000_000 + i * 1_000_000;
+            while !p.wait(t_ns, Duration::from_millis(1)) {}
+            let at = start.elapsed();
+            let due = Duration::from_millis(i as u64);
+            assert!(
+                at + PACE_QUANTUM >= due,
+                "record {i} released at {at:?}, due {due:?}"
+            );
+        }
+        let total = start.elapsed();
+        assert!(
+            total + PACE_QUANTUM >= Duration::from_millis(60),
+            "{total:?}"
+        );
+        assert!(
+            total < Duration::from_millis(60) + Duration::from_millis(200),
+            "{total:?}"
+        );
+        // A record 50 ms ahead is not due within a 1 ms timeout.
+        assert!(!p.wait(5_000_000_000 + 110_000_000, Duration::from_millis(1)));
+    }
 
     #[test]
     fn garbage_lines_are_counted_with_their_numbers_and_reading_goes_on() {

@@ -119,8 +119,9 @@ pub fn run(
             // A storage stage that (re)started gets the publisher's history now.
             let _ = results.update_connections();
         }
+        // 10 ms, the live blocks' span (5 ms cost 0.3 % of a core more).
         if !busy {
-            shutdown.idle(&node, Duration::from_millis(5));
+            shutdown.idle(&node, Duration::from_millis(10));
         }
     }
     let stats = an.stats().clone();

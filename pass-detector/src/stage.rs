@@ -162,10 +162,11 @@ pub fn run(
             // A `wayside status` that subscribed gets the last snapshot (history 1) now.
             let _ = health.update_connections();
         }
-        // 5 ms: live sample blocks come every 10 ms per group; waking more
-        // often only burns CPU.
+        // 10 ms: live sample blocks come every 10 ms per group. At 5 ms the
+        // idle turns cost this stage half its CPU at live pace (0.97 against
+        // 0.63 % of a core, BENCHMARKS.md) for at most 5 ms of latency.
         if !busy {
-            shutdown.idle(&node, Duration::from_millis(5));
+            shutdown.idle(&node, Duration::from_millis(10));
         }
     }
     let stats = det.stats().clone();

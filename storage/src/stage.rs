@@ -144,10 +144,11 @@ const HEALTH_EVERY: Duration = Duration::from_secs(5);
 /// [`services::STORAGE_BELL`]); health snapshots, retention and a stop are
 /// taken at the next turn.
 const IDLE_WAIT: Duration = Duration::from_millis(20);
-/// The sampler's poll. It sleeps only when no block is waiting; 20 ms let a
-/// replay fill its 512-block queue and stall acquisition (measured: 3.03
-/// against 2.51 CPU-s for the library on one core).
-const SAMPLER_POLL: Duration = Duration::from_millis(5);
+/// The sampler's poll, the live blocks' span. It sleeps only when no block
+/// is waiting; 20 ms let a replay fill its 512-block queue and stall
+/// acquisition (measured: 3.03 against 2.51 CPU-s for the library on one
+/// core).
+const SAMPLER_POLL: Duration = Duration::from_millis(10);
 /// How long a stopping stage goes on writing what it holds.
 const STOP_DRAIN: Duration = Duration::from_secs(5);
 /// An I/O error with less than this free on the data directory's file

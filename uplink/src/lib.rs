@@ -61,6 +61,9 @@ pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 pub struct UplinkOptions {
     pub namespace: String,
     /// The loop's tick: stop check, health, acknowledgement housekeeping.
+    /// Messages do not wait for it: storage's outbox bell and the broker's
+    /// acknowledgements wake the loop themselves. 100 ms; at 20 ms the
+    /// ticks alone took 0.3 % of a core.
     pub poll_interval: Duration,
     /// How often the outbox is read when storage has not rung its bell
     /// (storage rings [`services::OUTBOX_BELL`] after each commit, so this
@@ -72,7 +75,7 @@ impl UplinkOptions {
     pub fn new(namespace: &str) -> UplinkOptions {
         UplinkOptions {
             namespace: namespace.to_string(),
-            poll_interval: Duration::from_millis(20),
+            poll_interval: Duration::from_millis(100),
             outbox_poll: Duration::from_millis(250),
         }
     }
