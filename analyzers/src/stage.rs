@@ -66,6 +66,7 @@ pub fn run(
     let mut ended = false;
     tracing::info!("analysers started");
     let mut shutdown = services::Shutdown::new(stop.clone());
+    let mut poll = services::SamplePoll::default();
     // After a stop, the end of the stream brings the last pass's results.
     while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Analyzers);
@@ -80,6 +81,7 @@ pub fn run(
             };
             busy = true;
             report.health.received += 1;
+            poll.took(1);
             an.push_block(s.payload(), &mut out);
         }
         while let Some(e) = events
@@ -119,9 +121,8 @@ pub fn run(
             // A storage stage that (re)started gets the publisher's history now.
             let _ = results.update_connections();
         }
-        // 10 ms, the live blocks' span (5 ms cost 0.3 % of a core more).
         if !busy {
-            shutdown.idle(&node, Duration::from_millis(10));
+            shutdown.idle(&node, poll.sleep());
         }
     }
     let stats = an.stats().clone();

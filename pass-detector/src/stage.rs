@@ -77,6 +77,7 @@ pub fn run(
     let mut pass_ended = false;
     tracing::info!("pass detector started");
     let mut shutdown = services::Shutdown::new(stop.clone());
+    let mut poll = services::SamplePoll::default();
     // After a stop, the end of the stream closes the pass on the site.
     while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::PassDetector);
@@ -97,6 +98,7 @@ pub fn run(
                 break;
             };
             busy = true;
+            poll.took(1);
             let block = s.payload();
             // (A restarted acquisition stage streams on after its marker.)
             ended = block.is_end_of_stream();
@@ -162,11 +164,8 @@ pub fn run(
             // A `wayside status` that subscribed gets the last snapshot (history 1) now.
             let _ = health.update_connections();
         }
-        // 10 ms: live sample blocks come every 10 ms per group. At 5 ms the
-        // idle turns cost this stage half its CPU at live pace (0.97 against
-        // 0.63 % of a core, BENCHMARKS.md) for at most 5 ms of latency.
         if !busy {
-            shutdown.idle(&node, Duration::from_millis(10));
+            shutdown.idle(&node, poll.sleep());
         }
     }
     let stats = det.stats().clone();

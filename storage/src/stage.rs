@@ -144,11 +144,6 @@ const HEALTH_EVERY: Duration = Duration::from_secs(5);
 /// [`services::STORAGE_BELL`]); health snapshots, retention and a stop are
 /// taken at the next turn.
 const IDLE_WAIT: Duration = Duration::from_millis(20);
-/// The sampler's poll, the live blocks' span. It sleeps only when no block
-/// is waiting; 20 ms let a replay fill its 512-block queue and stall
-/// acquisition (measured: 3.03 against 2.51 CPU-s for the library on one
-/// core).
-const SAMPLER_POLL: Duration = Duration::from_millis(10);
 /// How long a stopping stage goes on writing what it holds.
 const STOP_DRAIN: Duration = Duration::from_secs(5);
 /// An I/O error with less than this free on the data directory's file
@@ -267,6 +262,7 @@ fn sampler(
         }
     };
     let mut blocks = Vec::with_capacity(64);
+    let mut poll = services::SamplePoll::default();
     while !stop.load(Ordering::Relaxed) {
         blocks.clear();
         loop {
@@ -282,8 +278,10 @@ fn sampler(
                 break;
             }
         }
+        poll.took(blocks.len());
         if blocks.is_empty() {
-            if !services::wait(&node, SAMPLER_POLL) {
+            // It sleeps only when no block is waiting (services::SamplePoll).
+            if !services::wait(&node, poll.sleep()) {
                 break;
             }
             continue;

@@ -377,6 +377,41 @@ impl Shutdown {
     }
 }
 
+/// How long a consumer of sample blocks sleeps when it finds none waiting.
+///
+/// At live pace, the span of a live block (10 ms): waking more often finds
+/// nothing new and only costs CPU (the three consumers took 0.8 % of a core
+/// more at a 5 ms poll). When the blocks come in a rush (a replay), a long
+/// sleep lets the queue fill and stalls acquisition on its backpressure
+/// (the library replay took 4.6 instead of 2.9 CPU-s at 10 ms), so after a
+/// turn that took [`SamplePoll::RUSH_BLOCKS`] or more it polls at 2 ms.
+#[derive(Debug, Default)]
+pub struct SamplePoll {
+    taken: usize,
+}
+
+impl SamplePoll {
+    /// The sleep at live pace.
+    pub const LIVE: Duration = Duration::from_millis(10);
+    /// The sleep after a rush.
+    pub const RUSH: Duration = Duration::from_millis(2);
+    /// Blocks taken between two sleeps that make a rush (a live site sends
+    /// about 7 in 10 ms).
+    pub const RUSH_BLOCKS: usize = 20;
+
+    /// Counts blocks taken since the last sleep.
+    pub fn took(&mut self, blocks: usize) {
+        self.taken += blocks;
+    }
+
+    /// The next sleep, starting a new count.
+    pub fn sleep(&mut self) -> Duration {
+        let rush = self.taken >= Self::RUSH_BLOCKS;
+        self.taken = 0;
+        if rush { Self::RUSH } else { Self::LIVE }
+    }
+}
+
 /// Drop counters shared between a publisher's backpressure handler and its stage.
 #[derive(Debug, Default)]
 pub struct DropCounter {
@@ -636,4 +671,25 @@ pub fn bell_listener(node: &Node<Svc>, bell: &Bell) -> Result<BellListener, Port
             detail: format!("{e:?}"),
         })?;
     Ok(BellListener { listener })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sample_poll_sleeps_the_live_span_unless_blocks_came_in_a_rush() {
+        let mut p = SamplePoll::default();
+        assert_eq!(p.sleep(), SamplePoll::LIVE);
+        // A live site: a few blocks per turn.
+        p.took(7);
+        assert_eq!(p.sleep(), SamplePoll::LIVE);
+        // A replay: a queue's worth between two sleeps, over several turns.
+        for _ in 0..4 {
+            p.took(6);
+        }
+        assert_eq!(p.sleep(), SamplePoll::RUSH);
+        // The count starts again after each sleep.
+        assert_eq!(p.sleep(), SamplePoll::LIVE);
+    }
 }
