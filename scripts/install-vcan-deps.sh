@@ -11,6 +11,10 @@ command -v candump >/dev/null || need_apt+=(can-utils)
 command -v busybox >/dev/null || need_apt+=(busybox-static)
 command -v mosquitto >/dev/null || [ -x /usr/sbin/mosquitto ] || need_apt+=(mosquitto)
 ls /boot/vmlinuz-* >/dev/null 2>&1 || need_apt+=(linux-image-amd64)
+# virtme-ng goes into a virtual environment (Debian's python3 has no venv
+# module without python3-venv); python3 also runs the rig's checks.
+command -v python3 >/dev/null || need_apt+=(python3)
+python3 -c "import ensurepip, venv" 2>/dev/null || need_apt+=(python3-venv)
 if [ ${#need_apt[@]} -gt 0 ]; then
     echo "vcan rig: installing ${need_apt[*]}"
     apt-get update -qq

@@ -168,6 +168,12 @@ struct Warm {
     no_laps: bool,
 }
 
+/// How many counts `seq` is ahead of `last` on a counter of `modulus`
+/// values (its laps folded away).
+fn counter_delta(seq: u64, last: u64, modulus: u64) -> u64 {
+    (seq % modulus + modulus - last % modulus) % modulus
+}
+
 /// A decoded frame not yet taken.
 #[derive(Debug, Clone, Copy)]
 struct Held {
@@ -466,7 +472,7 @@ impl Assembler {
         }
         let period = state.meta.period_ns;
         let dt = h.t_ns.saturating_sub(state.last_rx_ns);
-        let delta = (h.seq + modulus - last) % modulus;
+        let delta = counter_delta(h.seq, last, modulus);
         if delta == 0 || delta > modulus / 2 || !(0..=MAX_FILL_NS).contains(&dt) {
             return LapGap::None;
         }
@@ -558,7 +564,7 @@ impl Assembler {
             let dt = t_ns.saturating_sub(state.last_rx_ns);
             let step = match (seq, state.last_seq, state.meta.seq_modulus) {
                 (Some(seq), Some(last), Some(modulus)) => {
-                    let delta = (seq + modulus - last) % modulus;
+                    let delta = counter_delta(seq, last, modulus);
                     if delta == 0 {
                         Step::Duplicate
                     } else if delta > modulus / 2 && dt < (modulus as i64 / 2) * period {
@@ -749,7 +755,7 @@ impl Assembler {
         for f in &frames {
             let step = match (f.seq, prev.seq, state.meta.seq_modulus) {
                 (Some(s), Some(p), Some(m)) if m > 0 => {
-                    let d = (s % m + m - p % m) % m;
+                    let d = counter_delta(s, p, m);
                     if d > m / 2 { 0 } else { d as i64 }
                 }
                 _ => (f.t_ns.saturating_sub(prev.t_ns) as f64 / period as f64)
