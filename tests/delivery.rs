@@ -325,7 +325,14 @@ fn daemon_killed_mid_stream_and_restarted_every_stored_pass_arrives_once() {
         got.alarms.len(),
         duplicates(&depot)
     );
-    assert_eq!(status(&depot), (Some("online".into()), None));
+    // Online again: the restarted uplink's announcement (reason
+    // `connected`) or, once sent, its first health snapshot (no reason).
+    let (st, why) = status(&depot);
+    assert_eq!(st.as_deref(), Some("online"), "{why:?}");
+    assert!(
+        why.is_none() || why.as_deref() == Some("connected"),
+        "{why:?}"
+    );
     daemon.stop();
     // A clean stop says so itself (the will is only for a lost connection).
     wait_until(

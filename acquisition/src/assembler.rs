@@ -187,9 +187,19 @@ struct Held {
 /// two frames whose counters are `by_seq + 1` apart, when `by_time` samples
 /// fit between them by the clock.
 fn laps_by_time(by_time: i64, by_seq: i64, modulus: u64) -> i64 {
-    ((by_time - by_seq) as f64 / modulus as f64)
-        .round()
-        .max(0.0) as i64
+    let surplus = by_time - by_seq;
+    if surplus <= 0 {
+        return 0;
+    }
+    rounded_div(surplus, modulus as i64)
+}
+
+/// `n / d` rounded to the nearest integer, halves up, for `n >= 0` and
+/// `d > 0`: what `(n as f64 / d as f64).round()` gives, without the float
+/// round-trip and the libm call on every frame.
+fn rounded_div(n: i64, d: i64) -> i64 {
+    let d = d.max(1);
+    (n / d) + i64::from(2 * (n % d) >= d)
 }
 
 /// One sample instant of an IIO group: physical values (before the site's
@@ -477,7 +487,7 @@ impl Assembler {
             return LapGap::None;
         }
         let by_seq = delta as i64 - 1;
-        let by_time = (dt as f64 / period as f64).round() as i64 - 1;
+        let by_time = rounded_div(dt, period) - 1;
         if laps_by_time(by_time, by_seq, modulus) == 0 {
             LapGap::None
         } else if by_seq < STALL_SEQ_SLACK {
@@ -601,7 +611,7 @@ impl Assembler {
                         self.stats.timeline_restarts += 1;
                         self.stats.gaps += 1;
                     } else {
-                        let by_time = (dt as f64 / period as f64).round() as i64 - 1;
+                        let by_time = rounded_div(dt, period) - 1;
                         missing = match by_seq {
                             // The counter wraps; the timestamps say how many laps.
                             Some((by_seq, modulus)) => {
@@ -927,6 +937,28 @@ mod tests {
 
     fn wire() -> WireFormat {
         LoadedSite::reference().expect("reference").wire
+    }
+
+    #[test]
+    fn integer_rounding_matches_the_float_rounding_it_replaced() {
+        // Periods of the reference site (2 kHz, 10 Hz) and odd ones, gaps
+        // up to the fill limit, the halves included.
+        for d in [500_000i64, 100_000_000, 333_333, 7, 1] {
+            let mut n = 0i64;
+            while n <= MAX_FILL_NS {
+                for m in [n, n + d / 2, n + d / 2 + 1, n + d - 1] {
+                    let float = (m as f64 / d as f64).round() as i64;
+                    assert_eq!(rounded_div(m, d), float, "{m} / {d}");
+                }
+                n += d * 997 + 13;
+            }
+        }
+        for (by_time, by_seq, modulus) in [(10, 3, 16), (200, 3, 256), (3, 10, 16), (137, 9, 256)] {
+            let float = ((by_time - by_seq) as f64 / modulus as f64)
+                .round()
+                .max(0.0) as i64;
+            assert_eq!(laps_by_time(by_time, by_seq, modulus), float);
+        }
     }
 
     /// A frame of group `gi` with counter `seq` at `t_ns`, every column at `value`.

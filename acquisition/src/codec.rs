@@ -313,7 +313,9 @@ pub struct WireFormat {
     pub iio_groups: Vec<IioGroup>,
     pub beacon: Option<BeaconSpec>,
     pub consist: Option<ConsistSpec>,
-    by_id: HashMap<(usize, CanId), Target>,
+    /// (bus, identifier) → target, sorted: a binary search over a site's
+    /// few dozen identifiers costs less than hashing every frame's key.
+    by_id: Vec<((usize, CanId), Target)>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -607,6 +609,8 @@ impl WireFormat {
             );
         }
         let iio_groups = IioGroup::from_site(site, groups.len() as u16);
+        let mut by_id: Vec<_> = by_id.into_iter().collect();
+        by_id.sort_unstable_by_key(|(k, _)| *k);
         let wire = WireFormat {
             groups,
             iio_groups,
@@ -637,7 +641,10 @@ impl WireFormat {
 
     /// What a frame with this identifier on this bus is.
     pub fn target(&self, bus: usize, id: CanId) -> Option<Target> {
-        self.by_id.get(&(bus, id)).copied()
+        self.by_id
+            .binary_search_by_key(&(bus, id), |(k, _)| *k)
+            .ok()
+            .map(|i| self.by_id[i].1)
     }
 
     /// The group a channel belongs to, with its column.

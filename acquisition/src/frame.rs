@@ -119,88 +119,157 @@ impl std::fmt::Debug for LinePayload {
     }
 }
 
-fn parse_timestamp(s: &str) -> Option<i64> {
-    let inner = s.strip_prefix('(')?.strip_suffix(')')?;
-    let (sec, frac) = inner.split_once('.').unwrap_or((inner, "0"));
+/// The value of an ASCII hex digit, or `INVALID`.
+const INVALID: u8 = 0xFF;
+const HEX: [u8; 256] = {
+    let mut t = [INVALID; 256];
+    let mut i = 0;
+    while i < 10 {
+        t[b'0' as usize + i] = i as u8;
+        i += 1;
+    }
+    let mut i = 0;
+    while i < 6 {
+        t[b'a' as usize + i] = 10 + i as u8;
+        t[b'A' as usize + i] = 10 + i as u8;
+        i += 1;
+    }
+    t
+};
+
+fn lossy(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// `(seconds.fraction)` with up to nine fractional digits, or `(seconds)`.
+fn parse_timestamp(s: &[u8]) -> Option<i64> {
+    let inner = s.strip_prefix(b"(")?.strip_suffix(b")")?;
+    let (sec, frac) = match inner.iter().position(|&b| b == b'.') {
+        Some(dot) => (&inner[..dot], &inner[dot + 1..]),
+        None => (inner, &b"0"[..]),
+    };
     if sec.is_empty() || frac.is_empty() || frac.len() > 9 {
         return None;
     }
-    if !sec.bytes().all(|b| b.is_ascii_digit()) || !frac.bytes().all(|b| b.is_ascii_digit()) {
-        return None;
+    let mut secs: i64 = 0;
+    for &b in sec {
+        let d = b.wrapping_sub(b'0');
+        if d > 9 {
+            return None;
+        }
+        secs = secs.checked_mul(10)?.checked_add(i64::from(d))?;
     }
-    let secs: i64 = sec.parse().ok()?;
-    let mut nanos: i64 = frac.parse().ok()?;
+    let mut nanos: i64 = 0;
+    for &b in frac {
+        let d = b.wrapping_sub(b'0');
+        if d > 9 {
+            return None;
+        }
+        nanos = nanos * 10 + i64::from(d);
+    }
     for _ in frac.len()..9 {
         nanos *= 10;
     }
     secs.checked_mul(1_000_000_000)?.checked_add(nanos)
 }
 
-fn nibble(c: u8) -> Option<u8> {
-    match c {
-        b'0'..=b'9' => Some(c - b'0'),
-        b'a'..=b'f' => Some(c - b'a' + 10),
-        b'A'..=b'F' => Some(c - b'A' + 10),
-        _ => None,
-    }
-}
-
 /// Hex pairs into bytes; `Err(n)` for a payload of `n` bytes, too long to hold.
-fn parse_hex(s: &str) -> Option<Result<LinePayload, usize>> {
-    let b = s.as_bytes();
+fn parse_hex(b: &[u8]) -> Option<Result<LinePayload, usize>> {
     if !b.len().is_multiple_of(2) {
         return None;
     }
     let n = b.len() / 2;
+    if n > MAX_PAYLOAD {
+        return b
+            .iter()
+            .all(|&c| HEX[c as usize] != INVALID)
+            .then_some(Err(n));
+    }
     let mut p = LinePayload {
         bytes: [0; MAX_PAYLOAD],
-        len: 0,
+        len: n as u8,
     };
-    if n > MAX_PAYLOAD {
-        return b.iter().all(|&c| nibble(c).is_some()).then_some(Err(n));
+    for (out, pair) in p.bytes.iter_mut().zip(b.chunks_exact(2)) {
+        let (hi, lo) = (HEX[pair[0] as usize], HEX[pair[1] as usize]);
+        if (hi | lo) & 0xF0 != 0 {
+            return None;
+        }
+        *out = hi << 4 | lo;
     }
-    for (i, pair) in b.chunks_exact(2).enumerate() {
-        p.bytes[i] = nibble(pair[0])? << 4 | nibble(pair[1])?;
-    }
-    p.len = n as u8;
     Some(Ok(p))
+}
+
+/// The next token of ASCII-whitespace-separated `s` from `*at` on.
+fn token<'a>(s: &'a [u8], at: &mut usize) -> Option<&'a [u8]> {
+    let mut i = *at;
+    while i < s.len() && s[i].is_ascii_whitespace() {
+        i += 1;
+    }
+    let start = i;
+    while i < s.len() && !s[i].is_ascii_whitespace() {
+        i += 1;
+    }
+    *at = i;
+    (i > start).then(|| &s[start..i])
 }
 
 /// Parses one `candump -L` line: `(1700000000.123456) can0 123#11223344`,
 /// extended `1ABCDEF0#...`, CAN FD `123##1...` (flags nibble, then data).
 pub fn parse_candump_line(line: &str) -> Result<LogLine<'_>, LineError> {
-    let mut parts = line.split_ascii_whitespace();
-    let t_ns = parts
-        .next()
+    parse_candump_bytes(line.as_bytes())
+}
+
+/// [`parse_candump_line`] on the raw bytes of a line (a log is read without
+/// UTF-8 validation of every line; only the interface name must be text).
+/// Whitespace around the line and between its fields is ASCII whitespace;
+/// anything after the frame field is ignored, as `candump -L` writes none.
+pub fn parse_candump_bytes(line: &[u8]) -> Result<LogLine<'_>, LineError> {
+    let mut at = 0;
+    let t_ns = token(line, &mut at)
         .and_then(parse_timestamp)
         .ok_or(LineError::Timestamp)?;
-    let iface = parts.next().ok_or(LineError::Interface)?;
-    let frame = parts.next().ok_or(LineError::Frame)?;
-    let (id_text, rest) = frame.split_once('#').ok_or(LineError::Frame)?;
-    let raw =
-        u32::from_str_radix(id_text, 16).map_err(|_| LineError::Identifier(id_text.into()))?;
+    let iface = token(line, &mut at)
+        .and_then(|t| std::str::from_utf8(t).ok())
+        .ok_or(LineError::Interface)?;
+    let frame = token(line, &mut at).ok_or(LineError::Frame)?;
+    let hash = frame
+        .iter()
+        .position(|&b| b == b'#')
+        .ok_or(LineError::Frame)?;
+    let (id_text, rest) = (&frame[..hash], &frame[hash + 1..]);
+    let bad_id = || LineError::Identifier(lossy(id_text));
+    if id_text.len() != 3 && id_text.len() != 8 {
+        return Err(bad_id());
+    }
+    let mut raw: u32 = 0;
+    for &c in id_text {
+        let d = HEX[c as usize];
+        if d == INVALID {
+            return Err(bad_id());
+        }
+        raw = raw << 4 | u32::from(d);
+    }
     let id = match id_text.len() {
         3 => CanId::standard(raw as u16),
-        8 if raw & 0x2000_0000 != 0 => return Err(LineError::NotData),
-        8 => CanId::extended(raw),
-        _ => None,
+        _ if raw & 0x2000_0000 != 0 => return Err(LineError::NotData),
+        _ => CanId::extended(raw),
     }
-    .ok_or_else(|| LineError::Identifier(id_text.into()))?;
-    let (fd, brs, hex) = if let Some(fd_rest) = rest.strip_prefix('#') {
-        let mut chars = fd_rest.chars();
-        let flags = chars
-            .next()
-            .and_then(|c| c.to_digit(16))
-            .ok_or_else(|| LineError::Payload(fd_rest.into()))?;
-        (true, flags & 1 != 0, chars.as_str())
+    .ok_or_else(bad_id)?;
+    let (fd, brs, hex) = if let Some(fd_rest) = rest.strip_prefix(b"#") {
+        let flags = fd_rest
+            .first()
+            .map(|&c| HEX[c as usize])
+            .filter(|&d| d != INVALID)
+            .ok_or_else(|| LineError::Payload(lossy(fd_rest)))?;
+        (true, flags & 1 != 0, &fd_rest[1..])
     } else {
-        if rest.starts_with('R') {
+        if rest.starts_with(b"R") {
             return Err(LineError::NotData);
         }
         (false, false, rest)
     };
     let payload = parse_hex(hex)
-        .ok_or_else(|| LineError::Payload(hex.into()))?
+        .ok_or_else(|| LineError::Payload(lossy(hex)))?
         .map_err(LineError::TooLong)?;
     let max = if fd { 64 } else { 8 };
     if payload.len() > max {
@@ -214,6 +283,134 @@ pub fn parse_candump_line(line: &str) -> Result<LogLine<'_>, LineError> {
         brs,
         payload,
     })
+}
+
+const POW10: [i64; 10] = [
+    1,
+    10,
+    100,
+    1_000,
+    10_000,
+    100_000,
+    1_000_000,
+    10_000_000,
+    100_000_000,
+    1_000_000_000,
+];
+
+/// The line `candump -L` writes, `(seconds.fraction) iface ID#DATA` and its
+/// newline, read in one pass where it lies in the read buffer `buf`, the
+/// frame written straight into its record. `buses`: interface names and
+/// bus indices. Returns the frame and the bytes the line took (its newline
+/// included), or `None` for any other line (other spacing, a comment, an
+/// unknown interface, a line not whole in `buf`, an error): the general
+/// parser [`parse_candump_bytes`] then reads it and says what it is. Where
+/// this accepts a line, it gives what the general parser gives.
+pub(crate) fn parse_canonical_line(
+    buf: &[u8],
+    buses: &[(String, usize)],
+) -> Option<(FrameRecord, usize)> {
+    let at = |i: usize| buf.get(i).copied().unwrap_or(0);
+    if at(0) != b'(' {
+        return None;
+    }
+    let mut i = 1;
+    let mut secs: i64 = 0;
+    while at(i).is_ascii_digit() {
+        secs = secs * 10 + i64::from(at(i) - b'0');
+        i += 1;
+        if i > 19 {
+            return None;
+        }
+    }
+    if i == 1 || at(i) != b'.' {
+        return None;
+    }
+    i += 1;
+    let frac_start = i;
+    let mut frac: i64 = 0;
+    while at(i).is_ascii_digit() {
+        frac = frac * 10 + i64::from(at(i) - b'0');
+        i += 1;
+        if i - frac_start > 9 {
+            return None;
+        }
+    }
+    let digits = i - frac_start;
+    if digits == 0 || at(i) != b')' || at(i + 1) != b' ' {
+        return None;
+    }
+    let t_ns = secs
+        .checked_mul(1_000_000_000)?
+        .checked_add(frac * POW10[9 - digits])?;
+    i += 2;
+    let iface_start = i;
+    while at(i) > b' ' {
+        i += 1;
+    }
+    let iface = &buf[iface_start..i];
+    if at(i) != b' ' {
+        return None;
+    }
+    let bus = buses
+        .iter()
+        .find_map(|(name, b)| (name.as_bytes() == iface).then_some(*b))?;
+    i += 1;
+    let id_start = i;
+    let mut raw: u32 = 0;
+    while HEX[at(i) as usize] != INVALID && i - id_start < 8 {
+        raw = raw << 4 | u32::from(HEX[at(i) as usize]);
+        i += 1;
+    }
+    let id = match i - id_start {
+        3 => CanId::standard(raw as u16)?,
+        8 if raw & 0x2000_0000 == 0 => CanId::extended(raw)?,
+        _ => return None,
+    };
+    if at(i) != b'#' {
+        return None;
+    }
+    i += 1;
+    let (fd, brs) = if at(i) == b'#' {
+        let flags = HEX[at(i + 1) as usize];
+        if flags == INVALID {
+            return None;
+        }
+        i += 2;
+        (true, flags & 1 != 0)
+    } else {
+        (false, false)
+    };
+    let max = if fd { MAX_PAYLOAD } else { 8 };
+    let mut f = FrameRecord {
+        t_ns,
+        bus,
+        id,
+        fd,
+        brs,
+        len: 0,
+        data: [0; MAX_PAYLOAD],
+    };
+    let mut len = 0;
+    loop {
+        let hi = HEX[at(i) as usize];
+        if hi == INVALID {
+            break;
+        }
+        let lo = HEX[at(i + 1) as usize];
+        if lo == INVALID || len == max {
+            return None;
+        }
+        f.data[len] = hi << 4 | lo;
+        len += 1;
+        i += 2;
+    }
+    f.len = len as u8;
+    match (at(i), at(i + 1)) {
+        (b'\n', _) => Some((f, i + 1)),
+        (b'\r', b'\n') => Some((f, i + 2)),
+        _ => None,
+    }
 }
 
 #[cfg(test)]
@@ -261,6 +458,73 @@ mod tests {
             parse_candump_line("(1.0) can0 123#R"),
             Err(LineError::NotData)
         );
+    }
+
+    #[test]
+    fn reads_bytes_with_any_ascii_spacing_and_refuses_what_is_not_hex() {
+        let l = parse_candump_bytes(b" \t(5.25)\tcan1   123#A0b1 trailing\r").expect("valid");
+        assert_eq!(l.t_ns, 5_250_000_000);
+        assert_eq!(l.iface, "can1");
+        assert_eq!(*l.payload, [0xA0, 0xB1]);
+        assert_eq!(
+            parse_candump_bytes(b"(7) can0 123#").map(|l| l.t_ns),
+            Ok(7_000_000_000)
+        );
+        assert_eq!(
+            parse_candump_bytes(b"(99999999999999999999.0) can0 123#00"),
+            Err(LineError::Timestamp)
+        );
+        assert_eq!(
+            parse_candump_bytes(b"(1.0000000001) can0 123#00"),
+            Err(LineError::Timestamp)
+        );
+        assert_eq!(
+            parse_candump_bytes(b"(1.2.3) can0 123#00"),
+            Err(LineError::Timestamp)
+        );
+        assert_eq!(
+            parse_candump_bytes(b"(1.5) \xFF 123#00"),
+            Err(LineError::Interface)
+        );
+        assert!(matches!(
+            parse_candump_bytes(b"(1.5) can0 +12#00"),
+            Err(LineError::Identifier(_))
+        ));
+        assert!(matches!(
+            parse_candump_bytes(b"(1.5) can0 12G#00"),
+            Err(LineError::Identifier(_))
+        ));
+        assert!(matches!(
+            parse_candump_bytes(b"(1.5) can0 123#0G"),
+            Err(LineError::Payload(_))
+        ));
+        assert!(matches!(
+            parse_candump_bytes(b"(1.5) can0 123##X00"),
+            Err(LineError::Payload(_))
+        ));
+        assert_eq!(
+            parse_candump_bytes(b"(1.5) can0 800#00").map(|_| ()),
+            Err(LineError::Identifier("800".into()))
+        );
+        assert_eq!(
+            parse_candump_bytes(b"(1.5) can0 3FFFFFFF#00").map(|_| ()),
+            Err(LineError::NotData)
+        );
+        let long = format!("(1.5) can0 123##0{}", "00".repeat(65));
+        assert_eq!(
+            parse_candump_bytes(long.as_bytes()),
+            Err(LineError::TooLong(65))
+        );
+        // Every byte value through the writer and back.
+        let id = CanId::extended(0x1234_5678).expect("ext");
+        let data: Vec<u8> = (0..=255u8).collect();
+        for chunk in data.chunks(64) {
+            let f = FrameRecord::new(42_000_001_000, 0, id, chunk).expect("fits");
+            let line = f.to_candump_line("vcan0");
+            let back = parse_candump_line(&line).expect("valid");
+            assert_eq!(*back.payload, *chunk);
+            assert_eq!((back.id, back.t_ns, back.fd), (id, f.t_ns, true));
+        }
     }
 
     #[test]

@@ -43,7 +43,9 @@ pub use codec::{
     BEACON_SIGNALS, BeaconSpec, BusLoad, CONSIST_SIGNALS, CanId, Column, ConsistSpec, Decoded,
     FrameGroup, SEQ_SIGNAL, SignalSpec, Target, WireError, WireFormat, WireProblem, frame_time_s,
 };
-pub use frame::{FrameRecord, LineError, LogLine, MAX_PAYLOAD, parse_candump_line};
+pub use frame::{
+    FrameRecord, LineError, LogLine, MAX_PAYLOAD, parse_candump_bytes, parse_candump_line,
+};
 pub use iio::{
     ElementInfo, IioColumn, IioDeviceDir, IioError, IioGroup, RawSample, SampleFormat, ScanElement,
     ScanLayout, ScanType, ScanTypeError,

@@ -15,7 +15,7 @@ use wayside_types::config::SiteConfig;
 use wayside_types::payload::BusHealth;
 
 use crate::assembler::ScanRecord;
-use crate::frame::{FrameRecord, LineError, parse_candump_line};
+use crate::frame::{FrameRecord, LineError, parse_candump_bytes, parse_canonical_line};
 use crate::iio::IioError;
 
 /// What a source produced.
@@ -176,6 +176,42 @@ pub struct BadLine {
     pub error: LineError,
 }
 
+/// What one log line is.
+enum Verdict {
+    Frame(FrameRecord),
+    /// Blank, or a comment.
+    Skip,
+    UnknownBus,
+    Bad(LineError),
+}
+
+/// Parses one log line (without its newline) and resolves its bus. Bytes
+/// that are not UTF-8 make a garbage line, not the end of the log.
+fn judge_line(line: &[u8], buses: &[(String, usize)]) -> Verdict {
+    let line = line.trim_ascii();
+    if line.is_empty() || line[0] == b'#' {
+        return Verdict::Skip;
+    }
+    let l = match parse_candump_bytes(line) {
+        Ok(l) => l,
+        Err(e) => return Verdict::Bad(e),
+    };
+    let Some(bus) = buses
+        .iter()
+        .find_map(|(name, i)| (name == l.iface).then_some(*i))
+    else {
+        return Verdict::UnknownBus;
+    };
+    match FrameRecord::new(l.t_ns, bus, l.id, &l.payload) {
+        Some(mut f) => {
+            f.fd = l.fd;
+            f.brs = l.brs;
+            Verdict::Frame(f)
+        }
+        None => Verdict::Bad(LineError::TooLong(l.payload.len())),
+    }
+}
+
 /// Reads a `candump -L` log.
 #[derive(Debug)]
 pub struct CandumpSource {
@@ -212,47 +248,51 @@ impl CandumpSource {
 
     fn read_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
         loop {
-            self.buf.clear();
-            let n = self
-                .reader
-                .read_until(b'\n', &mut self.buf)
-                .map_err(|source| SourceError::ReadLog {
-                    path: self.path.clone(),
-                    line: self.line_no + 1,
-                    source,
-                })?;
-            if n == 0 {
-                return Ok(None);
-            }
-            self.line_no += 1;
-            // Invalid UTF-8 is a garbage line, not the end of the log.
-            let Ok(text) = std::str::from_utf8(&self.buf) else {
-                self.bad(LineError::Frame);
-                continue;
-            };
-            let line = text.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
-            }
-            match parse_candump_line(line) {
-                Ok(l) => {
-                    let Some(bus) = self
-                        .buses
-                        .iter()
-                        .find_map(|(name, i)| (name == l.iface).then_some(*i))
-                    else {
-                        self.stats.unknown_bus_frames += 1;
-                        continue;
-                    };
-                    let Some(mut f) = FrameRecord::new(l.t_ns, bus, l.id, &l.payload) else {
-                        self.bad(LineError::TooLong(l.payload.len()));
-                        continue;
-                    };
-                    f.fd = l.fd;
-                    f.brs = l.brs;
-                    return Ok(Some(f));
+            // A line is parsed where it lies in the reader's buffer; only a
+            // line across the buffer's end is copied out first.
+            let found = {
+                let buf = self
+                    .reader
+                    .fill_buf()
+                    .map_err(|source| SourceError::ReadLog {
+                        path: self.path.clone(),
+                        line: self.line_no + 1,
+                        source,
+                    })?;
+                if buf.is_empty() {
+                    return Ok(None);
                 }
-                Err(e) => self.bad(e),
+                match parse_canonical_line(buf, &self.buses) {
+                    Some((f, used)) => Some((used, Verdict::Frame(f))),
+                    None => buf
+                        .iter()
+                        .position(|&b| b == b'\n')
+                        .map(|nl| (nl + 1, judge_line(&buf[..nl], &self.buses))),
+                }
+            };
+            let verdict = match found {
+                Some((used, verdict)) => {
+                    self.reader.consume(used);
+                    verdict
+                }
+                None => {
+                    self.buf.clear();
+                    self.reader
+                        .read_until(b'\n', &mut self.buf)
+                        .map_err(|source| SourceError::ReadLog {
+                            path: self.path.clone(),
+                            line: self.line_no + 1,
+                            source,
+                        })?;
+                    judge_line(&self.buf, &self.buses)
+                }
+            };
+            self.line_no += 1;
+            match verdict {
+                Verdict::Frame(f) => return Ok(Some(f)),
+                Verdict::Skip => {}
+                Verdict::UnknownBus => self.stats.unknown_bus_frames += 1,
+                Verdict::Bad(e) => self.bad(e),
             }
         }
     }
@@ -446,6 +486,108 @@ mod tests {
                 .map(|b| b.line)
                 .collect::<Vec<_>>(),
             vec![2, 3]
+        );
+    }
+
+    #[test]
+    fn lines_across_the_read_buffer_are_read_whole() {
+        // Over four read buffers of lines of varying length, the last one
+        // without its newline: every frame comes back as written.
+        let site = LoadedSite::reference().expect("site").site;
+        let path = std::env::temp_dir().join(format!("wayside-buf-{}.log", std::process::id()));
+        let id = crate::codec::CanId::standard(0x101).expect("std");
+        let mut text = String::new();
+        let mut written = Vec::new();
+        let mut k = 0u32;
+        while text.len() < 4 * 65_536 {
+            let len = (k % 9) as usize;
+            let payload: Vec<u8> = (0..len).map(|i| (k as usize + i) as u8).collect();
+            let f = FrameRecord::new(1_000_000_000 + i64::from(k) * 1000, 0, id, &payload)
+                .expect("fits");
+            text.push_str(&f.to_candump_line("can0"));
+            text.push_str(if k % 5 == 0 { "\r\n" } else { "\n" });
+            written.push(f);
+            k += 1;
+        }
+        text.truncate(text.trim_end().len());
+        std::fs::write(&path, &text).expect("write");
+        let mut src = CandumpSource::open(&path, &site, Pace::AsFastAsPossible).expect("open");
+        let mut frames = Vec::new();
+        while let SourceEvent::Frame(f) = src.next_event(Duration::from_millis(10)).expect("read") {
+            frames.push(f);
+        }
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(src.stats().bad_lines, 0);
+        assert_eq!(frames, written);
+    }
+
+    #[test]
+    fn the_one_pass_parser_agrees_with_the_general_one_on_every_line_it_takes() {
+        // Canonical lines and mutations of them (a byte replaced, dropped or
+        // doubled): wherever the one-pass parser takes a line, the general
+        // parser takes it too and makes the same frame of it; the one-pass
+        // parser must take the canonical lines themselves.
+        let site = LoadedSite::reference().expect("site").site;
+        let buses = bus_lookup(&site);
+        let mut rng = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move |n: u64| {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng % n
+        };
+        let specials = b" \t#.()R0F9Gg\r\n\xC3-";
+        let (mut taken, mut refused) = (0, 0);
+        for k in 0..20_000u64 {
+            let len = next(13) as usize;
+            let payload: Vec<u8> = (0..len).map(|_| next(256) as u8).collect();
+            let id = if next(2) == 0 {
+                crate::codec::CanId::standard(next(0x800) as u16).expect("std")
+            } else {
+                crate::codec::CanId::extended(next(0x2000_0000) as u32).expect("ext")
+            };
+            let iface = ["can0", "can1", "can9"][next(3) as usize];
+            let t_ns = next(2_000_000_000) as i64 * 1000 + next(1000) as i64 * 1000;
+            let f = FrameRecord::new(t_ns, 0, id, &payload).expect("fits");
+            let mut line = f.to_candump_line(iface).into_bytes();
+            if k % 4 != 0 {
+                let at = next(line.len() as u64) as usize;
+                match next(3) {
+                    0 => line[at] = specials[next(specials.len() as u64) as usize],
+                    1 => {
+                        line.remove(at);
+                    }
+                    _ => line.insert(at, line[at]),
+                }
+            }
+            line.push(b'\n');
+            line.extend_from_slice(b"(1.0) can0 101#00\n");
+            let fast = parse_canonical_line(&line, &buses);
+            let nl = line.iter().position(|&b| b == b'\n').expect("newline");
+            let general = judge_line(&line[..nl], &buses);
+            match (fast, general) {
+                (Some((a, used)), Verdict::Frame(b)) => {
+                    assert_eq!(a, b, "{:?}", String::from_utf8_lossy(&line[..nl]));
+                    assert_eq!(used, nl + 1);
+                    taken += 1;
+                }
+                (Some(_), _) => panic!(
+                    "taken by the one-pass parser only: {:?}",
+                    String::from_utf8_lossy(&line[..nl])
+                ),
+                (None, _) => {
+                    assert!(
+                        k % 4 != 0 || iface == "can9",
+                        "canonical line refused: {:?}",
+                        String::from_utf8_lossy(&line[..nl])
+                    );
+                    refused += 1;
+                }
+            }
+        }
+        assert!(
+            taken > 5_000 && refused > 2_000,
+            "{taken} taken, {refused} refused"
         );
     }
 

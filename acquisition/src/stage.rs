@@ -12,6 +12,10 @@ use crate::assembler::{AcquisitionStats, Assembler, Output};
 use crate::codec::WireFormat;
 use crate::source::{FrameSource, SourceError, SourceEvent};
 
+/// The loop reads the clock (for its 20 ms housekeeping) at most once in
+/// this many frames.
+const CHECK_EVERY_TURNS: u32 = 64;
+
 /// How the stage runs.
 #[derive(Debug, Clone)]
 pub struct AcquisitionOptions {
@@ -128,9 +132,18 @@ pub fn run(
         Ok(())
     };
 
+    // Turns since the clock was last read. A replay makes millions of
+    // turns a second: the clock is read every few dozen frames, or after a
+    // turn that found nothing (a live source between its frames).
+    let mut unchecked_turns = 0u32;
     loop {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Acquisition);
-        if last_check.elapsed() >= Duration::from_millis(20) {
+        unchecked_turns += 1;
+        let check = unchecked_turns >= CHECK_EVERY_TURNS || driver.idle;
+        if check {
+            unchecked_turns = 0;
+        }
+        if check && last_check.elapsed() >= Duration::from_millis(20) {
             last_check = Instant::now();
             // Not every frame: the clock reads would cost more than the frame.
             if report.due() {
@@ -212,6 +225,8 @@ pub fn run(
 pub struct Driver {
     asm: Assembler,
     latest_ns: i64,
+    /// The last step found nothing to take.
+    idle: bool,
 }
 
 impl Driver {
@@ -219,6 +234,7 @@ impl Driver {
         Driver {
             asm: Assembler::new(wire),
             latest_ns: i64::MIN,
+            idle: false,
         }
     }
 
@@ -231,7 +247,9 @@ impl Driver {
         timeout: Duration,
         out: &mut Vec<Output>,
     ) -> Result<bool, SourceError> {
-        match source.next_event(timeout)? {
+        let event = source.next_event(timeout)?;
+        self.idle = matches!(event, SourceEvent::Idle);
+        match event {
             SourceEvent::Frame(f) => {
                 self.latest_ns = self.latest_ns.max(f.t_ns);
                 self.asm.push(&f, out);
