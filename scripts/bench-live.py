@@ -44,6 +44,21 @@ def status_kb(pid, key):
     return 0
 
 
+def switches(pid):
+    """Context switches of all the process's threads: its wake-ups (each
+    voluntary switch is a sleep that ends in one) and preemptions."""
+    n = 0
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/status") as f:
+                for line in f:
+                    if line.startswith(("voluntary_ctxt_switches:", "nonvoluntary_ctxt_switches:")):
+                        n += int(line.split()[1])
+        except OSError:
+            pass
+    return n
+
+
 def pss_kb(pid):
     try:
         with open(f"/proc/{pid}/smaps_rollup") as f:
@@ -120,13 +135,15 @@ def main():
         acq = procs["acquisition"]
     start = time.monotonic()
     t0 = {n: cpu_ticks(p.pid) for n, p in procs.items()}
-    last_ticks, hwm, pss = dict(t0), {}, {}
+    s0 = {n: switches(p.pid) for n, p in procs.items()}
+    last_ticks, last_sw, hwm, pss = dict(t0), dict(s0), {}, {}
     end = start
     while True:
         alive = acq.poll() is None
         for n, p in procs.items():
             try:
                 last_ticks[n] = cpu_ticks(p.pid)
+                last_sw[n] = switches(p.pid)
                 hwm[n] = status_kb(p.pid, "VmHWM")
                 pss[n] = max(pss.get(n, 0), pss_kb(p.pid))
             except (OSError, ValueError):
@@ -150,14 +167,17 @@ def main():
     broker.wait()
 
     print(f"live pace: {', '.join(scenarios)}; {signal_s:.1f} s of signal, measured over {wall:.1f} s")
-    print(f"{'stage':<16} {'cpu s':>7} {'cpu %':>7} {'VmHWM MB':>9} {'PSS MB':>8}")
-    tot_cpu = 0.0
+    print(f"{'stage':<16} {'cpu s':>7} {'cpu %':>7} {'VmHWM MB':>9} {'PSS MB':>8} {'switches/s':>10}")
+    tot_cpu, tot_sw = 0.0, 0
     for n in procs:
         cpu = (last_ticks[n] - t0[n]) / TCK
+        sw = last_sw[n] - s0[n]
         tot_cpu += cpu
-        print(f"{n:<16} {cpu:>7.2f} {100 * cpu / wall:>7.2f} {hwm.get(n, 0) / 1024:>9.1f} {pss.get(n, 0) / 1024:>8.1f}")
+        tot_sw += sw
+        print(f"{n:<16} {cpu:>7.2f} {100 * cpu / wall:>7.2f} {hwm.get(n, 0) / 1024:>9.1f} {pss.get(n, 0) / 1024:>8.1f}"
+              f" {sw / wall:>10.0f}")
     print(f"{'all':<16} {tot_cpu:>7.2f} {100 * tot_cpu / wall:>7.2f} {sum(hwm.values()) / 1024:>9.1f} "
-          f"{sum(pss.values()) / 1024:>8.1f}")
+          f"{sum(pss.values()) / 1024:>8.1f} {tot_sw / wall:>10.0f}")
     print("targets: <= 2 % of one core, <= 64 MB for all stages together")
 
 
