@@ -208,32 +208,59 @@ fn main() -> anyhow::Result<()> {
     let all = tmp.path().join("library.log");
     let signal_s = concatenate(&logs, &all)?;
     let (frames, samples) = count_samples(&site, &all)?;
-    let mut s = site.clone();
-    s.site.override_data_dir(tmp.path().join("data-library"));
-    s.site
-        .override_broker(&broker.url())
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let ns = format!("bench-{}-all", std::process::id());
-    let t = Instant::now();
-    let c0 = cpu_s();
-    let out = pipeline::replay(&s, &all, &ns, Duration::from_secs(60))?;
-    let wall = t.elapsed().as_secs_f64();
-    let cpu = cpu_s() - c0;
+    // Five runs (each into a fresh database): a shared VM's neighbours move
+    // single runs by 10-15 %, so the median is the figure to quote.
+    let mut runs = Vec::new();
+    for run in 0..5 {
+        let mut s = site.clone();
+        s.site
+            .override_data_dir(tmp.path().join(format!("data-library-{run}")));
+        s.site
+            .override_broker(&broker.url())
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let ns = format!("bench-{}-all-{run}", std::process::id());
+        let t = Instant::now();
+        let c0 = cpu_s();
+        let out = pipeline::replay(&s, &all, &ns, Duration::from_secs(60))?;
+        let wall = t.elapsed().as_secs_f64();
+        let cpu = cpu_s() - c0;
+        println!(
+            "{:<28} {:>8.1} {:>9} {:>8.3} {:>10.1} {:>12.0} {:>7} {:>8.2} {:>11.1}",
+            format!("library as one log, run {}", run + 1),
+            signal_s,
+            frames,
+            wall,
+            signal_s / wall,
+            samples as f64 / wall,
+            out.passes_stored,
+            cpu,
+            signal_s / cpu
+        );
+        if out.pending > 0 {
+            anyhow::bail!("library: {} messages not acknowledged", out.pending);
+        }
+        runs.push((wall, cpu));
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (wall, cpu) = (
+        median(runs.iter().map(|r| r.0).collect()),
+        median(runs.iter().map(|r| r.1).collect()),
+    );
     println!(
         "{:<28} {:>8.1} {:>9} {:>8.3} {:>10.1} {:>12.0} {:>7} {:>8.2} {:>11.1}",
-        "library as one log",
+        "library as one log, median",
         signal_s,
         frames,
         wall,
         signal_s / wall,
         samples as f64 / wall,
-        out.passes_stored,
+        "",
         cpu,
         signal_s / cpu
     );
-    if out.pending > 0 {
-        anyhow::bail!("library: {} messages not acknowledged", out.pending);
-    }
     println!(
         "target: >= 200x real time on one core (affinity: {})",
         std::fs::read_to_string("/proc/self/status")

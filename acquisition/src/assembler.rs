@@ -171,6 +171,10 @@ struct Warm {
 /// How many counts `seq` is ahead of `last` on a counter of `modulus`
 /// values (its laps folded away).
 fn counter_delta(seq: u64, last: u64, modulus: u64) -> u64 {
+    if modulus.is_power_of_two() {
+        // Every DBC counter (a field of n bits): a mask, not three divisions.
+        return seq.wrapping_sub(last) & (modulus - 1);
+    }
     (seq % modulus + modulus - last % modulus) % modulus
 }
 
@@ -937,6 +941,28 @@ mod tests {
 
     fn wire() -> WireFormat {
         LoadedSite::reference().expect("reference").wire
+    }
+
+    #[test]
+    fn counter_differences_agree_for_masked_and_divided_moduli() {
+        for modulus in [16u64, 256, 65_536, 1 << 32] {
+            for (seq, last) in [
+                (0, 0),
+                (3, 1),
+                (1, 3),
+                (modulus - 1, 0),
+                (0, modulus - 1),
+                (5 * modulus + 2, modulus + 7),
+            ] {
+                let divided = (seq % modulus + modulus - last % modulus) % modulus;
+                assert_eq!(
+                    counter_delta(seq, last, modulus),
+                    divided,
+                    "{seq} {last} {modulus}"
+                );
+            }
+        }
+        assert_eq!(counter_delta(2, 9, 10), 3);
     }
 
     #[test]

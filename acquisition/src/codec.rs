@@ -151,7 +151,16 @@ impl SignalSpec {
 
     /// Reads the signal from a payload, or `None` if the payload is too short.
     pub fn decode(&self, data: &[u8]) -> Option<Decoded> {
-        let unsigned: u64 = if self.little_endian && data.len() <= 16 {
+        let unsigned: u64 = if self.little_endian && data.len() <= 8 && self.size < 64 {
+            // A classic frame: one 64-bit word.
+            let end = self.start_bit + self.size;
+            if end as usize > data.len() * 8 {
+                return None;
+            }
+            let mut buf = [0u8; 8];
+            buf[..data.len()].copy_from_slice(data);
+            (u64::from_le_bytes(buf) >> self.start_bit) & ((1u64 << self.size) - 1)
+        } else if self.little_endian && data.len() <= 16 {
             let end = self.start_bit + self.size;
             if end as usize > data.len() * 8 {
                 return None;
@@ -173,8 +182,11 @@ impl SignalSpec {
             }
             v
         };
-        let raw = if self.signed && self.size < 64 && unsigned & (1 << (self.size - 1)) != 0 {
-            unsigned as i64 - (1i64 << self.size)
+        let raw = if self.signed && self.size < 64 {
+            // Sign extension by shifts: no overflow at any width (the
+            // subtraction it replaced overflowed for 63-bit signals).
+            let unused = 64 - self.size;
+            ((unsigned << unused) as i64) >> unused
         } else {
             unsigned as i64
         };
@@ -781,6 +793,28 @@ mod tests {
         let dec = s.decode(&d).expect("fits");
         assert!(dec.saturated);
         assert_eq!(dec.physical, 63.5);
+    }
+
+    #[test]
+    fn a_classic_payload_decodes_as_the_same_bits_in_a_longer_one() {
+        // The one-word path (payloads up to 8 bytes) against the two-word
+        // one (the same bytes and one more), every little-endian layout.
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for start in 0..64u32 {
+            for size in 1..=(64 - start).min(63) {
+                for signed in [false, true] {
+                    x = x.rotate_left(17).wrapping_mul(0xBF58_476D_1CE4_E5B9) ^ 0x94D0_49BB;
+                    let s = spec(start, size, true, signed);
+                    let short = x.to_le_bytes();
+                    let mut long = [0u8; 9];
+                    long[..8].copy_from_slice(&short);
+                    long[8] = 0xA5;
+                    let (a, b) = (s.decode(&short), s.decode(&long));
+                    assert_eq!(a, b, "start {start} size {size} signed {signed}");
+                    assert!(a.is_some());
+                }
+            }
+        }
     }
 
     #[test]

@@ -298,18 +298,63 @@ const POW10: [i64; 10] = [
     1_000_000_000,
 ];
 
+/// Interface and bus names of a site's buses and their indices. A site has
+/// a handful: a scan of names packed into words beats hashing each line's.
+#[derive(Debug, Clone)]
+pub(crate) struct BusNames {
+    /// (name, bus), and each name packed little-endian into a word with
+    /// its length (names up to 8 bytes; longer ones compare as bytes).
+    names: Vec<(String, usize)>,
+    packed: Vec<(u64, usize)>,
+}
+
+impl BusNames {
+    pub(crate) fn new(names: Vec<(String, usize)>) -> BusNames {
+        let packed = names
+            .iter()
+            .map(|(n, _)| (pack(n.as_bytes()).unwrap_or(u64::MAX), n.len()))
+            .collect();
+        BusNames { names, packed }
+    }
+
+    /// The bus named `name`.
+    #[inline]
+    pub(crate) fn find(&self, name: &[u8]) -> Option<usize> {
+        match pack(name) {
+            Some(w) => self
+                .packed
+                .iter()
+                .position(|&(p, len)| p == w && len == name.len())
+                .map(|k| self.names[k].1),
+            None => self
+                .names
+                .iter()
+                .find_map(|(n, b)| (n.as_bytes() == name).then_some(*b)),
+        }
+    }
+}
+
+/// Up to 8 bytes as one little-endian word.
+#[inline]
+fn pack(s: &[u8]) -> Option<u64> {
+    if s.len() > 8 {
+        return None;
+    }
+    let mut w = 0u64;
+    for (k, &b) in s.iter().enumerate() {
+        w |= u64::from(b) << (8 * k);
+    }
+    Some(w)
+}
+
 /// The line `candump -L` writes, `(seconds.fraction) iface ID#DATA` and its
 /// newline, read in one pass where it lies in the read buffer `buf`, the
-/// frame written straight into its record. `buses`: interface names and
-/// bus indices. Returns the frame and the bytes the line took (its newline
+/// frame written straight into its record. Returns the frame and the bytes the line took (its newline
 /// included), or `None` for any other line (other spacing, a comment, an
 /// unknown interface, a line not whole in `buf`, an error): the general
 /// parser [`parse_candump_bytes`] then reads it and says what it is. Where
 /// this accepts a line, it gives what the general parser gives.
-pub(crate) fn parse_canonical_line(
-    buf: &[u8],
-    buses: &[(String, usize)],
-) -> Option<(FrameRecord, usize)> {
+pub(crate) fn parse_canonical_line(buf: &[u8], buses: &BusNames) -> Option<(FrameRecord, usize)> {
     let at = |i: usize| buf.get(i).copied().unwrap_or(0);
     if at(0) != b'(' {
         return None;
@@ -352,9 +397,7 @@ pub(crate) fn parse_canonical_line(
     if at(i) != b' ' {
         return None;
     }
-    let bus = buses
-        .iter()
-        .find_map(|(name, b)| (name.as_bytes() == iface).then_some(*b))?;
+    let bus = buses.find(iface)?;
     i += 1;
     let id_start = i;
     let mut raw: u32 = 0;

@@ -15,7 +15,7 @@ use wayside_types::config::SiteConfig;
 use wayside_types::payload::BusHealth;
 
 use crate::assembler::ScanRecord;
-use crate::frame::{FrameRecord, LineError, parse_candump_bytes, parse_canonical_line};
+use crate::frame::{BusNames, FrameRecord, LineError, parse_candump_bytes, parse_canonical_line};
 use crate::iio::IioError;
 
 /// What a source produced.
@@ -72,6 +72,13 @@ pub enum SourceError {
 pub trait FrameSource {
     /// Waits at most `timeout` for the next frame.
     fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError>;
+    /// The next frame if it is at hand and due now, without waiting; `None`
+    /// otherwise (then [`FrameSource::next_event`] says what comes). The
+    /// stage takes frames in runs this way: a log replay is millions of
+    /// frames, each worth only a few dozen nanoseconds of work.
+    fn next_ready_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
+        Ok(None)
+    }
     /// Health counters so far.
     fn stats(&self) -> SourceStats;
     /// A short description for logs (`candump log x.log`, `socketcan can0,can1`).
@@ -156,9 +163,8 @@ impl Pacer {
     }
 }
 
-/// Interface and bus names → bus index. A site has a handful of buses, so a
-/// scan beats hashing the name of every line.
-fn bus_lookup(site: &SiteConfig) -> Vec<(String, usize)> {
+/// Interface and bus names → bus index.
+fn bus_lookup(site: &SiteConfig) -> BusNames {
     let mut m = Vec::new();
     for (i, b) in site.buses.iter().enumerate() {
         m.push((b.interface.clone(), i));
@@ -166,7 +172,7 @@ fn bus_lookup(site: &SiteConfig) -> Vec<(String, usize)> {
             m.push((b.name.clone(), i));
         }
     }
-    m
+    BusNames::new(m)
 }
 
 /// A bad log line, kept for the report (the first few only).
@@ -187,7 +193,7 @@ enum Verdict {
 
 /// Parses one log line (without its newline) and resolves its bus. Bytes
 /// that are not UTF-8 make a garbage line, not the end of the log.
-fn judge_line(line: &[u8], buses: &[(String, usize)]) -> Verdict {
+fn judge_line(line: &[u8], buses: &BusNames) -> Verdict {
     let line = line.trim_ascii();
     if line.is_empty() || line[0] == b'#' {
         return Verdict::Skip;
@@ -196,10 +202,7 @@ fn judge_line(line: &[u8], buses: &[(String, usize)]) -> Verdict {
         Ok(l) => l,
         Err(e) => return Verdict::Bad(e),
     };
-    let Some(bus) = buses
-        .iter()
-        .find_map(|(name, i)| (name == l.iface).then_some(*i))
-    else {
+    let Some(bus) = buses.find(l.iface.as_bytes()) else {
         return Verdict::UnknownBus;
     };
     match FrameRecord::new(l.t_ns, bus, l.id, &l.payload) {
@@ -217,7 +220,7 @@ fn judge_line(line: &[u8], buses: &[(String, usize)]) -> Verdict {
 pub struct CandumpSource {
     path: PathBuf,
     reader: BufReader<File>,
-    buses: Vec<(String, usize)>,
+    buses: BusNames,
     pacer: Pacer,
     line_no: u64,
     buf: Vec<u8>,
@@ -322,6 +325,22 @@ impl FrameSource for CandumpSource {
             return Ok(SourceEvent::Idle);
         }
         Ok(SourceEvent::Frame(frame))
+    }
+
+    fn next_ready_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
+        let frame = match self.pending.take() {
+            Some(f) => f,
+            None => match self.read_frame()? {
+                Some(f) => f,
+                None => return Ok(None), // the end: next_event says so
+            },
+        };
+        if self.pacer.wait(frame.t_ns, Duration::ZERO) {
+            Ok(Some(frame))
+        } else {
+            self.pending = Some(frame);
+            Ok(None)
+        }
     }
 
     fn stats(&self) -> SourceStats {

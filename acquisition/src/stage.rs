@@ -13,8 +13,13 @@ use crate::codec::WireFormat;
 use crate::source::{FrameSource, SourceError, SourceEvent};
 
 /// The loop reads the clock (for its 20 ms housekeeping) at most once in
-/// this many frames.
-const CHECK_EVERY_TURNS: u32 = 64;
+/// this many turns.
+const CHECK_EVERY_TURNS: u32 = 16;
+
+/// Frames one turn of the loop takes at most, when they are at hand: what
+/// they complete is published at the end of the turn (a run of 64 frames
+/// takes about 10 µs in a replay; live, a turn has the few frames due).
+const FRAME_RUN: usize = 64;
 
 /// How the stage runs.
 #[derive(Debug, Clone)]
@@ -253,6 +258,14 @@ impl Driver {
             SourceEvent::Frame(f) => {
                 self.latest_ns = self.latest_ns.max(f.t_ns);
                 self.asm.push(&f, out);
+                // And the frames due right after it, up to a run's worth.
+                for _ in 1..FRAME_RUN {
+                    let Some(f) = source.next_ready_frame()? else {
+                        break;
+                    };
+                    self.latest_ns = self.latest_ns.max(f.t_ns);
+                    self.asm.push(&f, out);
+                }
             }
             SourceEvent::Scan(s) => {
                 self.latest_ns = self.latest_ns.max(s.t_ns);
