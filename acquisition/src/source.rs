@@ -611,6 +611,52 @@ mod tests {
     }
 
     #[test]
+    fn ready_frames_come_without_waiting_and_only_when_due() {
+        let site = LoadedSite::reference().expect("site").site;
+        let path = std::env::temp_dir().join(format!("wayside-ready-{}.log", std::process::id()));
+        // Three frames 1 ms apart, then one 200 ms later.
+        std::fs::write(
+            &path,
+            "(1.000000) can0 101#00\n(1.001000) can0 101#01\n(1.002000) can0 101#02\n(1.202000) can0 101#03\n",
+        )
+        .expect("write");
+        let mut fast = CandumpSource::open(&path, &site, Pace::AsFastAsPossible).expect("open");
+        let mut n = 0;
+        while fast.next_ready_frame().expect("read").is_some() {
+            n += 1;
+        }
+        assert_eq!(n, 4);
+        assert_eq!(
+            fast.next_event(Duration::ZERO).expect("read"),
+            SourceEvent::End
+        );
+
+        let mut paced = CandumpSource::open(&path, &site, Pace::RealTime).expect("open");
+        let t = Instant::now();
+        assert!(matches!(
+            paced.next_event(Duration::from_millis(50)),
+            Ok(SourceEvent::Frame(_))
+        ));
+        let mut data = Vec::new();
+        while let Some(f) = paced.next_ready_frame().expect("read") {
+            data.push(f.data[0]);
+        }
+        // The two within the pace quantum are due; the last is 200 ms off.
+        assert_eq!(data, vec![1, 2]);
+        assert!(
+            t.elapsed() < Duration::from_millis(150),
+            "{:?}",
+            t.elapsed()
+        );
+        match paced.next_event(Duration::from_millis(400)).expect("read") {
+            SourceEvent::Frame(f) => assert_eq!(f.data[0], 3),
+            other => panic!("{other:?}"),
+        }
+        assert!(t.elapsed() >= Duration::from_millis(200) - PACE_QUANTUM);
+        let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
     fn a_missing_log_names_the_file() {
         let site = LoadedSite::reference().expect("site").site;
         let err = CandumpSource::open(Path::new("/nonexistent/x.log"), &site, Pace::RealTime)
