@@ -385,9 +385,24 @@ impl Shutdown {
 /// sleep lets the queue fill and stalls acquisition on its backpressure
 /// (the library replay took 4.6 instead of 2.9 CPU-s at 10 ms), so after a
 /// turn that took [`SamplePoll::RUSH_BLOCKS`] or more it polls at 2 ms.
-#[derive(Debug, Default)]
+///
+/// A consumer off the alarms' path (storage's sampler, whose raw windows
+/// follow the alarms they belong to) sleeps longer: [`SamplePoll::RELAXED`].
+#[derive(Debug)]
 pub struct SamplePoll {
     taken: usize,
+    live: Duration,
+    rush_blocks: usize,
+}
+
+impl Default for SamplePoll {
+    fn default() -> SamplePoll {
+        SamplePoll {
+            taken: 0,
+            live: Self::LIVE,
+            rush_blocks: Self::RUSH_BLOCKS,
+        }
+    }
 }
 
 impl SamplePoll {
@@ -398,6 +413,20 @@ impl SamplePoll {
     /// Blocks taken between two sleeps that make a rush (a live site sends
     /// about 7 in 10 ms).
     pub const RUSH_BLOCKS: usize = 20;
+    /// The live sleep of a consumer no alarm waits for, and the blocks that
+    /// make a rush for it (a live site sends about 35 in 50 ms; the
+    /// sample queue holds 512).
+    pub const RELAXED: (Duration, usize) = (Duration::from_millis(50), 100);
+
+    /// A poll that sleeps `live` at live pace and counts `rush_blocks`
+    /// blocks between two sleeps as a rush.
+    pub fn with(live: Duration, rush_blocks: usize) -> SamplePoll {
+        SamplePoll {
+            taken: 0,
+            live,
+            rush_blocks,
+        }
+    }
 
     /// Counts blocks taken since the last sleep.
     pub fn took(&mut self, blocks: usize) {
@@ -406,9 +435,9 @@ impl SamplePoll {
 
     /// The next sleep, starting a new count.
     pub fn sleep(&mut self) -> Duration {
-        let rush = self.taken >= Self::RUSH_BLOCKS;
+        let rush = self.taken >= self.rush_blocks;
         self.taken = 0;
-        if rush { Self::RUSH } else { Self::LIVE }
+        if rush { Self::RUSH } else { self.live }
     }
 }
 
@@ -691,5 +720,13 @@ mod tests {
         assert_eq!(p.sleep(), SamplePoll::RUSH);
         // The count starts again after each sleep.
         assert_eq!(p.sleep(), SamplePoll::LIVE);
+        // A relaxed consumer: 50 ms of a live site is no rush, a replay is.
+        let (live, rush) = SamplePoll::RELAXED;
+        let mut r = SamplePoll::with(live, rush);
+        r.took(35);
+        assert_eq!(r.sleep(), live);
+        r.took(64);
+        r.took(64);
+        assert_eq!(r.sleep(), SamplePoll::RUSH);
     }
 }
