@@ -143,7 +143,7 @@ const HEALTH_EVERY: Duration = Duration::from_secs(5);
 /// acknowledgements wake it at once (the analysers and uplink ring
 /// [`services::STORAGE_BELL`]); health snapshots, retention and a stop are
 /// taken at the next turn.
-const IDLE_WAIT: Duration = Duration::from_millis(50);
+const IDLE_WAIT: Duration = Duration::from_millis(20);
 /// How long a stopping stage goes on writing what it holds.
 const STOP_DRAIN: Duration = Duration::from_secs(5);
 /// An I/O error with less than this free on the data directory's file
@@ -265,8 +265,7 @@ fn sampler(
     // Alarms and reports are stored without waiting for their samples
     // (their windows and traces follow), so the sampler sleeps longer than
     // the detector and the analysers at live pace.
-    let (live, rush) = services::SamplePoll::RELAXED;
-    let mut poll = services::SamplePoll::with(live, rush);
+    let mut poll = services::SamplePoll::relaxed();
     while !stop.load(Ordering::Relaxed) {
         blocks.clear();
         loop {
@@ -991,11 +990,9 @@ pub fn run(
                     + w.stats.health_dropped.load(Ordering::Relaxed);
             }
             report.publish_if_due();
-            let idle = if w.refusal.is_some() {
+            let idle = if w.refusal.is_some() || w.pending_captures > 0 {
                 Duration::from_millis(20)
             } else {
-                // Captures too: their samples come with the sampler's turns
-                // (services::SamplePoll::RELAXED), no faster than this.
                 // The analysers ring when they send results; acknowledgements
                 // and health snapshots wait for the next turn.
                 IDLE_WAIT

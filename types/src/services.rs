@@ -387,20 +387,25 @@ impl Shutdown {
 /// turn that took [`SamplePoll::RUSH_BLOCKS`] or more it polls at 2 ms.
 ///
 /// A consumer off the alarms' path (storage's sampler, whose raw windows
-/// follow the alarms they belong to) sleeps longer: [`SamplePoll::RELAXED`].
+/// follow the alarms they belong to) sleeps longer once it has seen live
+/// traffic ([`SamplePoll::relaxed`]). It steps down from a rush through the
+/// live span, never straight to its long sleep, and counts a rush by the
+/// blocks the sleep before could have brought at live pace: a replay must
+/// not find it asleep with the queue full.
 #[derive(Debug)]
 pub struct SamplePoll {
     taken: usize,
-    live: Duration,
-    rush_blocks: usize,
+    /// The sleep after live traffic.
+    settled: Duration,
+    last: Duration,
 }
 
 impl Default for SamplePoll {
     fn default() -> SamplePoll {
         SamplePoll {
             taken: 0,
-            live: Self::LIVE,
-            rush_blocks: Self::RUSH_BLOCKS,
+            settled: Self::LIVE,
+            last: Self::LIVE,
         }
     }
 }
@@ -411,20 +416,19 @@ impl SamplePoll {
     /// The sleep after a rush.
     pub const RUSH: Duration = Duration::from_millis(2);
     /// Blocks taken between two sleeps that make a rush (a live site sends
-    /// about 7 in 10 ms).
+    /// about 7 in 10 ms), and per millisecond of the sleep before.
     pub const RUSH_BLOCKS: usize = 20;
-    /// The live sleep of a consumer no alarm waits for, and the blocks that
-    /// make a rush for it (a live site sends about 35 in 50 ms; the
-    /// sample queue holds 512).
-    pub const RELAXED: (Duration, usize) = (Duration::from_millis(50), 100);
+    pub const RUSH_BLOCKS_PER_MS: usize = 2;
+    /// The long sleep of a relaxed consumer.
+    pub const RELAXED: Duration = Duration::from_millis(50);
 
-    /// A poll that sleeps `live` at live pace and counts `rush_blocks`
-    /// blocks between two sleeps as a rush.
-    pub fn with(live: Duration, rush_blocks: usize) -> SamplePoll {
+    /// A consumer no alarm waits for: it sleeps [`SamplePoll::RELAXED`]
+    /// at live pace (a live site sends about 35 blocks in 50 ms; the sample
+    /// queue holds 512).
+    pub fn relaxed() -> SamplePoll {
         SamplePoll {
-            taken: 0,
-            live,
-            rush_blocks,
+            settled: Self::RELAXED,
+            ..SamplePoll::default()
         }
     }
 
@@ -435,9 +439,18 @@ impl SamplePoll {
 
     /// The next sleep, starting a new count.
     pub fn sleep(&mut self) -> Duration {
-        let rush = self.taken >= self.rush_blocks;
+        let rush_at =
+            Self::RUSH_BLOCKS.max(Self::RUSH_BLOCKS_PER_MS * self.last.as_millis() as usize);
+        let next = if self.taken >= rush_at {
+            Self::RUSH
+        } else if self.taken == 0 || self.last == Self::RUSH {
+            Self::LIVE
+        } else {
+            self.settled
+        };
         self.taken = 0;
-        if rush { Self::RUSH } else { self.live }
+        self.last = next;
+        next
     }
 }
 
@@ -720,13 +733,22 @@ mod tests {
         assert_eq!(p.sleep(), SamplePoll::RUSH);
         // The count starts again after each sleep.
         assert_eq!(p.sleep(), SamplePoll::LIVE);
-        // A relaxed consumer: 50 ms of a live site is no rush, a replay is.
-        let (live, rush) = SamplePoll::RELAXED;
-        let mut r = SamplePoll::with(live, rush);
+        // A relaxed consumer: the live span until it sees live traffic,
+        // then the long sleep; 50 ms of a live site is no rush, a replay is;
+        // out of a rush through the live span.
+        let mut r = SamplePoll::relaxed();
+        assert_eq!(r.sleep(), SamplePoll::LIVE);
+        r.took(7);
+        assert_eq!(r.sleep(), SamplePoll::RELAXED);
         r.took(35);
-        assert_eq!(r.sleep(), live);
+        assert_eq!(r.sleep(), SamplePoll::RELAXED);
         r.took(64);
         r.took(64);
         assert_eq!(r.sleep(), SamplePoll::RUSH);
+        r.took(5);
+        assert_eq!(r.sleep(), SamplePoll::LIVE);
+        r.took(30);
+        assert_eq!(r.sleep(), SamplePoll::RUSH);
+        assert_eq!(r.sleep(), SamplePoll::LIVE);
     }
 }
