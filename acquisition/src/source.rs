@@ -524,7 +524,7 @@ mod tests {
             let f = FrameRecord::new(1_000_000_000 + i64::from(k) * 1000, 0, id, &payload)
                 .expect("fits");
             text.push_str(&f.to_candump_line("can0"));
-            text.push_str(if k % 5 == 0 { "\r\n" } else { "\n" });
+            text.push_str(if k.is_multiple_of(5) { "\r\n" } else { "\n" });
             written.push(f);
             k += 1;
         }
