@@ -170,7 +170,9 @@ mark fault-start
 live commuter &
 sender=\$!
 sleep 4.5
-ip link set vcan0 down; mark down
+# The mark before the command too: in the emulated guest the command and
+# the date call take ~100 ms, and the daemon sees the bus go down within them.
+mark down-begin; ip link set vcan0 down; mark down
 sleep 2
 ip link set vcan0 up; mark up
 wait \$sender
@@ -329,7 +331,7 @@ else:
 
 # 4. Bus health as published over iceoryx2.
 snaps = [json.loads(l) for l in open(f"{W}/health.jsonl") if l.strip()]
-down_t, up_t = marks["down"] * 1e9, marks["up"] * 1e9
+down_t, up_t = marks.get("down-begin", marks["down"]) * 1e9, marks["up"] * 1e9
 was_down = [s for s in snaps if down_t <= s["t_ns"] <= up_t + 1e9 and "down" in s["buses"][0]["faults"]]
 after = [s for s in snaps if s["t_ns"] > up_t + 1e9 and s["t_ns"] < marks["fault-end"] * 1e9]
 recovered = [s for s in after if "down" not in s["buses"][0]["faults"] and "silent" not in s["buses"][0]["faults"]]
@@ -337,7 +339,7 @@ if not was_down:
     fail("no bus health snapshot reported vcan0 down while it was")
 else:
     b = was_down[0]["buses"][0]
-    print(f"vcan rig: vcan0 down: reported {(was_down[0]['t_ns'] - down_t) / 1e6:.0f} ms after it went down (faults {b['faults']})")
+    print(f"vcan rig: vcan0 down: reported {(was_down[0]['t_ns'] - down_t) / 1e6:.0f} ms after the command to take it down (which returned after {(marks['down'] * 1e9 - down_t) / 1e6:.0f} ms; faults {b['faults']})")
 if not recovered:
     fail("vcan0 was not reported recovered after it came up")
 else:
