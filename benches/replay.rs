@@ -112,6 +112,62 @@ fn cpu_s() -> f64 {
     (ticks(11) + ticks(12)) / 100.0
 }
 
+/// One line of the table: `frames` and `passes` blank where they do not
+/// apply (a sum, a median).
+#[allow(clippy::too_many_arguments)] // the table's columns
+fn row(
+    name: &str,
+    signal_s: f64,
+    frames: Option<u64>,
+    wall: f64,
+    samples: u64,
+    passes: Option<u64>,
+    cpu: f64,
+) {
+    let blank = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_default();
+    println!(
+        "{:<28} {:>8.1} {:>9} {:>8.3} {:>10.1} {:>12.0} {:>7} {:>8.2} {:>11.1}",
+        name,
+        signal_s,
+        blank(frames),
+        wall,
+        signal_s / wall,
+        samples as f64 / wall,
+        blank(passes),
+        cpu,
+        signal_s / cpu
+    );
+}
+
+/// Replays `log` as `wayside replay` does, into a fresh `data_dir`, against
+/// the embedded broker; returns the passes stored, wall and CPU seconds.
+fn timed_replay(
+    site: &LoadedSite,
+    broker: &EmbeddedBroker,
+    data_dir: PathBuf,
+    log: &Path,
+    ns: &str,
+) -> anyhow::Result<(u64, f64, f64)> {
+    let mut s = site.clone();
+    s.site.override_data_dir(data_dir);
+    s.site
+        .override_broker(&broker.url())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let t = Instant::now();
+    let c0 = cpu_s();
+    let out = pipeline::replay(&s, log, ns, Duration::from_secs(60))?;
+    let wall = t.elapsed().as_secs_f64();
+    let cpu = cpu_s() - c0;
+    if out.pending > 0 {
+        anyhow::bail!(
+            "{}: {} messages not acknowledged",
+            log.display(),
+            out.pending
+        );
+    }
+    Ok((out.passes_stored, wall, cpu))
+}
+
 fn main() -> anyhow::Result<()> {
     wayside_types::services::quiet_iceoryx_logs();
     let tmp = tempfile::tempdir()?;
@@ -157,32 +213,21 @@ fn main() -> anyhow::Result<()> {
         let signal_s = truth.end_s - truth.start_s;
         let (frames, samples) = count_samples(&site, &log)?;
 
-        let mut s = site.clone();
-        s.site
-            .override_data_dir(tmp.path().join(format!("data-{name}")));
-        s.site
-            .override_broker(&broker.url())
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let ns = format!("bench-{}-{k}", std::process::id());
-        let t = Instant::now();
-        let c0 = cpu_s();
-        let out = pipeline::replay(&s, &log, &ns, Duration::from_secs(60))?;
-        let wall = t.elapsed().as_secs_f64();
-        let cpu = cpu_s() - c0;
-        if out.pending > 0 {
-            anyhow::bail!("{name}: {} messages not acknowledged", out.pending);
-        }
-        println!(
-            "{:<28} {:>8.1} {:>9} {:>8.3} {:>10.1} {:>12.0} {:>7} {:>8.2} {:>11.1}",
-            name,
+        let (passes, wall, cpu) = timed_replay(
+            &site,
+            &broker,
+            tmp.path().join(format!("data-{name}")),
+            &log,
+            &format!("bench-{}-{k}", std::process::id()),
+        )?;
+        row(
+            &name,
             signal_s,
-            frames,
+            Some(frames),
             wall,
-            signal_s / wall,
-            samples as f64 / wall,
-            out.passes_stored,
+            samples,
+            Some(passes),
             cpu,
-            signal_s / cpu
         );
         cpu_total += cpu;
         logs.push(log.clone());
@@ -190,17 +235,14 @@ fn main() -> anyhow::Result<()> {
         wall_total += wall;
         samples_total += samples;
     }
-    println!(
-        "{:<28} {:>8.1} {:>9} {:>8.3} {:>10.1} {:>12.0} {:>7} {:>8.2} {:>11.1}",
+    row(
         "library",
         sig_total,
-        "",
+        None,
         wall_total,
-        sig_total / wall_total,
-        samples_total as f64 / wall_total,
-        "",
+        samples_total,
+        None,
         cpu_total,
-        sig_total / cpu_total
     );
 
     // The library as one continuous log (each scenario shifted to follow the
@@ -212,33 +254,23 @@ fn main() -> anyhow::Result<()> {
     // single runs by 10-15 %, so the median is the figure to quote.
     let mut runs = Vec::new();
     for run in 0..5 {
-        let mut s = site.clone();
-        s.site
-            .override_data_dir(tmp.path().join(format!("data-library-{run}")));
-        s.site
-            .override_broker(&broker.url())
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let ns = format!("bench-{}-all-{run}", std::process::id());
-        let t = Instant::now();
-        let c0 = cpu_s();
-        let out = pipeline::replay(&s, &all, &ns, Duration::from_secs(60))?;
-        let wall = t.elapsed().as_secs_f64();
-        let cpu = cpu_s() - c0;
-        println!(
-            "{:<28} {:>8.1} {:>9} {:>8.3} {:>10.1} {:>12.0} {:>7} {:>8.2} {:>11.1}",
-            format!("library as one log, run {}", run + 1),
+        let (passes, wall, cpu) = timed_replay(
+            &site,
+            &broker,
+            tmp.path().join(format!("data-library-{run}")),
+            &all,
+            &format!("bench-{}-all-{run}", std::process::id()),
+        )?;
+        let name = format!("library as one log, run {}", run + 1);
+        row(
+            &name,
             signal_s,
-            frames,
+            Some(frames),
             wall,
-            signal_s / wall,
-            samples as f64 / wall,
-            out.passes_stored,
+            samples,
+            Some(passes),
             cpu,
-            signal_s / cpu
         );
-        if out.pending > 0 {
-            anyhow::bail!("library: {} messages not acknowledged", out.pending);
-        }
         runs.push((wall, cpu));
     }
     let median = |mut v: Vec<f64>| {
@@ -249,17 +281,14 @@ fn main() -> anyhow::Result<()> {
         median(runs.iter().map(|r| r.0).collect()),
         median(runs.iter().map(|r| r.1).collect()),
     );
-    println!(
-        "{:<28} {:>8.1} {:>9} {:>8.3} {:>10.1} {:>12.0} {:>7} {:>8.2} {:>11.1}",
+    row(
         "library as one log, median",
         signal_s,
-        frames,
+        Some(frames),
         wall,
-        signal_s / wall,
-        samples as f64 / wall,
-        "",
+        samples,
+        None,
         cpu,
-        signal_s / cpu
     );
     println!(
         "target: >= 200x real time on one core (affinity: {})",

@@ -141,6 +141,58 @@ fn lossy(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
+/// The run of decimal digits in `s` from `at` on, at most `max` (≤ 18) of
+/// them: its value and length.
+#[inline]
+fn decimal_run(s: &[u8], at: usize, max: usize) -> (i64, usize) {
+    let mut v = 0i64;
+    let mut n = 0;
+    while n < max {
+        match s.get(at + n) {
+            Some(&c) if c.is_ascii_digit() => v = v * 10 + i64::from(c - b'0'),
+            _ => break,
+        }
+        n += 1;
+    }
+    (v, n)
+}
+
+/// The run of hex digits in `s` from `at` on, at most 8 of them: its value
+/// and length.
+#[inline]
+fn hex_run(s: &[u8], at: usize) -> (u32, usize) {
+    let mut v = 0u32;
+    let mut n = 0;
+    while n < 8 {
+        let d = s.get(at + n).map_or(INVALID, |&c| HEX[c as usize]);
+        if d == INVALID {
+            break;
+        }
+        v = v << 4 | u32::from(d);
+        n += 1;
+    }
+    (v, n)
+}
+
+const POW10: [i64; 10] = [
+    1,
+    10,
+    100,
+    1_000,
+    10_000,
+    100_000,
+    1_000_000,
+    10_000_000,
+    100_000_000,
+    1_000_000_000,
+];
+
+/// Seconds with `digits` fractional digits `frac`, in ns.
+fn timestamp_ns(secs: i64, frac: i64, digits: usize) -> Option<i64> {
+    secs.checked_mul(1_000_000_000)?
+        .checked_add(frac * POW10[9 - digits])
+}
+
 /// `(seconds.fraction)` with up to nine fractional digits, or `(seconds)`.
 fn parse_timestamp(s: &[u8]) -> Option<i64> {
     let inner = s.strip_prefix(b"(")?.strip_suffix(b")")?;
@@ -148,29 +200,13 @@ fn parse_timestamp(s: &[u8]) -> Option<i64> {
         Some(dot) => (&inner[..dot], &inner[dot + 1..]),
         None => (inner, &b"0"[..]),
     };
-    if sec.is_empty() || frac.is_empty() || frac.len() > 9 {
+    // More than 18 digits of seconds overflow the nanoseconds anyway.
+    let (secs, n_sec) = decimal_run(sec, 0, 18);
+    let (nanos, n_frac) = decimal_run(frac, 0, 9);
+    if n_sec == 0 || n_sec != sec.len() || n_frac == 0 || n_frac != frac.len() {
         return None;
     }
-    let mut secs: i64 = 0;
-    for &b in sec {
-        let d = b.wrapping_sub(b'0');
-        if d > 9 {
-            return None;
-        }
-        secs = secs.checked_mul(10)?.checked_add(i64::from(d))?;
-    }
-    let mut nanos: i64 = 0;
-    for &b in frac {
-        let d = b.wrapping_sub(b'0');
-        if d > 9 {
-            return None;
-        }
-        nanos = nanos * 10 + i64::from(d);
-    }
-    for _ in frac.len()..9 {
-        nanos *= 10;
-    }
-    secs.checked_mul(1_000_000_000)?.checked_add(nanos)
+    timestamp_ns(secs, nanos, n_frac)
 }
 
 /// Hex pairs into bytes; `Err(n)` for a payload of `n` bytes, too long to hold.
@@ -238,16 +274,9 @@ pub fn parse_candump_bytes(line: &[u8]) -> Result<LogLine<'_>, LineError> {
         .ok_or(LineError::Frame)?;
     let (id_text, rest) = (&frame[..hash], &frame[hash + 1..]);
     let bad_id = || LineError::Identifier(lossy(id_text));
-    if id_text.len() != 3 && id_text.len() != 8 {
+    let (raw, n) = hex_run(id_text, 0);
+    if n != id_text.len() || (n != 3 && n != 8) {
         return Err(bad_id());
-    }
-    let mut raw: u32 = 0;
-    for &c in id_text {
-        let d = HEX[c as usize];
-        if d == INVALID {
-            return Err(bad_id());
-        }
-        raw = raw << 4 | u32::from(d);
     }
     let id = match id_text.len() {
         3 => CanId::standard(raw as u16),
@@ -285,19 +314,6 @@ pub fn parse_candump_bytes(line: &[u8]) -> Result<LogLine<'_>, LineError> {
     })
 }
 
-const POW10: [i64; 10] = [
-    1,
-    10,
-    100,
-    1_000,
-    10_000,
-    100_000,
-    1_000_000,
-    10_000_000,
-    100_000_000,
-    1_000_000_000,
-];
-
 /// Interface and bus names of a site's buses and their indices. A site has
 /// a handful: a scan of names packed into words beats hashing each line's.
 #[derive(Debug, Clone)]
@@ -305,14 +321,14 @@ pub(crate) struct BusNames {
     /// (name, bus), and each name packed little-endian into a word with
     /// its length (names up to 8 bytes; longer ones compare as bytes).
     names: Vec<(String, usize)>,
-    packed: Vec<(u64, usize)>,
+    packed: Vec<(Option<u64>, usize)>,
 }
 
 impl BusNames {
     pub(crate) fn new(names: Vec<(String, usize)>) -> BusNames {
         let packed = names
             .iter()
-            .map(|(n, _)| (pack(n.as_bytes()).unwrap_or(u64::MAX), n.len()))
+            .map(|(n, _)| (pack(n.as_bytes()), n.len()))
             .collect();
         BusNames { names, packed }
     }
@@ -324,7 +340,7 @@ impl BusNames {
             Some(w) => self
                 .packed
                 .iter()
-                .position(|&(p, len)| p == w && len == name.len())
+                .position(|&(p, len)| p == Some(w) && len == name.len())
                 .map(|k| self.names[k].1),
             None => self
                 .names
@@ -349,8 +365,8 @@ fn pack(s: &[u8]) -> Option<u64> {
 
 /// The line `candump -L` writes, `(seconds.fraction) iface ID#DATA` and its
 /// newline, read in one pass where it lies in the read buffer `buf`, the
-/// frame written straight into its record. Returns the frame and the bytes the line took (its newline
-/// included), or `None` for any other line (other spacing, a comment, an
+/// frame written straight into its record. Returns the frame and the bytes
+/// the line took (its newline included), or `None` for any other line (other spacing, a comment, an
 /// unknown interface, a line not whole in `buf`, an error): the general
 /// parser [`parse_candump_bytes`] then reads it and says what it is. Where
 /// this accepts a line, it gives what the general parser gives.
@@ -359,35 +375,18 @@ pub(crate) fn parse_canonical_line(buf: &[u8], buses: &BusNames) -> Option<(Fram
     if at(0) != b'(' {
         return None;
     }
-    let mut i = 1;
-    let mut secs: i64 = 0;
-    while at(i).is_ascii_digit() {
-        secs = secs * 10 + i64::from(at(i) - b'0');
-        i += 1;
-        if i > 19 {
-            return None;
-        }
-    }
-    if i == 1 || at(i) != b'.' {
+    let (secs, n_sec) = decimal_run(buf, 1, 18);
+    let mut i = 1 + n_sec;
+    if n_sec == 0 || at(i) != b'.' {
         return None;
     }
     i += 1;
-    let frac_start = i;
-    let mut frac: i64 = 0;
-    while at(i).is_ascii_digit() {
-        frac = frac * 10 + i64::from(at(i) - b'0');
-        i += 1;
-        if i - frac_start > 9 {
-            return None;
-        }
-    }
-    let digits = i - frac_start;
+    let (frac, digits) = decimal_run(buf, i, 9);
+    i += digits;
     if digits == 0 || at(i) != b')' || at(i + 1) != b' ' {
         return None;
     }
-    let t_ns = secs
-        .checked_mul(1_000_000_000)?
-        .checked_add(frac * POW10[9 - digits])?;
+    let t_ns = timestamp_ns(secs, frac, digits)?;
     i += 2;
     let iface_start = i;
     while at(i) > b' ' {
@@ -399,13 +398,9 @@ pub(crate) fn parse_canonical_line(buf: &[u8], buses: &BusNames) -> Option<(Fram
     }
     let bus = buses.find(iface)?;
     i += 1;
-    let id_start = i;
-    let mut raw: u32 = 0;
-    while HEX[at(i) as usize] != INVALID && i - id_start < 8 {
-        raw = raw << 4 | u32::from(HEX[at(i) as usize]);
-        i += 1;
-    }
-    let id = match i - id_start {
+    let (raw, n_id) = hex_run(buf, i);
+    i += n_id;
+    let id = match n_id {
         3 => CanId::standard(raw as u16)?,
         8 if raw & 0x2000_0000 == 0 => CanId::extended(raw)?,
         _ => return None,

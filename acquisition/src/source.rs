@@ -215,6 +215,22 @@ fn judge_line(line: &[u8], buses: &BusNames) -> Verdict {
     }
 }
 
+/// The log's next record, as its pace releases it.
+enum Due {
+    Frame(FrameRecord),
+    NotYet,
+    End,
+}
+
+/// A read failure of the log at `line`.
+fn read_error(path: &Path, line: u64) -> impl FnOnce(std::io::Error) -> SourceError + '_ {
+    move |source| SourceError::ReadLog {
+        path: path.to_path_buf(),
+        line,
+        source,
+    }
+}
+
 /// Reads a `candump -L` log.
 #[derive(Debug)]
 pub struct CandumpSource {
@@ -257,11 +273,7 @@ impl CandumpSource {
                 let buf = self
                     .reader
                     .fill_buf()
-                    .map_err(|source| SourceError::ReadLog {
-                        path: self.path.clone(),
-                        line: self.line_no + 1,
-                        source,
-                    })?;
+                    .map_err(read_error(&self.path, self.line_no + 1))?;
                 if buf.is_empty() {
                     return Ok(None);
                 }
@@ -282,11 +294,7 @@ impl CandumpSource {
                     self.buf.clear();
                     self.reader
                         .read_until(b'\n', &mut self.buf)
-                        .map_err(|source| SourceError::ReadLog {
-                            path: self.path.clone(),
-                            line: self.line_no + 1,
-                            source,
-                        })?;
+                        .map_err(read_error(&self.path, self.line_no + 1))?;
                     judge_line(&self.buf, &self.buses)
                 }
             };
@@ -297,6 +305,24 @@ impl CandumpSource {
                 Verdict::UnknownBus => self.stats.unknown_bus_frames += 1,
                 Verdict::Bad(e) => self.bad(e),
             }
+        }
+    }
+
+    /// The next record once it is due (waiting at most `timeout`); a record
+    /// not due yet is kept for the next call.
+    fn next_due(&mut self, timeout: Duration) -> Result<Due, SourceError> {
+        let frame = match self.pending.take() {
+            Some(f) => f,
+            None => match self.read_frame()? {
+                Some(f) => f,
+                None => return Ok(Due::End),
+            },
+        };
+        if self.pacer.wait(frame.t_ns, timeout) {
+            Ok(Due::Frame(frame))
+        } else {
+            self.pending = Some(frame);
+            Ok(Due::NotYet)
         }
     }
 
@@ -313,34 +339,19 @@ impl CandumpSource {
 
 impl FrameSource for CandumpSource {
     fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError> {
-        let frame = match self.pending.take() {
-            Some(f) => f,
-            None => match self.read_frame()? {
-                Some(f) => f,
-                None => return Ok(SourceEvent::End),
-            },
-        };
-        if !self.pacer.wait(frame.t_ns, timeout) {
-            self.pending = Some(frame);
-            return Ok(SourceEvent::Idle);
-        }
-        Ok(SourceEvent::Frame(frame))
+        Ok(match self.next_due(timeout)? {
+            Due::Frame(f) => SourceEvent::Frame(f),
+            Due::NotYet => SourceEvent::Idle,
+            Due::End => SourceEvent::End,
+        })
     }
 
     fn next_ready_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
-        let frame = match self.pending.take() {
-            Some(f) => f,
-            None => match self.read_frame()? {
-                Some(f) => f,
-                None => return Ok(None), // the end: next_event says so
-            },
-        };
-        if self.pacer.wait(frame.t_ns, Duration::ZERO) {
-            Ok(Some(frame))
-        } else {
-            self.pending = Some(frame);
-            Ok(None)
-        }
+        Ok(match self.next_due(Duration::ZERO)? {
+            Due::Frame(f) => Some(f),
+            // The end included: next_event says so.
+            Due::NotYet | Due::End => None,
+        })
     }
 
     fn stats(&self) -> SourceStats {
