@@ -40,12 +40,35 @@ const SCENARIOS: [&str; 7] = [
     "freight-40-uneven",
 ];
 
-/// A candump log replayed at real time from a recorded start instant.
+/// A candump log replayed at real time from a recorded start instant, in
+/// the rounds a live reader hands frames over in: a frame is released at the
+/// first round boundary at or after its time (as the stage's own pacer and
+/// the SocketCAN readers do), so the rounds' wait is part of the latency.
 struct Paced {
     inner: CandumpSource,
     pending: Option<wayside_acquisition::FrameRecord>,
     /// (instant of the first frame, its source time), shared with the bench.
     anchor: Arc<OnceLock<(Instant, i64)>>,
+}
+
+impl Paced {
+    /// When `f` is released.
+    fn release(&self, f: &wayside_acquisition::FrameRecord) -> Instant {
+        let &(t0, first) = self.anchor.get_or_init(|| (Instant::now(), f.t_ns));
+        let round = wayside_acquisition::LIVE_ROUND_NS as u64;
+        let offset = (f.t_ns - first).max(0) as u64;
+        t0 + Duration::from_nanos(offset.div_ceil(round) * round)
+    }
+
+    fn take(&mut self) -> Result<Option<wayside_acquisition::FrameRecord>, SourceError> {
+        if self.pending.is_none() {
+            self.pending = match self.inner.next_event(Duration::ZERO)? {
+                SourceEvent::Frame(f) => Some(f),
+                _ => None,
+            };
+        }
+        Ok(self.pending)
+    }
 }
 
 impl FrameSource for Paced {
@@ -57,8 +80,7 @@ impl FrameSource for Paced {
                 other => return Ok(other),
             },
         };
-        let &(t0, first) = self.anchor.get_or_init(|| (Instant::now(), f.t_ns));
-        let due = t0 + Duration::from_nanos((f.t_ns - first).max(0) as u64);
+        let due = self.release(&f);
         let now = Instant::now();
         if due > now {
             let wait = due - now;
@@ -70,6 +92,19 @@ impl FrameSource for Paced {
             std::thread::sleep(wait);
         }
         Ok(SourceEvent::Frame(f))
+    }
+    fn next_ready_frame(
+        &mut self,
+    ) -> Result<Option<wayside_acquisition::FrameRecord>, SourceError> {
+        let Some(f) = self.take()? else {
+            return Ok(None);
+        };
+        if self.release(&f) <= Instant::now() {
+            self.pending = None;
+            Ok(Some(f))
+        } else {
+            Ok(None)
+        }
     }
     fn stats(&self) -> SourceStats {
         self.inner.stats()

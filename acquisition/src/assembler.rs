@@ -20,12 +20,28 @@ use crate::frame::FrameRecord;
 /// so that slow channels (ambient temperature) still flow.
 pub const MAX_BLOCK_SPAN_NS: i64 = 250_000_000;
 
+/// A live source (a bus, a log at real-time pace) hands its frames over in
+/// rounds this long: the SocketCAN readers drain their sockets and the
+/// candump pacer releases what is due once a round. At the end of each
+/// round acquisition closes the blocks it filled ([`ROUND_CLOSE_SPAN_NS`])
+/// and wakes the consumers once, so the pipeline wakes about 50 times a
+/// second at live pace, and a sample reaches the detector at most a round
+/// (plus the work) after it was taken.
+pub const LIVE_ROUND_NS: i64 = 20_000_000;
+
 /// The block span for a live source (a bus, a device, a log at real-time
-/// pace): a sample reaches the detector and the analysers at most this long
-/// after it was taken, instead of a full block (64 ms at 2 kHz) later. It
-/// bounds the alarm latency; replays as fast as possible keep full blocks
-/// (fewer, larger messages).
+/// pace), instead of a full block (64 ms at 2 kHz): a round makes two
+/// blocks a group. Not longer: the clock that follows the receive times
+/// moves a block by at most a quarter period from its predecessor, so
+/// longer blocks would follow a late sender more slowly, and groups whose
+/// blocks close at different moments would drift apart (a test with the
+/// vcan rig's stalling sender: 360 µs apart with 20 ms blocks). Replays as
+/// fast as possible keep full blocks (fewer, larger messages).
 pub const LIVE_BLOCK_SPAN_NS: i64 = 10_000_000;
+
+/// At the end of a round, blocks that span at least this long are closed; a
+/// shorter one (a round cut short by a late wake-up) waits for the next.
+pub const ROUND_CLOSE_SPAN_NS: i64 = LIVE_BLOCK_SPAN_NS / 2;
 
 /// A gap longer than this (by the timestamps) restarts the group's timeline
 /// instead of filling it with NaN samples.
@@ -817,6 +833,18 @@ impl Assembler {
             if state.block.n_samples > 0
                 && now_ns.saturating_sub(state.last_rx_ns) > MAX_BLOCK_SPAN_NS
             {
+                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+            }
+        }
+    }
+
+    /// The end of a round of a live source: closes every open block that
+    /// spans at least `min_span_ns` (from its first sample to its last).
+    /// Held frames and warm-ups keep their own rules.
+    pub fn close_blocks_spanning(&mut self, min_span_ns: i64, out: &mut Vec<Output>) {
+        for state in &mut self.groups {
+            let n = i64::from(state.block.n_samples);
+            if n > 0 && (n - 1).saturating_mul(state.meta.period_ns) >= min_span_ns {
                 close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
             }
         }

@@ -33,7 +33,8 @@ mod stage;
 pub mod testing;
 
 pub use assembler::{
-    AcquisitionStats, Assembler, LIVE_BLOCK_SPAN_NS, MAX_BLOCK_SPAN_NS, Output, ScanRecord,
+    AcquisitionStats, Assembler, LIVE_BLOCK_SPAN_NS, LIVE_ROUND_NS, MAX_BLOCK_SPAN_NS, Output,
+    ROUND_CLOSE_SPAN_NS, ScanRecord,
 };
 pub use can_health::{
     Backoff, BusCounters, BusEvent, BusMonitor, ErrorFrame, FaultChange, RawFrame, RawFrameError,

@@ -35,8 +35,9 @@ use crate::source::{FrameSource, SourceError, SourceEvent, SourceStats};
 const RECEIVE_BUFFER_BYTES: usize = 8 << 20;
 /// How often a reader looks at its stop flag while the bus is quiet.
 const POLL_MS: u16 = 200;
-/// A reader drains its socket, then sleeps this long before looking again.
-const COALESCE: Duration = Duration::from_millis(5);
+/// A reader drains its socket once a live round ([`crate::LIVE_ROUND_NS`]),
+/// at the same instants as the other buses' readers.
+const ROUND: Duration = crate::source::LIVE_ROUND;
 /// Most frames handed over at once.
 const MAX_BATCH: usize = 4096;
 /// Health snapshots at least this often.
@@ -114,6 +115,8 @@ impl SocketCanSource {
         let (tx, rx) = mpsc::sync_channel::<Vec<LiveMsg>>(1024);
         let stop = Arc::new(AtomicBool::new(false));
         let now = Instant::now();
+        // The readers' rounds are counted from here.
+        let epoch = now;
         let mut monitors = Vec::new();
         let mut buses = Vec::new();
         for (i, b) in site.buses.iter().enumerate() {
@@ -127,7 +130,7 @@ impl SocketCanSource {
             let (tx, stop, iface) = (tx.clone(), stop.clone(), b.interface.clone());
             std::thread::Builder::new()
                 .name(format!("can-rx-{}", b.name))
-                .spawn(move || read_bus(i, &iface, &tx, &stop))
+                .spawn(move || read_bus(i, &iface, &tx, &stop, epoch))
                 .map_err(SourceError::Runtime)?;
         }
         Ok(SocketCanSource {
@@ -266,6 +269,22 @@ impl FrameSource for SocketCanSource {
         }
     }
 
+    fn next_ready_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
+        loop {
+            while let Some(msg) = self.pending.pop_front() {
+                if let Some(f) = self.take(msg) {
+                    return Ok(Some(f));
+                }
+            }
+            // Another bus's batch of the same round may be in already.
+            match self.rx.try_recv() {
+                Ok(batch) => self.pending.extend(batch),
+                // Empty, or the readers have gone (next_event says so).
+                Err(_) => return Ok(None),
+            }
+        }
+    }
+
     fn stats(&self) -> SourceStats {
         self.stats.clone()
     }
@@ -305,6 +324,14 @@ impl FrameSource for SocketCanSource {
     }
 }
 
+/// The time from `now` to the next boundary of the rounds counted from
+/// `epoch` (a whole round at a boundary).
+fn until_next_round(epoch: Instant, now: Instant) -> Duration {
+    let round = ROUND.as_nanos();
+    let into = now.saturating_duration_since(epoch).as_nanos() % round;
+    Duration::from_nanos((round - into) as u64)
+}
+
 fn open_socket(iface: &str) -> std::io::Result<CanFdSocket> {
     let sock = CanFdSocket::open(iface)
         .map_err(|e| std::io::Error::new(e.kind(), format!("cannot open {iface}: {e}")))?;
@@ -327,7 +354,13 @@ enum ReadEnd {
 
 /// One bus: open, read until the socket fails or the controller goes
 /// bus-off, wait, open again; until stopped.
-fn read_bus(bus: usize, iface: &str, tx: &mpsc::SyncSender<Vec<LiveMsg>>, stop: &AtomicBool) {
+fn read_bus(
+    bus: usize,
+    iface: &str,
+    tx: &mpsc::SyncSender<Vec<LiveMsg>>,
+    stop: &AtomicBool,
+    epoch: Instant,
+) {
     let mut backoff = Backoff::new(Duration::from_millis(100), Duration::from_secs(5));
     while !stop.load(Ordering::Relaxed) {
         match open_socket(iface) {
@@ -335,7 +368,7 @@ fn read_bus(bus: usize, iface: &str, tx: &mpsc::SyncSender<Vec<LiveMsg>>, stop: 
                 if tx.send(vec![LiveMsg::Opened { bus }]).is_err() {
                     return;
                 }
-                if let ReadEnd::Stop = read_socket(bus, &sock, tx, stop, &mut backoff) {
+                if let ReadEnd::Stop = read_socket(bus, &sock, tx, stop, &mut backoff, epoch) {
                     return;
                 }
             }
@@ -363,6 +396,7 @@ fn read_socket(
     tx: &mpsc::SyncSender<Vec<LiveMsg>>,
     stop: &AtomicBool,
     backoff: &mut Backoff,
+    epoch: Instant,
 ) -> ReadEnd {
     use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
     let mut buf = [0u8; CANFD_MTU];
@@ -460,9 +494,10 @@ fn read_socket(
         if let Some(e) = end {
             return e;
         }
-        // Let frames gather in the socket's queue: one wake-up every few
-        // milliseconds rather than one per frame (the kernel's timestamps
-        // keep the times exact).
-        std::thread::sleep(COALESCE);
+        // Let frames gather in the socket's queue: one wake-up a round
+        // rather than one per frame (the kernel's timestamps keep the times
+        // exact), at the round's boundary so that the buses' batches come
+        // together and make one round downstream.
+        std::thread::sleep(until_next_round(epoch, Instant::now()));
     }
 }

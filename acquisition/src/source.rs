@@ -105,17 +105,18 @@ pub enum Pace {
     RealTime,
 }
 
-/// A paced record is released this long before it is due, at most.
-pub(crate) const PACE_QUANTUM: Duration = Duration::from_millis(5);
+/// A live round as a duration ([`crate::LIVE_ROUND_NS`]).
+pub(crate) const LIVE_ROUND: Duration =
+    Duration::from_nanos(crate::assembler::LIVE_ROUND_NS as u64);
 
 /// Holds recorded samples back until their time has come (relative to the
-/// first one).
+/// first one), releasing them in rounds as a bus reader would.
 #[derive(Debug)]
 pub(crate) struct Pacer {
     pub(crate) pace: Pace,
     start: Option<(Instant, i64)>,
     /// Records up to this recorded time are known to be due (the clock was
-    /// read at or after their release time less [`PACE_QUANTUM`]).
+    /// read after their time).
     due_until_ns: i64,
 }
 
@@ -130,12 +131,14 @@ impl Pacer {
 
     /// Waits until `t_ns` is due, at most `timeout`; false if it is not due yet.
     ///
-    /// A record due within [`PACE_QUANTUM`] is released at once: a bus at
-    /// 12 000 frames/s would otherwise cost a `sleep` per frame (8.6 % of a
-    /// core measured), and a frame's time is its recorded one, not its
-    /// release, so releasing it up to a quantum early changes no sample.
-    /// The clock is read only for a record beyond the last reading's
-    /// quantum, not for every frame.
+    /// Records are released in rounds of [`LIVE_ROUND`] on a grid from the
+    /// first record, as a SocketCAN reader that drains its socket once a
+    /// round hands them over: a record waits for the first round boundary
+    /// at or after its time, never less, and everything due by then goes
+    /// with it. One sleep a round instead of one per frame (a bus at 12 000
+    /// frames/s would cost 8.6 % of a core), and the clock is read once per
+    /// release, not for every frame. A frame's time is its recorded one,
+    /// not its release, so the rounds change no sample.
     pub(crate) fn wait(&mut self, t_ns: i64, timeout: Duration) -> bool {
         if self.pace != Pace::RealTime {
             return true;
@@ -144,10 +147,13 @@ impl Pacer {
             return true;
         }
         let (t0, first) = *self.start.get_or_insert((Instant::now(), t_ns));
-        let due = t0 + Duration::from_nanos(t_ns.saturating_sub(first).max(0) as u64);
+        let offset = t_ns.saturating_sub(first).max(0) as u64;
+        // The round boundary at or after the record's time.
+        let round = LIVE_ROUND.as_nanos() as u64;
+        let boundary = t0 + Duration::from_nanos(offset.div_ceil(round).saturating_mul(round));
         let mut now = Instant::now();
-        if due > now + PACE_QUANTUM {
-            let wait = due - now;
+        if boundary > now {
+            let wait = boundary - now;
             if wait > timeout {
                 std::thread::sleep(timeout);
                 return false;
@@ -155,8 +161,8 @@ impl Pacer {
             std::thread::sleep(wait);
             now = Instant::now();
         }
-        // Everything recorded up to `now + quantum` (in the log's time) is due.
-        let elapsed = now.saturating_duration_since(t0) + PACE_QUANTUM;
+        // Everything recorded up to now (in the log's time) is due.
+        let elapsed = now.saturating_duration_since(t0);
         self.due_until_ns =
             first.saturating_add(i64::try_from(elapsed.as_nanos()).unwrap_or(i64::MAX));
         true
@@ -419,6 +425,20 @@ impl FrameSource for MergedSource {
         Ok(SourceEvent::Idle)
     }
 
+    fn next_ready_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
+        let n = self.sources.len();
+        for k in 0..n {
+            let i = (self.next + k) % n;
+            if self.ended[i] {
+                continue;
+            }
+            if let Some(f) = self.sources[i].next_ready_frame()? {
+                return Ok(Some(f));
+            }
+        }
+        Ok(None)
+    }
+
     fn stats(&self) -> SourceStats {
         let mut s = SourceStats::default();
         for src in &self.sources {
@@ -452,29 +472,34 @@ mod tests {
     use super::*;
     use crate::site::LoadedSite;
 
-    /// Records 1 ms apart over 60 ms: none is released more than a quantum
-    /// before its time, and the last comes at its time (not at once, and
-    /// not late by more than scheduling). A timeout shorter than the wait
-    /// gives the record back as not due.
+    /// Records 1 ms apart over 60 ms come in rounds: none before its time,
+    /// each at the first round boundary at or after its time (the records
+    /// of a round together), and the last not late by more than
+    /// scheduling. A timeout shorter than the wait gives the record back
+    /// as not due.
     #[test]
-    fn the_pacer_releases_records_at_their_time_within_a_quantum() {
+    fn the_pacer_releases_records_in_rounds_never_before_their_time() {
         let mut p = Pacer::new(Pace::RealTime);
         let start = Instant::now();
-        for i in 0..=60i64 {
-            let t_ns = 5_000_000_000 + i * 1_000_000;
+        let round_ms = LIVE_ROUND.as_millis() as u64;
+        let mut releases = Vec::new();
+        for i in 0..=60u64 {
+            let t_ns = 5_000_000_000 + i as i64 * 1_000_000;
             while !p.wait(t_ns, Duration::from_millis(1)) {}
             let at = start.elapsed();
-            let due = Duration::from_millis(i as u64);
+            let boundary = Duration::from_millis(i.div_ceil(round_ms) * round_ms);
             assert!(
-                at + PACE_QUANTUM >= due,
-                "record {i} released at {at:?}, due {due:?}"
+                at >= boundary,
+                "record {i} released at {at:?}, before its round's boundary {boundary:?}"
             );
+            releases.push(at);
         }
+        // The records of one round go together: 1..=20 within a moment of
+        // each other (read once the round came), not a millisecond apart.
+        let spread = releases[20] - releases[1];
+        assert!(spread < Duration::from_millis(1), "round spread {spread:?}");
         let total = start.elapsed();
-        assert!(
-            total + PACE_QUANTUM >= Duration::from_millis(60),
-            "{total:?}"
-        );
+        assert!(total >= Duration::from_millis(60), "{total:?}");
         assert!(
             total < Duration::from_millis(60) + Duration::from_millis(200),
             "{total:?}"
@@ -648,12 +673,20 @@ mod tests {
             paced.next_event(Duration::from_millis(50)),
             Ok(SourceEvent::Frame(_))
         ));
+        // The next two are 1 and 2 ms off: not ready before the round ends.
+        assert_eq!(paced.next_ready_frame().expect("read"), None);
+        // They come together at the first round boundary.
+        match paced.next_event(Duration::from_millis(400)).expect("read") {
+            SourceEvent::Frame(f) => assert_eq!(f.data[0], 1),
+            other => panic!("{other:?}"),
+        }
+        assert!(t.elapsed() >= LIVE_ROUND, "{:?}", t.elapsed());
         let mut data = Vec::new();
         while let Some(f) = paced.next_ready_frame().expect("read") {
             data.push(f.data[0]);
         }
-        // The two within the pace quantum are due; the last is 200 ms off.
-        assert_eq!(data, vec![1, 2]);
+        // The last is 200 ms off.
+        assert_eq!(data, vec![2]);
         assert!(
             t.elapsed() < Duration::from_millis(150),
             "{:?}",
@@ -663,7 +696,8 @@ mod tests {
             SourceEvent::Frame(f) => assert_eq!(f.data[0], 3),
             other => panic!("{other:?}"),
         }
-        assert!(t.elapsed() >= Duration::from_millis(200) - PACE_QUANTUM);
+        // At the round boundary after its time (202 ms: 220 ms).
+        assert!(t.elapsed() >= Duration::from_millis(220));
         let _ = std::fs::remove_file(&path);
     }
 

@@ -10,6 +10,7 @@ use wayside_types::services::{self, BEACONS, BUS_HEALTH, DropCounter, PortError,
 
 use crate::assembler::{AcquisitionStats, Assembler, Output};
 use crate::codec::WireFormat;
+use crate::frame::FrameRecord;
 use crate::source::{FrameSource, SourceError, SourceEvent};
 
 /// The loop reads the clock (for its 20 ms housekeeping) at most once in
@@ -20,6 +21,11 @@ const CHECK_EVERY_TURNS: u32 = 16;
 /// they complete is published at the end of the turn (a run of 64 frames
 /// takes about 10 µs in a replay; live, a turn has the few frames due).
 const FRAME_RUN: usize = 64;
+
+/// In a rush (a replay), the consumers are woken once this many blocks
+/// and beacon readings have been published since the last time; at live
+/// pace, once a round (see [`Driver::drained`]).
+const RING_EVERY: usize = 32;
 
 /// How the stage runs.
 #[derive(Debug, Clone)]
@@ -92,16 +98,26 @@ pub fn run(
     tracing::info!(source = %source.describe(), "acquisition started");
     let mut driver = Driver::new(wire);
     if source.live() {
-        driver
-            .asm
-            .set_max_block_span(crate::assembler::LIVE_BLOCK_SPAN_NS);
+        driver.set_live();
     }
     let mut last_health: Option<BusHealth> = None;
     let mut out = Vec::with_capacity(16);
     let mut last_check = Instant::now();
     let started = Instant::now();
 
-    let publish = |out: &mut Vec<Output>| -> Result<(), AcquisitionError> {
+    // The consumers (detector, analysers) sleep until this rings.
+    let bell = services::ringer(&node, &services::SAMPLES_BELL)?;
+    let mut unrung = 0usize;
+    let mut ring_if = |published: usize, now: bool| {
+        unrung += published;
+        if unrung > 0 && (now || unrung >= RING_EVERY) {
+            bell.ring();
+            unrung = 0;
+        }
+    };
+
+    let publish = |out: &mut Vec<Output>| -> Result<usize, AcquisitionError> {
+        let n = out.len();
         for o in out.drain(..) {
             match o {
                 Output::Block(b) => {
@@ -134,7 +150,7 @@ pub fn run(
                 }
             }
         }
-        Ok(())
+        Ok(n)
     };
 
     // Turns since the clock was last read. A replay makes millions of
@@ -166,13 +182,18 @@ pub fn run(
             // The end-of-stream marker tells the stages downstream that
             // nothing follows: the pass on the site is closed and stored.
             driver.asm.finish_stopped(&mut out);
-            publish(&mut out)?;
+            let n = publish(&mut out)?;
+            ring_if(n, true);
             break;
         }
         let more = driver.step(source, Duration::from_millis(50), &mut out)?;
-        if !out.is_empty() {
-            publish(&mut out)?;
-        }
+        let n = if out.is_empty() {
+            0
+        } else {
+            publish(&mut out)?
+        };
+        // Once a round, or when the stream ends.
+        ring_if(n, driver.drained() || !more);
         if let Some(h) = source.bus_health() {
             // Loss-tolerant (the next snapshot replaces it): a failure is logged, not fatal.
             match health.loan_uninit() {
@@ -232,6 +253,15 @@ pub struct Driver {
     latest_ns: i64,
     /// The last step found nothing to take.
     idle: bool,
+    /// The last step took everything that was at hand: the source's round
+    /// is over (or it had none).
+    drained: bool,
+    /// A frame the last step found at hand beyond its run: the next step
+    /// starts with it.
+    carry: Option<FrameRecord>,
+    /// The source is live: blocks close at the end of each round
+    /// ([`crate::ROUND_CLOSE_SPAN_NS`]) and after [`crate::LIVE_BLOCK_SPAN_NS`].
+    live: bool,
 }
 
 impl Driver {
@@ -240,7 +270,23 @@ impl Driver {
             asm: Assembler::new(wire),
             latest_ns: i64::MIN,
             idle: false,
+            drained: false,
+            carry: None,
+            live: false,
         }
+    }
+
+    /// For a live source: short blocks, closed at the end of each round.
+    pub fn set_live(&mut self) {
+        self.live = true;
+        self.asm
+            .set_max_block_span(crate::assembler::LIVE_BLOCK_SPAN_NS);
+    }
+
+    /// Whether the last step took everything that was at hand (the end of
+    /// a live round: what it completed is best announced now).
+    pub fn drained(&self) -> bool {
+        self.drained
     }
 
     /// Takes the source's next event (waiting at most `timeout`) and appends
@@ -252,17 +298,27 @@ impl Driver {
         timeout: Duration,
         out: &mut Vec<Output>,
     ) -> Result<bool, SourceError> {
-        let event = source.next_event(timeout)?;
+        let event = match self.carry.take() {
+            Some(f) => SourceEvent::Frame(f),
+            None => source.next_event(timeout)?,
+        };
         self.idle = matches!(event, SourceEvent::Idle);
+        self.drained = true;
         match event {
             SourceEvent::Frame(f) => {
                 self.latest_ns = self.latest_ns.max(f.t_ns);
                 self.asm.push(&f, out);
-                // And the frames due right after it, up to a run's worth.
-                for _ in 1..FRAME_RUN {
+                // And the frames due right after it, up to a run's worth;
+                // one more tells whether the round is over.
+                for k in 1..=FRAME_RUN {
                     let Some(f) = source.next_ready_frame()? else {
                         break;
                     };
+                    if k == FRAME_RUN {
+                        self.carry = Some(f);
+                        self.drained = false;
+                        break;
+                    }
                     self.latest_ns = self.latest_ns.max(f.t_ns);
                     self.asm.push(&f, out);
                 }
@@ -280,6 +336,10 @@ impl Driver {
                 self.asm.finish(out);
                 return Ok(false);
             }
+        }
+        if self.live && self.drained {
+            self.asm
+                .close_blocks_spanning(crate::assembler::ROUND_CLOSE_SPAN_NS, out);
         }
         Ok(true)
     }

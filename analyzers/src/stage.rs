@@ -50,6 +50,9 @@ pub fn run(
     let drops = Arc::new(DropCounter::default());
     let results = services::publisher(&results_svc, &RESULTS, stop.clone(), drops.clone())?;
     let bell = services::ringer(&node, &services::STORAGE_BELL)?;
+    // Rung by acquisition after a round of blocks, and by the detector
+    // after events.
+    let samples_bell = services::bell_listener(&node, &services::SAMPLES_BELL)?;
     let mut report = services::StageReporter::new(
         &node,
         wayside_types::liveness::Stage::Analyzers,
@@ -66,7 +69,6 @@ pub fn run(
     let mut ended = false;
     tracing::info!("analysers started");
     let mut shutdown = services::Shutdown::new(stop.clone());
-    let mut poll = services::SamplePoll::default();
     // After a stop, the end of the stream brings the last pass's results.
     while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Analyzers);
@@ -81,7 +83,6 @@ pub fn run(
             };
             busy = true;
             report.health.received += 1;
-            poll.took(1);
             an.push_block(s.payload(), &mut out);
         }
         while let Some(e) = events
@@ -115,14 +116,12 @@ pub fn run(
         if ended && options.exit_on_end_of_stream {
             break;
         }
-        // 5 ms: live sample blocks come every 10 ms per group; waking more
-        // often only burns CPU.
         if !busy {
             // A storage stage that (re)started gets the publisher's history now.
             let _ = results.update_connections();
         }
         if !busy {
-            shutdown.idle(&node, poll.sleep());
+            shutdown.idle_on(&node, &samples_bell, services::BELL_IDLE);
         }
     }
     let stats = an.stats().clone();

@@ -58,6 +58,10 @@ pub fn run(
     let events = services::publisher(&events_svc, &DETECTOR_EVENTS, stop.clone(), drops.clone())?;
     let health_svc = services::open_edge::<ChannelHealth>(&node, &HEALTH)?;
     let health = services::publisher(&health_svc, &HEALTH, stop.clone(), drops.clone())?;
+    // Acquisition rings after a round of blocks; the detector rings after
+    // events, for the analysers (and hears itself: one spare turn).
+    let bell = services::bell_listener(&node, &services::SAMPLES_BELL)?;
+    let ringer = services::ringer(&node, &services::SAMPLES_BELL)?;
     let mut last_health = i64::MIN;
     let mut report = services::StageReporter::new(
         &node,
@@ -77,7 +81,6 @@ pub fn run(
     let mut pass_ended = false;
     tracing::info!("pass detector started");
     let mut shutdown = services::Shutdown::new(stop.clone());
-    let mut poll = services::SamplePoll::default();
     // After a stop, the end of the stream closes the pass on the site.
     while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::PassDetector);
@@ -98,12 +101,12 @@ pub fn run(
                 break;
             };
             busy = true;
-            poll.took(1);
             let block = s.payload();
             // (A restarted acquisition stage streams on after its marker.)
             ended = block.is_end_of_stream();
             det.push(block, &mut out);
         }
+        let sent = !out.is_empty();
         for ev in out.drain(..) {
             if ev.event_kind() == Some(wayside_types::DetectorEventKind::PassEnd) {
                 pass_ended = true;
@@ -142,6 +145,9 @@ pub fn run(
                 .map_err(|e| transport(DETECTOR_EVENTS.name)(format!("{e:?}")))?;
             report.health.sent += 1;
         }
+        if sent {
+            ringer.ring();
+        }
         if report.due() {
             report.health.received = det.stats().blocks;
             report.health.dropped = drops.dropped.load(Ordering::Relaxed);
@@ -165,7 +171,7 @@ pub fn run(
             let _ = health.update_connections();
         }
         if !busy {
-            shutdown.idle(&node, poll.sleep());
+            shutdown.idle_on(&node, &bell, services::BELL_IDLE);
         }
     }
     let stats = det.stats().clone();

@@ -141,9 +141,14 @@ const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(60);
 const HEALTH_EVERY: Duration = Duration::from_secs(5);
 /// The longest storage sleeps between turns when idle: results and
 /// acknowledgements wake it at once (the analysers and uplink ring
-/// [`services::STORAGE_BELL`]); health snapshots, retention and a stop are
-/// taken at the next turn.
-const IDLE_WAIT: Duration = Duration::from_millis(20);
+/// [`services::STORAGE_BELL`]); health snapshots, retention and a signal
+/// are taken at the next turn.
+const IDLE_WAIT: Duration = Duration::from_millis(100);
+/// The sleep while samples or the database are awaited.
+const SHORT_WAIT: Duration = Duration::from_millis(20);
+/// The sleep for a while after the end-of-stream marker came (a replay's
+/// stop follows: it is seen this soon).
+const ENDED_WAIT: Duration = Duration::from_millis(5);
 /// How long a stopping stage goes on writing what it holds.
 const STOP_DRAIN: Duration = Duration::from_secs(5);
 /// An I/O error with less than this free on the data directory's file
@@ -935,6 +940,7 @@ pub fn run(
         let mut shutdown = services::Shutdown::new(stop.clone());
         // After a stop, the results up to the end-of-stream marker are taken.
         let mut ended = false;
+        let mut ended_at: Option<Instant> = None;
         while !shutdown.finished(ended) {
             wayside_types::liveness::beat(wayside_types::liveness::Stage::Storage);
             let mut busy = false;
@@ -952,6 +958,7 @@ pub fn run(
                 drop(s);
                 // (A restarted acquisition stage streams on after its marker.)
                 ended = r.result_kind() == Some(ResultKind::EndOfStream);
+                ended_at = ended.then(Instant::now);
                 report.health.received += 1;
                 w.accept(r);
             }
@@ -990,8 +997,10 @@ pub fn run(
                     + w.stats.health_dropped.load(Ordering::Relaxed);
             }
             report.publish_if_due();
-            let idle = if w.refusal.is_some() || w.pending_captures > 0 {
-                Duration::from_millis(20)
+            let idle = if ended_at.is_some_and(|t| t.elapsed() < services::DRAIN_LIMIT) {
+                ENDED_WAIT
+            } else if w.refusal.is_some() || w.pending_captures > 0 {
+                SHORT_WAIT
             } else {
                 // The analysers ring when they send results; acknowledgements
                 // and health snapshots wait for the next turn.
@@ -1002,13 +1011,8 @@ pub fn run(
                 let _ = p.update_connections();
             }
             if !busy {
-                if shutdown.requested() {
-                    shutdown.idle(&node, Duration::from_millis(2));
-                } else {
-                    storage_bell.wait(idle);
-                    // A signal is seen here (and the loop drains).
-                    let _ = services::wait(&node, Duration::ZERO);
-                }
+                // A signal is seen here (and the loop drains).
+                shutdown.idle_on(&node, &storage_bell, idle);
             }
         }
         Ok(())

@@ -368,6 +368,18 @@ impl Shutdown {
         since.elapsed() >= DRAIN_LIMIT
     }
 
+    /// An idle turn of a consumer that `bell` wakes: until it rings or
+    /// `cycle` has passed (a signal is then seen on the node), or a short
+    /// plain sleep while draining after a stop.
+    pub fn idle_on(&self, node: &Node<Svc>, bell: &BellListener, cycle: Duration) {
+        if self.requested() {
+            self.idle(node, Duration::from_millis(2));
+        } else {
+            bell.wait(cycle);
+            let _ = wait(node, Duration::ZERO);
+        }
+    }
+
     /// An idle turn of `cycle`: on the node until a stop is asked for (a
     /// signal ends the node's wait), then a plain sleep while draining.
     pub fn idle(&self, node: &Node<Svc>, cycle: Duration) {
@@ -377,21 +389,20 @@ impl Shutdown {
     }
 }
 
-/// How long a consumer of sample blocks sleeps when it finds none waiting.
+/// How long storage's sampler (a consumer of sample blocks that no alarm
+/// waits for: the detector and the analysers wait on [`SAMPLES_BELL`])
+/// sleeps when it finds none waiting.
 ///
-/// At live pace, the span of a live block (10 ms): waking more often finds
-/// nothing new and only costs CPU (the three consumers took 0.8 % of a core
-/// more at a 5 ms poll). When the blocks come in a rush (a replay), a long
-/// sleep lets the queue fill and stalls acquisition on its backpressure
-/// (the library replay took 4.6 instead of 2.9 CPU-s at 10 ms), so after a
-/// turn that took [`SamplePoll::RUSH_BLOCKS`] or more it polls at 2 ms.
-///
-/// A consumer off the alarms' path (storage's sampler, whose raw windows
-/// follow the alarms they belong to) sleeps longer once it has seen live
-/// traffic ([`SamplePoll::relaxed`]). It steps down from a rush through the
-/// live span, never straight to its long sleep, and counts a rush by the
-/// blocks the sleep before could have brought at live pace: a replay must
-/// not find it asleep with the queue full.
+/// At live pace it sleeps [`SamplePoll::RELAXED`] once it has seen live
+/// traffic: its raw windows follow the alarms they belong to. When the
+/// blocks come in a rush (a replay), a long sleep lets the queue fill and
+/// stalls acquisition on its backpressure (the library replay took 4.6
+/// instead of 2.9 CPU-s with a 10 ms poll), so after a turn that took
+/// [`SamplePoll::RUSH_BLOCKS`] or more it polls at 2 ms. It steps down
+/// from a rush through [`SamplePoll::LIVE`], never straight to its long
+/// sleep, and counts a rush by the blocks the sleep before could have
+/// brought at live pace: a replay must not find it asleep with the queue
+/// full.
 #[derive(Debug)]
 pub struct SamplePoll {
     taken: usize,
@@ -622,13 +633,25 @@ pub fn quiet_iceoryx_logs() {
 
 /// A doorbell beside an edge: an iceoryx2 event service its producer rings
 /// after sending, so that the consumer sleeps until there is work instead of
-/// polling. Only for edges that carry occasional messages on the latency
-/// path (results, the outbox): sample blocks flow all the time and their
-/// consumers poll them.
+/// polling. A ring that comes while the consumer is busy is kept for its
+/// next wait, so none is lost; a consumer still looks at its edges after a
+/// timeout of its own.
 #[derive(Debug, Clone, Copy)]
 pub struct Bell {
     pub name: &'static str,
 }
+
+/// Acquisition → pass detector and analysers: a round of sample blocks (or
+/// beacon readings) was published; and pass detector → analysers: detector
+/// events were published. Acquisition rings once a live round (about 50
+/// times a second), or every few dozen blocks in a replay.
+pub const SAMPLES_BELL: Bell = Bell {
+    name: "wayside/samples-bell/v1",
+};
+
+/// How long a consumer of the samples bell sleeps at most when it does not
+/// ring: its periodic duties (stage reports, late subscribers) wait for it.
+pub const BELL_IDLE: Duration = Duration::from_millis(100);
 
 /// Analysers and uplink → storage: results, or acknowledgements, were sent.
 pub const STORAGE_BELL: Bell = Bell {
