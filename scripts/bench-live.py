@@ -23,7 +23,8 @@ import tempfile
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-WAYSIDE = os.path.join(REPO, "target/release/wayside")
+# WAYSIDE_BIN: another build of the daemon, to compare two builds back to back.
+WAYSIDE = os.environ.get("WAYSIDE_BIN") or os.path.join(REPO, "target/release/wayside")
 SIMRIG = os.path.join(REPO, "target/release/sim-rig")
 STAGES = ["storage", "uplink", "analyzers", "pass-detector", "acquisition"]
 TCK = os.sysconf("SC_CLK_TCK")

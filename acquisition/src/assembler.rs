@@ -20,14 +20,7 @@ use crate::frame::FrameRecord;
 /// so that slow channels (ambient temperature) still flow.
 pub const MAX_BLOCK_SPAN_NS: i64 = 250_000_000;
 
-/// A live source (a bus, a log at real-time pace) hands its frames over in
-/// rounds this long: the SocketCAN readers drain their sockets and the
-/// candump pacer releases what is due once a round. At the end of each
-/// round acquisition closes the blocks it filled ([`ROUND_CLOSE_SPAN_NS`])
-/// and wakes the consumers once, so the pipeline wakes about 50 times a
-/// second at live pace, and a sample reaches the detector at most a round
-/// (plus the work) after it was taken.
-pub const LIVE_ROUND_NS: i64 = 20_000_000;
+pub use wayside_types::services::LIVE_ROUND_NS;
 
 /// The block span for a live source (a bus, a device, a log at real-time
 /// pace), instead of a full block (64 ms at 2 kHz): a round makes two

@@ -10,6 +10,9 @@ use wayside_types::services::{self, DETECTOR_EVENTS, DropCounter, PortError, RES
 
 use crate::analyzer::{Analyzer, AnalyzerStats};
 
+/// The analysers' sleep at live pace when no event waits and none comes.
+const RELAXED: Duration = Duration::from_millis(100);
+
 /// How the stage runs.
 #[derive(Debug, Clone)]
 pub struct StageOptions {
@@ -50,8 +53,12 @@ pub fn run(
     let drops = Arc::new(DropCounter::default());
     let results = services::publisher(&results_svc, &RESULTS, stop.clone(), drops.clone())?;
     let bell = services::ringer(&node, &services::STORAGE_BELL)?;
-    // Rung by acquisition after a round of blocks, and by the detector
-    // after events.
+    // Rung by the detector after events: blocks are of no use before an
+    // event asks for them, so they wait in the queue (see `idle` below).
+    let events_bell = services::bell_listener(&node, &services::EVENTS_BELL)?;
+    // Rung by acquisition once a round: heard only while an event waits
+    // for samples still to come (a bell nobody waits on costs its ringer
+    // no wake-up, and keeps one ring for the next wait).
     let samples_bell = services::bell_listener(&node, &services::SAMPLES_BELL)?;
     let mut report = services::StageReporter::new(
         &node,
@@ -69,6 +76,7 @@ pub fn run(
     let mut ended = false;
     tracing::info!("analysers started");
     let mut shutdown = services::Shutdown::new(stop.clone());
+    let mut poll = services::SamplePoll::relaxed_to(RELAXED);
     // After a stop, the end of the stream brings the last pass's results.
     while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Analyzers);
@@ -83,6 +91,7 @@ pub fn run(
             };
             busy = true;
             report.health.received += 1;
+            poll.took(1);
             an.push_block(s.payload(), &mut out);
         }
         while let Some(e) = events
@@ -121,7 +130,17 @@ pub fn run(
             let _ = results.update_connections();
         }
         if !busy {
-            shutdown.idle_on(&node, &samples_bell, services::BELL_IDLE);
+            // An event waiting for samples still to come: until the next
+            // round of blocks. Otherwise until the next event, or the
+            // relaxed sleep (the queue takes 512 blocks, a live site sends
+            // about 70 in 100 ms; a rush of blocks, a replay, puts it on a
+            // 2 ms poll).
+            let idle = poll.sleep();
+            if an.pending_events() > 0 {
+                shutdown.idle_on(&node, &samples_bell, idle.min(services::BELL_IDLE));
+            } else {
+                shutdown.idle_on(&node, &events_bell, idle);
+            }
         }
     }
     let stats = an.stats().clone();

@@ -58,10 +58,10 @@ pub fn run(
     let events = services::publisher(&events_svc, &DETECTOR_EVENTS, stop.clone(), drops.clone())?;
     let health_svc = services::open_edge::<ChannelHealth>(&node, &HEALTH)?;
     let health = services::publisher(&health_svc, &HEALTH, stop.clone(), drops.clone())?;
-    // Acquisition rings after a round of blocks; the detector rings after
-    // events, for the analysers (and hears itself: one spare turn).
+    // Acquisition rings after a round of blocks; the detector rings the
+    // analysers after events.
     let bell = services::bell_listener(&node, &services::SAMPLES_BELL)?;
-    let ringer = services::ringer(&node, &services::SAMPLES_BELL)?;
+    let ringer = services::ringer(&node, &services::EVENTS_BELL)?;
     let mut last_health = i64::MIN;
     let mut report = services::StageReporter::new(
         &node,

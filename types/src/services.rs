@@ -437,8 +437,14 @@ impl SamplePoll {
     /// at live pace (a live site sends about 35 blocks in 50 ms; the sample
     /// queue holds 512).
     pub fn relaxed() -> SamplePoll {
+        SamplePoll::relaxed_to(Self::RELAXED)
+    }
+
+    /// [`SamplePoll::relaxed`] with a sleep of its own after live traffic
+    /// (the analysers, whom the detector's events wake).
+    pub fn relaxed_to(settled: Duration) -> SamplePoll {
         SamplePoll {
-            settled: Self::RELAXED,
+            settled,
             ..SamplePoll::default()
         }
     }
@@ -641,15 +647,32 @@ pub struct Bell {
     pub name: &'static str,
 }
 
-/// Acquisition → pass detector and analysers: a round of sample blocks (or
-/// beacon readings) was published; and pass detector → analysers: detector
-/// events were published. Acquisition rings once a live round (about 50
+/// A live source (a bus, a log at real-time pace) hands its frames over in
+/// rounds this long: the SocketCAN readers drain their sockets and the
+/// candump pacer releases what is due once a round. At the end of each
+/// round acquisition closes the blocks it filled and rings
+/// [`SAMPLES_BELL`] once, so the detector wakes about 50 times a second
+/// at live pace, and a sample reaches it at most a round (plus the work)
+/// after it was taken.
+pub const LIVE_ROUND_NS: i64 = 20_000_000;
+
+/// Acquisition → pass detector: a round of sample blocks (or beacon
+/// readings) was published. Acquisition rings once a live round (about 50
 /// times a second), or every few dozen blocks in a replay.
 pub const SAMPLES_BELL: Bell = Bell {
     name: "wayside/samples-bell/v1",
 };
 
-/// How long a consumer of the samples bell sleeps at most when it does not
+/// Pass detector → analysers: detector events were published. The
+/// analysers have no use for a block until an event asks for it, so they
+/// sleep until this rings (their samples wait in the queue), and wake at
+/// the live round's pace only while an event waits for samples still to
+/// come.
+pub const EVENTS_BELL: Bell = Bell {
+    name: "wayside/events-bell/v1",
+};
+
+/// How long the detector sleeps at most when the samples bell does not
 /// ring: its periodic duties (stage reports, late subscribers) wait for it.
 pub const BELL_IDLE: Duration = Duration::from_millis(100);
 
