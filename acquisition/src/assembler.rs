@@ -955,12 +955,12 @@ fn close(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::codec::CanId;
     use crate::site::LoadedSite;
 
-    fn wire() -> WireFormat {
+    pub(crate) fn wire() -> WireFormat {
         LoadedSite::reference().expect("reference").wire
     }
 
@@ -1009,7 +1009,7 @@ mod tests {
     }
 
     /// A frame of group `gi` with counter `seq` at `t_ns`, every column at `value`.
-    fn frame(w: &WireFormat, gi: usize, seq: u64, t_ns: i64, value: f64) -> FrameRecord {
+    pub(crate) fn frame(w: &WireFormat, gi: usize, seq: u64, t_ns: i64, value: f64) -> FrameRecord {
         let g = &w.groups[gi];
         let mut d = vec![0u8; g.len];
         g.seq.insert_raw(&mut d, (seq % g.seq_modulus()) as i64);
@@ -1019,7 +1019,7 @@ mod tests {
         FrameRecord::new(t_ns, g.bus, g.id, &d).expect("fits")
     }
 
-    fn blocks(out: &[Output]) -> Vec<&SampleBlock> {
+    pub(crate) fn blocks(out: &[Output]) -> Vec<&SampleBlock> {
         out.iter()
             .filter_map(|o| match o {
                 Output::Block(b) => Some(b.as_ref()),

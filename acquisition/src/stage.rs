@@ -371,3 +371,136 @@ impl Driver {
         Ok((out, stats))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::VecDeque;
+
+    use super::*;
+    use crate::assembler::tests::{blocks, frame, wire};
+    use crate::source::SourceStats;
+
+    /// A live source that hands its frames over in rounds, as the pacer
+    /// and the SocketCAN readers do: the first of a round comes as an
+    /// event, the rest are at hand until the round is over.
+    struct Rounds {
+        rounds: VecDeque<Vec<FrameRecord>>,
+        current: VecDeque<FrameRecord>,
+    }
+
+    impl FrameSource for Rounds {
+        fn next_event(&mut self, _timeout: Duration) -> Result<SourceEvent, SourceError> {
+            if self.current.is_empty() {
+                match self.rounds.pop_front() {
+                    Some(r) => self.current = r.into(),
+                    None => return Ok(SourceEvent::End),
+                }
+            }
+            Ok(match self.current.pop_front() {
+                Some(f) => SourceEvent::Frame(f),
+                None => SourceEvent::Idle,
+            })
+        }
+        fn next_ready_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
+            Ok(self.current.pop_front())
+        }
+        fn stats(&self) -> SourceStats {
+            SourceStats::default()
+        }
+        fn describe(&self) -> String {
+            "rounds".into()
+        }
+        fn live(&self) -> bool {
+            true
+        }
+    }
+
+    /// Three 2 kHz groups in rounds of 20 ms (120 frames, more than a
+    /// step's run), one of them cut to 3 ms by a late wake-up. At the end
+    /// of every full round each group's samples are all in closed blocks,
+    /// none longer than the live span; the short round's few samples wait
+    /// for the next instead of making a block of their own; nothing is
+    /// lost.
+    #[test]
+    fn a_live_round_ends_with_its_blocks_closed() {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let start = 1_000_000_000i64;
+        let ends_ms = [20, 40, 60, 80, 100, 103, 120, 140, 160, 180, 200];
+        let mut rounds = VecDeque::new();
+        let mut sent = Vec::new();
+        let mut k = 0u64;
+        for end_ms in ends_ms {
+            let end = start + end_ms * 1_000_000;
+            let mut round = Vec::new();
+            while start + k as i64 * period < end {
+                for g in 0..3 {
+                    round.push(frame(
+                        &w,
+                        g,
+                        k,
+                        start + k as i64 * period + g as i64 * 40_000,
+                        10.0,
+                    ));
+                }
+                k += 1;
+            }
+            sent.push(k);
+            rounds.push_back(round);
+        }
+        let mut source = Rounds {
+            rounds,
+            current: VecDeque::new(),
+        };
+        let mut driver = Driver::new(w.clone());
+        driver.set_live();
+        let mut out = Vec::new();
+        let mut round = 0;
+        let mut cut_steps = 0;
+        while driver
+            .step(&mut source, Duration::ZERO, &mut out)
+            .expect("step")
+        {
+            if !driver.drained() {
+                cut_steps += 1;
+                continue;
+            }
+            let closed: Vec<u64> = (0..3)
+                .map(|g| {
+                    blocks(&out)
+                        .iter()
+                        .filter(|b| b.group == w.groups[g].index)
+                        .map(|b| u64::from(b.n_samples))
+                        .sum()
+                })
+                .collect();
+            if round >= 1 && ends_ms[round] != 103 {
+                assert_eq!(closed, vec![sent[round]; 3], "round {round}");
+            }
+            if ends_ms[round] == 103 {
+                assert!(
+                    closed.iter().all(|&c| c < sent[round]),
+                    "the 3 ms round made blocks of its own: {closed:?} of {}",
+                    sent[round]
+                );
+            }
+            round += 1;
+        }
+        assert_eq!(round, ends_ms.len());
+        assert!(cut_steps > 0, "no round was longer than a step's run");
+        let all = blocks(&out);
+        let data: Vec<_> = all.iter().filter(|b| b.n_samples > 0).collect();
+        for b in &data {
+            let span = (i64::from(b.n_samples) - 1) * period;
+            assert!(span <= crate::LIVE_BLOCK_SPAN_NS, "a block spans {span} ns");
+        }
+        for g in 0..3 {
+            let n: u64 = data
+                .iter()
+                .filter(|b| b.group == w.groups[g].index)
+                .map(|b| u64::from(b.n_samples))
+                .sum();
+            assert_eq!(n, k, "group {g}");
+        }
+    }
+}
