@@ -492,17 +492,20 @@ impl Store {
             source,
         };
         let tx = self.conn.transaction().map_err(&sq)?;
-        tx.execute(
+        tx.prepare_cached(
             "INSERT OR IGNORE INTO passes (pass_id, site_id, status, start_ns, flags, stored_ns)
              VALUES (?1, ?2, 'open', ?3, 0, ?4)",
-            params![pass_id, site_id, r.t_ns, now_ns()],
         )
+        .map_err(&sq)?
+        .execute(params![pass_id, site_id, r.t_ns, now_ns()])
         .map_err(&sq)?;
-        tx.execute(
+        tx.prepare_cached(
             "INSERT OR REPLACE INTO axles (pass_id, axle_index, t_ns, speed_kmh, direction, spacing_m, flags, imbalance_percent,
                  acceleration_mps2, unloading_ratio, unloaded_rail)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
-            params![
+        )
+        .map_err(&sq)?
+        .execute(params![
                 pass_id,
                 r.axle_index,
                 r.t_ns,
@@ -520,12 +523,14 @@ impl Store {
         for rail in [Rail::A, Rail::B] {
             let w = &r.wheels[rail.index()];
             let no_data = w.flags & wheel_flags::NO_DATA != 0;
-            tx.execute(
+            tx.prepare_cached(
                 "INSERT OR REPLACE INTO wheels (pass_id, axle_index, rail, side, vertical_kn, peak_kn, n_cribs, flags, method,
                      lateral_kn, derailment_coefficient, box_above_ambient_k, impact_kn, dynamic_ratio,
                      qp_peak, qp_event_ms, qp_limit, qp_sliding_mean, coverage, accel_peak_mps2)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20)",
-                params![
+            )
+            .map_err(&sq)?
+            .execute(params![
                     pass_id,
                     r.axle_index,
                     rail.as_str(),
@@ -570,20 +575,23 @@ impl Store {
             .map_err(&sq)?;
         if exists.is_none() {
             // A vehicle of a pass none of whose axles arrived: keep the pass.
-            tx.execute(
+            tx.prepare_cached(
                 "INSERT INTO passes (pass_id, site_id, status, start_ns, flags, stored_ns)
                  VALUES (?1, ?2, 'open', ?3, 0, ?4)",
-                params![pass_id, self.site.site.id, r.t_ns, now_ns()],
             )
+            .map_err(&sq)?
+            .execute(params![pass_id, self.site.site.id, r.t_ns, now_ns()])
             .map_err(&sq)?;
         }
-        tx.execute(
+        tx.prepare_cached(
             "INSERT OR REPLACE INTO vehicles (pass_id, vehicle_index, first_axle, axle_count, load_kn, mass_t, load_rail_a_kn, load_rail_b_kn,
                  imbalance_percent, diagonal_imbalance_percent, imbalance_convention, unloading_ratio,
                  bogie1_imbalance_percent, bogie2_imbalance_percent, bogie1_diagonal_percent, bogie2_diagonal_percent,
                  bogie1_unloading_ratio, bogie2_unloading_ratio)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18)",
-            params![
+        )
+        .map_err(&sq)?
+        .execute(params![
                 pass_id,
                 r.vehicle_index,
                 r.axle_index,
@@ -605,9 +613,11 @@ impl Store {
             ],
         )
         .map_err(&sq)?;
-        tx.execute(
+        tx.prepare_cached(
             "UPDATE axles SET vehicle_index = ?2 WHERE pass_id = ?1 AND axle_index >= ?3 AND axle_index < ?4",
-            params![
+        )
+        .map_err(&sq)?
+        .execute(params![
                 pass_id,
                 r.vehicle_index,
                 r.axle_index,

@@ -266,28 +266,35 @@ fn sampler(
             return;
         }
     };
-    let mut blocks = Vec::with_capacity(64);
     // Alarms and reports are stored without waiting for their samples
     // (their windows and traces follow), so the sampler sleeps longer than
-    // the detector and the analysers at live pace.
+    // the detector at live pace.
     let mut poll = services::SamplePoll::relaxed();
     while !stop.load(Ordering::Relaxed) {
-        blocks.clear();
-        loop {
-            match sub.receive() {
-                Ok(Some(s)) => blocks.push(*s.payload()),
-                Ok(None) => break,
-                Err(e) => {
-                    tracing::error!(error = ?e, "storage sampler: cannot receive samples; raw windows stop");
-                    return;
+        // Up to 64 blocks into the ring under one lock, each straight from
+        // its shared-memory sample (no copy of the 4 KB block).
+        let mut taken = 0usize;
+        {
+            let mut ring = match ring.lock() {
+                Ok(g) => g,
+                Err(p) => p.into_inner(),
+            };
+            while taken < 64 {
+                match sub.receive() {
+                    Ok(Some(s)) => {
+                        ring.push(s.payload());
+                        taken += 1;
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::error!(error = ?e, "storage sampler: cannot receive samples; raw windows stop");
+                        return;
+                    }
                 }
             }
-            if blocks.len() >= 64 {
-                break;
-            }
         }
-        poll.took(blocks.len());
-        if blocks.is_empty() {
+        poll.took(taken);
+        if taken == 0 {
             // It sleeps only when no block is waiting (services::SamplePoll).
             if !services::wait(&node, poll.sleep()) {
                 break;
@@ -296,14 +303,7 @@ fn sampler(
         }
         stats
             .sample_blocks
-            .fetch_add(blocks.len() as u64, Ordering::Relaxed);
-        let mut ring = match ring.lock() {
-            Ok(g) => g,
-            Err(p) => p.into_inner(),
-        };
-        for b in &blocks {
-            ring.push(b);
-        }
+            .fetch_add(taken as u64, Ordering::Relaxed);
     }
 }
 
