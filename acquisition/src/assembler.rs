@@ -240,6 +240,9 @@ pub struct Assembler {
     max_span_ns: i64,
     /// Receive time of the last look for groups that went quiet.
     quiet_checked_ns: i64,
+    /// Published blocks handed back ([`Assembler::recycle`]), for the next
+    /// ones: a live site closes 600 blocks a second, each 4 KB.
+    spare: Vec<Box<SampleBlock>>,
 }
 
 /// How often (receive time) the assembler looks for groups that went quiet.
@@ -264,7 +267,7 @@ impl Assembler {
         let groups = can
             .chain(iio)
             .map(|meta| GroupState {
-                block: new_block(&meta),
+                block: new_block(&meta, &mut Vec::new()),
                 meta,
                 last_seq: None,
                 started: false,
@@ -286,6 +289,16 @@ impl Assembler {
             clock: Instant::now(),
             max_span_ns: MAX_BLOCK_SPAN_NS,
             quiet_checked_ns: i64::MIN,
+            spare: Vec::new(),
+        }
+    }
+
+    /// Takes back a block that was published, to fill again (its samples
+    /// are overwritten before they count: a block's columns end at its
+    /// `n_samples`).
+    pub fn recycle(&mut self, b: Box<SampleBlock>) {
+        if self.spare.len() < MAX_SPARE_BLOCKS {
+            self.spare.push(b);
         }
     }
 
@@ -334,7 +347,14 @@ impl Assembler {
         for state in &mut self.groups {
             let quiet_ns = (4 * state.meta.period_ns).max(self.max_span_ns);
             if state.block.n_samples > 0 && now_ns.saturating_sub(state.last_rx_ns) > quiet_ns {
-                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                close(
+                    state,
+                    &mut self.next_seq,
+                    &mut self.stats,
+                    &self.clock,
+                    &mut self.spare,
+                    out,
+                );
             }
         }
     }
@@ -617,7 +637,14 @@ impl Assembler {
                 }
                 Step::Ahead { by_seq } => {
                     if !(0..=MAX_FILL_NS).contains(&dt) {
-                        close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                        close(
+                            state,
+                            &mut self.next_seq,
+                            &mut self.stats,
+                            &self.clock,
+                            &mut self.spare,
+                            out,
+                        );
                         state.block.t0_ns = t_ns;
                         restarted = true;
                         state.started = false;
@@ -662,7 +689,14 @@ impl Assembler {
                 let state = &mut self.groups[gi];
                 append(state, None, period);
                 if state.block.n_samples as usize == BLOCK_CAPACITY {
-                    close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                    close(
+                        state,
+                        &mut self.next_seq,
+                        &mut self.stats,
+                        &self.clock,
+                        &mut self.spare,
+                        out,
+                    );
                 }
             }
         }
@@ -686,7 +720,14 @@ impl Assembler {
             if err < -MAX_CLOCK_SKEW_NS {
                 // Received long before it can have been sampled: the receive
                 // clock was stepped back. Start a new timeline.
-                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                close(
+                    state,
+                    &mut self.next_seq,
+                    &mut self.stats,
+                    &self.clock,
+                    &mut self.spare,
+                    out,
+                );
                 state.expected_t0 = None;
                 state.ahead_ns = 0;
                 self.stats.timeline_restarts += 1;
@@ -725,7 +766,14 @@ impl Assembler {
         self.stats.decoded_frames += 1;
         let span = t_sample.saturating_sub(state.block.t0_ns);
         if state.block.n_samples as usize == BLOCK_CAPACITY || span >= self.max_span_ns {
-            close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+            close(
+                state,
+                &mut self.next_seq,
+                &mut self.stats,
+                &self.clock,
+                &mut self.spare,
+                out,
+            );
         }
         true
     }
@@ -826,7 +874,14 @@ impl Assembler {
             if state.block.n_samples > 0
                 && now_ns.saturating_sub(state.last_rx_ns) > MAX_BLOCK_SPAN_NS
             {
-                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                close(
+                    state,
+                    &mut self.next_seq,
+                    &mut self.stats,
+                    &self.clock,
+                    &mut self.spare,
+                    out,
+                );
             }
         }
     }
@@ -838,7 +893,14 @@ impl Assembler {
         for state in &mut self.groups {
             let n = i64::from(state.block.n_samples);
             if n > 0 && (n - 1).saturating_mul(state.meta.period_ns) >= min_span_ns {
-                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                close(
+                    state,
+                    &mut self.next_seq,
+                    &mut self.stats,
+                    &self.clock,
+                    &mut self.spare,
+                    out,
+                );
             }
         }
     }
@@ -849,7 +911,14 @@ impl Assembler {
         self.end_all_warm_ups(None, out);
         for state in &mut self.groups {
             if state.block.n_samples > 0 {
-                close(state, &mut self.next_seq, &mut self.stats, &self.clock, out);
+                close(
+                    state,
+                    &mut self.next_seq,
+                    &mut self.stats,
+                    &self.clock,
+                    &mut self.spare,
+                    out,
+                );
             }
         }
     }
@@ -887,8 +956,26 @@ enum Step {
     },
 }
 
-fn new_block(g: &GroupMeta) -> Box<SampleBlock> {
-    let mut b = Box::new(SampleBlock::empty());
+/// Blocks kept for reuse, at most.
+const MAX_SPARE_BLOCKS: usize = 64;
+
+/// An empty block of a group: a recycled one if there is one.
+fn new_block(g: &GroupMeta, spare: &mut Vec<Box<SampleBlock>>) -> Box<SampleBlock> {
+    let mut b = match spare.pop() {
+        Some(mut b) => {
+            // The header and the status bits start again; the samples are
+            // written before `n_samples` counts them.
+            b.seq = 0;
+            b.t0_ns = 0;
+            b.mono_ns = 0;
+            b.n_samples = 0;
+            b.flags = 0;
+            b.channels = [0; MAX_BLOCK_CHANNELS];
+            b.status = [0; MAX_BLOCK_CHANNELS];
+            b
+        }
+        None => Box::new(SampleBlock::empty()),
+    };
     b.group = g.index;
     b.period_ns = g.period_ns as u64;
     b.n_channels = g.channels.len() as u16;
@@ -935,9 +1022,10 @@ fn close(
     next_seq: &mut u64,
     stats: &mut AcquisitionStats,
     clock: &Instant,
+    spare: &mut Vec<Box<SampleBlock>>,
     out: &mut Vec<Output>,
 ) {
-    let mut fresh = new_block(&state.meta);
+    let mut fresh = new_block(&state.meta, spare);
     std::mem::swap(&mut state.block, &mut fresh);
     if fresh.n_samples == 0 {
         return;
@@ -1026,6 +1114,64 @@ pub(crate) mod tests {
                 Output::Beacon(_) => None,
             })
             .collect()
+    }
+
+    /// A block handed back after publishing is filled again from scratch:
+    /// no status bit, sample or header field of its past use shows.
+    #[test]
+    fn a_recycled_block_starts_clean() {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let start = 1_000_000_000i64;
+        let mut a = Assembler::new(w.clone());
+        a.set_max_block_span(LIVE_BLOCK_SPAN_NS);
+        let mut out = Vec::new();
+        // One frame lost after the warm-up: its block says MISSING.
+        for k in (0..80u64).filter(|&k| k != 50) {
+            a.push(&frame(&w, 0, k, start + k as i64 * period, 50.0), &mut out);
+        }
+        let mut used = Vec::new();
+        for o in out.drain(..) {
+            if let Output::Block(b) = o {
+                used.push(b.as_ref() as *const SampleBlock);
+                a.recycle(b);
+            }
+        }
+        assert!(used.len() >= 2, "{} blocks", used.len());
+        for k in 80..160u64 {
+            a.push(&frame(&w, 0, k, start + k as i64 * period, 20.0), &mut out);
+        }
+        // (The block open at the hand-over holds samples of both.)
+        let b: Vec<&SampleBlock> = blocks(&out)
+            .into_iter()
+            .filter(|x| x.t0_ns >= start + 80 * period)
+            .collect();
+        assert!(b.len() >= 2);
+        assert!(
+            b.iter().any(|x| used.contains(&(*x as *const SampleBlock))),
+            "no block was reused"
+        );
+        let lsb = w.groups[0].columns[0].signal.factor * w.groups[0].columns[0].calibration.gain;
+        for x in &b {
+            assert_eq!(
+                x.status, [0; MAX_BLOCK_CHANNELS],
+                "status of a reused block"
+            );
+            assert_eq!(x.flags, 0);
+            assert_eq!(x.group, w.groups[0].index);
+            assert_eq!(x.n_channels as usize, w.groups[0].columns.len());
+            for c in 0..x.n_channels as usize {
+                assert!(
+                    x.column(c)
+                        .iter()
+                        .all(|&v| ((v as f64) - 20.0).abs() <= lsb / 2.0 + 1e-6),
+                    "column {c}: {:?}",
+                    x.column(c)
+                );
+            }
+        }
+        let seqs: Vec<u64> = b.iter().map(|x| x.seq).collect();
+        assert!(seqs.windows(2).all(|p| p[1] == p[0] + 1), "{seqs:?}");
     }
 
     #[test]

@@ -116,7 +116,11 @@ pub fn run(
         }
     };
 
-    let publish = |out: &mut Vec<Output>| -> Result<usize, AcquisitionError> {
+    // Published blocks go back to the assembler to be filled again.
+    let mut sent_blocks: Vec<Box<SampleBlock>> = Vec::with_capacity(16);
+    let publish = |out: &mut Vec<Output>,
+                   sent_blocks: &mut Vec<Box<SampleBlock>>|
+     -> Result<usize, AcquisitionError> {
         let n = out.len();
         for o in out.drain(..) {
             match o {
@@ -133,6 +137,7 @@ pub fn run(
                             service: SAMPLES.name,
                             detail: format!("{e:?}"),
                         })?;
+                    sent_blocks.push(b);
                 }
                 Output::Beacon(ev) => {
                     let s = beacons
@@ -182,7 +187,7 @@ pub fn run(
             // The end-of-stream marker tells the stages downstream that
             // nothing follows: the pass on the site is closed and stored.
             driver.asm.finish_stopped(&mut out);
-            let n = publish(&mut out)?;
+            let n = publish(&mut out, &mut sent_blocks)?;
             ring_if(n, true);
             break;
         }
@@ -190,10 +195,13 @@ pub fn run(
         let n = if out.is_empty() {
             0
         } else {
-            publish(&mut out)?
+            publish(&mut out, &mut sent_blocks)?
         };
         // Once a round, or when the stream ends.
         ring_if(n, driver.drained() || !more);
+        for b in sent_blocks.drain(..) {
+            driver.asm.recycle(b);
+        }
         if let Some(h) = source.bus_health() {
             // Loss-tolerant (the next snapshot replaces it): a failure is logged, not fatal.
             match health.loan_uninit() {

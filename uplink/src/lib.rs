@@ -62,7 +62,7 @@ pub struct UplinkOptions {
     pub namespace: String,
     /// The loop's tick: stop check, health, acknowledgement housekeeping.
     /// Messages do not wait for it: storage's outbox bell and the broker's
-    /// acknowledgements wake the loop themselves. 100 ms; at 20 ms the
+    /// acknowledgements wake the loop themselves. 250 ms; at 20 ms the
     /// ticks alone took 0.3 % of a core.
     pub poll_interval: Duration,
     /// How often the outbox is read when storage has not rung its bell
@@ -75,8 +75,8 @@ impl UplinkOptions {
     pub fn new(namespace: &str) -> UplinkOptions {
         UplinkOptions {
             namespace: namespace.to_string(),
-            poll_interval: Duration::from_millis(100),
-            outbox_poll: Duration::from_millis(250),
+            poll_interval: Duration::from_millis(250),
+            outbox_poll: Duration::from_secs(1),
         }
     }
 }
@@ -773,8 +773,9 @@ pub fn run(
                         return;
                     }
                 };
+                // The stage rings its own bell on the way out.
                 while !halt.load(Ordering::Relaxed) {
-                    if listener.wait(Duration::from_millis(200)) {
+                    if listener.wait(Duration::from_secs(1)) {
                         rang.notify_one();
                     }
                 }
