@@ -233,13 +233,20 @@ pub struct ScanRecord {
 pub struct Assembler {
     wire: WireFormat,
     groups: Vec<GroupState>,
-    next_seq: u64,
+    /// Block numbering, the clock of their closing and the spare blocks.
+    blocks: Blocks,
     stats: AcquisitionStats,
-    clock: Instant,
     /// Blocks close once they span this long (source time).
     max_span_ns: i64,
     /// Receive time of the last look for groups that went quiet.
     quiet_checked_ns: i64,
+}
+
+/// What closing a block needs besides its group.
+#[derive(Debug)]
+struct Blocks {
+    next_seq: u64,
+    clock: Instant,
     /// Published blocks handed back ([`Assembler::recycle`]), for the next
     /// ones: a live site closes 600 blocks a second, each 4 KB.
     spare: Vec<Box<SampleBlock>>,
@@ -284,12 +291,14 @@ impl Assembler {
         Assembler {
             wire,
             groups,
-            next_seq: 0,
+            blocks: Blocks {
+                next_seq: 0,
+                clock: Instant::now(),
+                spare: Vec::new(),
+            },
             stats: AcquisitionStats::default(),
-            clock: Instant::now(),
             max_span_ns: MAX_BLOCK_SPAN_NS,
             quiet_checked_ns: i64::MIN,
-            spare: Vec::new(),
         }
     }
 
@@ -297,8 +306,8 @@ impl Assembler {
     /// are overwritten before they count: a block's columns end at its
     /// `n_samples`).
     pub fn recycle(&mut self, b: Box<SampleBlock>) {
-        if self.spare.len() < MAX_SPARE_BLOCKS {
-            self.spare.push(b);
+        if self.blocks.spare.len() < MAX_SPARE_BLOCKS {
+            self.blocks.spare.push(b);
         }
     }
 
@@ -347,14 +356,7 @@ impl Assembler {
         for state in &mut self.groups {
             let quiet_ns = (4 * state.meta.period_ns).max(self.max_span_ns);
             if state.block.n_samples > 0 && now_ns.saturating_sub(state.last_rx_ns) > quiet_ns {
-                close(
-                    state,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    &mut self.spare,
-                    out,
-                );
+                close(state, &mut self.blocks, &mut self.stats, out);
             }
         }
     }
@@ -637,14 +639,7 @@ impl Assembler {
                 }
                 Step::Ahead { by_seq } => {
                     if !(0..=MAX_FILL_NS).contains(&dt) {
-                        close(
-                            state,
-                            &mut self.next_seq,
-                            &mut self.stats,
-                            &self.clock,
-                            &mut self.spare,
-                            out,
-                        );
+                        close(state, &mut self.blocks, &mut self.stats, out);
                         state.block.t0_ns = t_ns;
                         restarted = true;
                         state.started = false;
@@ -689,14 +684,7 @@ impl Assembler {
                 let state = &mut self.groups[gi];
                 append(state, None, period);
                 if state.block.n_samples as usize == BLOCK_CAPACITY {
-                    close(
-                        state,
-                        &mut self.next_seq,
-                        &mut self.stats,
-                        &self.clock,
-                        &mut self.spare,
-                        out,
-                    );
+                    close(state, &mut self.blocks, &mut self.stats, out);
                 }
             }
         }
@@ -720,14 +708,7 @@ impl Assembler {
             if err < -MAX_CLOCK_SKEW_NS {
                 // Received long before it can have been sampled: the receive
                 // clock was stepped back. Start a new timeline.
-                close(
-                    state,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    &mut self.spare,
-                    out,
-                );
+                close(state, &mut self.blocks, &mut self.stats, out);
                 state.expected_t0 = None;
                 state.ahead_ns = 0;
                 self.stats.timeline_restarts += 1;
@@ -766,14 +747,7 @@ impl Assembler {
         self.stats.decoded_frames += 1;
         let span = t_sample.saturating_sub(state.block.t0_ns);
         if state.block.n_samples as usize == BLOCK_CAPACITY || span >= self.max_span_ns {
-            close(
-                state,
-                &mut self.next_seq,
-                &mut self.stats,
-                &self.clock,
-                &mut self.spare,
-                out,
-            );
+            close(state, &mut self.blocks, &mut self.stats, out);
         }
         true
     }
@@ -874,14 +848,7 @@ impl Assembler {
             if state.block.n_samples > 0
                 && now_ns.saturating_sub(state.last_rx_ns) > MAX_BLOCK_SPAN_NS
             {
-                close(
-                    state,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    &mut self.spare,
-                    out,
-                );
+                close(state, &mut self.blocks, &mut self.stats, out);
             }
         }
     }
@@ -893,14 +860,7 @@ impl Assembler {
         for state in &mut self.groups {
             let n = i64::from(state.block.n_samples);
             if n > 0 && (n - 1).saturating_mul(state.meta.period_ns) >= min_span_ns {
-                close(
-                    state,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    &mut self.spare,
-                    out,
-                );
+                close(state, &mut self.blocks, &mut self.stats, out);
             }
         }
     }
@@ -911,14 +871,7 @@ impl Assembler {
         self.end_all_warm_ups(None, out);
         for state in &mut self.groups {
             if state.block.n_samples > 0 {
-                close(
-                    state,
-                    &mut self.next_seq,
-                    &mut self.stats,
-                    &self.clock,
-                    &mut self.spare,
-                    out,
-                );
+                close(state, &mut self.blocks, &mut self.stats, out);
             }
         }
     }
@@ -937,12 +890,12 @@ impl Assembler {
     fn end_stream(&mut self, flags: u16, out: &mut Vec<Output>) {
         self.flush(out);
         let mut eos = Box::new(SampleBlock::empty());
-        eos.seq = self.next_seq;
-        self.next_seq += 1;
+        eos.seq = self.blocks.next_seq;
+        self.blocks.next_seq += 1;
         eos.group = u16::MAX;
         eos.flags = flags;
         eos.t0_ns = self.groups.iter().map(|g| g.last_t_ns).max().unwrap_or(0);
-        eos.mono_ns = self.clock.elapsed().as_nanos() as u64;
+        eos.mono_ns = self.blocks.clock.elapsed().as_nanos() as u64;
         out.push(Output::Block(eos));
     }
 }
@@ -1019,13 +972,11 @@ fn append(state: &mut GroupState, values: Option<(&[f32; MAX_BLOCK_CHANNELS], u8
 
 fn close(
     state: &mut GroupState,
-    next_seq: &mut u64,
+    blocks: &mut Blocks,
     stats: &mut AcquisitionStats,
-    clock: &Instant,
-    spare: &mut Vec<Box<SampleBlock>>,
     out: &mut Vec<Output>,
 ) {
-    let mut fresh = new_block(&state.meta, spare);
+    let mut fresh = new_block(&state.meta, &mut blocks.spare);
     std::mem::swap(&mut state.block, &mut fresh);
     if fresh.n_samples == 0 {
         return;
@@ -1035,9 +986,9 @@ fn close(
             .t0_ns
             .saturating_add(i64::from(fresh.n_samples) * state.meta.period_ns),
     );
-    fresh.seq = *next_seq;
-    *next_seq += 1;
-    fresh.mono_ns = clock.elapsed().as_nanos() as u64;
+    fresh.seq = blocks.next_seq;
+    blocks.next_seq += 1;
+    fresh.mono_ns = blocks.clock.elapsed().as_nanos() as u64;
     stats.blocks += 1;
     out.push(Output::Block(fresh));
 }
