@@ -144,7 +144,11 @@ const HEALTH_EVERY: Duration = Duration::from_secs(5);
 /// [`services::STORAGE_BELL`]); health snapshots, retention and a signal
 /// are taken at the next turn.
 const IDLE_WAIT: Duration = Duration::from_millis(100);
-/// The sleep while samples or the database are awaited.
+/// The sampler's sleep at live pace: about 140 of the 512 blocks its queue
+/// holds. Raw windows and traces wait for it, but their alarms and reports
+/// have gone out already.
+const SAMPLER_SLEEP: Duration = Duration::from_millis(200);
+/// The sleep while the database is awaited.
 const SHORT_WAIT: Duration = Duration::from_millis(20);
 /// The sleep for a while after the end-of-stream marker came (a replay's
 /// stop follows: it is seen this soon).
@@ -269,7 +273,7 @@ fn sampler(
     // Alarms and reports are stored without waiting for their samples
     // (their windows and traces follow), so the sampler sleeps longer than
     // the detector at live pace.
-    let mut poll = services::SamplePoll::relaxed();
+    let mut poll = services::SamplePoll::relaxed_to(SAMPLER_SLEEP);
     while !stop.load(Ordering::Relaxed) {
         // Up to 64 blocks into the ring under one lock, each straight from
         // its shared-memory sample (no copy of the 4 KB block).
@@ -999,7 +1003,7 @@ pub fn run(
             report.publish_if_due();
             let idle = if ended_at.is_some_and(|t| t.elapsed() < services::DRAIN_LIMIT) {
                 ENDED_WAIT
-            } else if w.refusal.is_some() || w.pending_captures > 0 {
+            } else if w.refusal.is_some() {
                 SHORT_WAIT
             } else {
                 // The analysers ring when they send results; acknowledgements
