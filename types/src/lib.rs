@@ -4,8 +4,10 @@
 //! fixed-layout payloads that travel over iceoryx2 ([`payload`]), the services
 //! they travel on with their QoS ([`services`]), identifier and unit newtypes
 //! ([`units`]) and the site configuration every stage is started with
-//! ([`config`]). It performs no file or network I/O; stage crates depend on it
-//! and never on one another.
+//! ([`config`]), and the doorbells the stages wake each other with
+//! ([`bell`]). It performs no file or network I/O beyond the shared memory
+//! of its ports and bells; stage crates depend on it and never on one
+//! another.
 //!
 //! ```
 //! use wayside_types::config::SiteConfig;
@@ -14,6 +16,7 @@
 //! assert_eq!(site.stations.len(), 4);
 //! ```
 
+pub mod bell;
 pub mod config;
 pub mod liveness;
 pub mod methods;

@@ -7,7 +7,7 @@
 
 use std::fmt::Debug;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
@@ -51,8 +51,9 @@ pub struct Edge {
     pub when_full: WhenFull,
 }
 
-/// Acquisition → pass detector, analysers. ~50 blocks/s at the reference site;
-/// 512 blocks is 10 s of slack.
+/// Acquisition → pass detector, analysers, storage's sampler. About 600
+/// blocks/s at the reference site (six groups, 10 ms blocks); 512 blocks is
+/// 0.85 s of slack.
 pub const SAMPLES: Edge = Edge {
     name: "wayside/samples/v1",
     subscriber_buffer: 512,
@@ -637,9 +638,9 @@ pub fn quiet_iceoryx_logs() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
-/// A doorbell beside an edge: an iceoryx2 event service its producer rings
-/// after sending, so that the consumer sleeps until there is work instead of
-/// polling. A ring that comes while the consumer is busy is kept for its
+/// A doorbell beside an edge: a shared counter ([`crate::bell`]) its
+/// producer rings after sending, so that the consumer sleeps until there is
+/// work instead of polling. A ring that comes while the consumer is busy is kept for its
 /// next wait, so none is lost; a consumer still looks at its edges after a
 /// timeout of its own.
 #[derive(Debug, Clone, Copy)]
@@ -686,79 +687,73 @@ pub const OUTBOX_BELL: Bell = Bell {
     name: "wayside/outbox-bell/v1",
 };
 
-fn open_bell(
-    node: &Node<Svc>,
-    bell: &Bell,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, PortError> {
-    let name = service_name(bell.name)?;
-    open_or_create_retrying(bell.name, || {
-        node.service_builder(&name)
-            .event()
-            .max_notifiers(8)
-            .max_listeners(8)
-            .max_nodes(32)
-            .open_or_create()
+/// Where a bell's file lives: iceoryx2's shared-memory directory, under the
+/// node's namespace prefix, so that namespaces (tests side by side) have
+/// bells of their own.
+fn bell_path(node: &Node<Svc>, bell: &Bell) -> std::path::PathBuf {
+    let prefix = String::from_utf8_lossy(node.config().global.prefix.as_bytes()).into_owned();
+    std::path::Path::new(BELL_DIR).join(format!("{prefix}{}.bell", bell.name.replace('/', "_")))
+}
+
+/// The directory of the bells' files (POSIX shared memory on Linux).
+const BELL_DIR: &str = "/dev/shm";
+
+fn open_bell(node: &Node<Svc>, bell: &Bell) -> Result<crate::bell::SharedBell, PortError> {
+    let path = bell_path(node, bell);
+    crate::bell::SharedBell::open(&path).map_err(|e| PortError::Service {
+        service: bell.name,
+        detail: format!("cannot open the bell's file {}: {e}", path.display()),
     })
 }
 
 /// The producer's side of a [`Bell`].
 #[derive(Debug)]
 pub struct Ringer {
-    notifier: iceoryx2::port::notifier::Notifier<Svc>,
+    bell: crate::bell::SharedBell,
 }
 
 impl Ringer {
-    /// Wakes the bell's listeners. A failure only costs the consumer its
-    /// fallback poll, so it is ignored.
+    /// Wakes the bell's listeners (no system call when none sleeps).
     pub fn ring(&self) {
-        let _ = self.notifier.notify();
+        self.bell.ring();
     }
 }
 
 /// Creates the producer's side of a bell.
 pub fn ringer(node: &Node<Svc>, bell: &Bell) -> Result<Ringer, PortError> {
-    let svc = open_bell(node, bell)?;
-    let notifier = svc
-        .notifier_builder()
-        .create()
-        .map_err(|e| PortError::Port {
-            service: bell.name,
-            detail: format!("{e:?}"),
-        })?;
-    Ok(Ringer { notifier })
+    Ok(Ringer {
+        bell: open_bell(node, bell)?,
+    })
 }
 
 /// The consumer's side of a [`Bell`].
 #[derive(Debug)]
 pub struct BellListener {
-    listener: iceoryx2::port::listener::Listener<Svc>,
+    bell: crate::bell::SharedBell,
+    /// The count of rings this listener has seen.
+    seen: AtomicU32,
 }
 
 impl BellListener {
-    /// Sleeps until the bell rings or `timeout` has passed; true if it rang.
-    /// Rings that came meanwhile are all taken.
+    /// Sleeps until the bell rings or `timeout` has passed (or a signal
+    /// comes); true if it rang. A ring since the last wait ends it at once,
+    /// and all rings that came meanwhile are taken.
     pub fn wait(&self, timeout: Duration) -> bool {
-        match self.listener.timed_wait(|_| {}, timeout) {
-            Ok(n) => n > 0,
-            Err(_) => {
-                // An interrupted wait (a signal): the caller checks its node.
-                false
-            }
+        let seen = self.seen.load(Ordering::Relaxed);
+        let mut now = self.bell.rings();
+        if now == seen {
+            now = self.bell.sleep_while(seen, timeout);
         }
+        self.seen.store(now, Ordering::Relaxed);
+        now != seen
     }
 }
 
-/// Creates the consumer's side of a bell.
+/// Creates the consumer's side of a bell. Rings before this are not its.
 pub fn bell_listener(node: &Node<Svc>, bell: &Bell) -> Result<BellListener, PortError> {
-    let svc = open_bell(node, bell)?;
-    let listener = svc
-        .listener_builder()
-        .create()
-        .map_err(|e| PortError::Port {
-            service: bell.name,
-            detail: format!("{e:?}"),
-        })?;
-    Ok(BellListener { listener })
+    let bell = open_bell(node, bell)?;
+    let seen = AtomicU32::new(bell.rings());
+    Ok(BellListener { bell, seen })
 }
 
 #[cfg(test)]
