@@ -234,6 +234,13 @@ mod tests {
     }
 
     #[test]
+    fn a_bell_that_cannot_be_made_is_an_error() {
+        let e = SharedBell::open(Path::new("/nonexistent-wayside-dir/x.bell"))
+            .expect_err("opened a bell in a missing directory");
+        assert_eq!(e.kind(), std::io::ErrorKind::NotFound);
+    }
+
+    #[test]
     fn a_user_in_another_process_keeps_the_file_until_it_dies() {
         let p = path("died");
         let first = SharedBell::open(&p).expect("bell file");

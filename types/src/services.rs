@@ -178,6 +178,12 @@ pub enum PortError {
         service: &'static str,
         detail: String,
     },
+    #[error("cannot open the bell {bell} (file {path}): {source}")]
+    Bell {
+        bell: &'static str,
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// The iceoryx2 configuration for a namespace: stages of one appliance share a
@@ -700,9 +706,10 @@ const BELL_DIR: &str = "/dev/shm";
 
 fn open_bell(node: &Node<Svc>, bell: &Bell) -> Result<crate::bell::SharedBell, PortError> {
     let path = bell_path(node, bell);
-    crate::bell::SharedBell::open(&path).map_err(|e| PortError::Service {
-        service: bell.name,
-        detail: format!("cannot open the bell's file {}: {e}", path.display()),
+    crate::bell::SharedBell::open(&path).map_err(|source| PortError::Bell {
+        bell: bell.name,
+        path,
+        source,
     })
 }
 
