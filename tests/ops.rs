@@ -378,11 +378,23 @@ fn status_reads_live_health_and_serves_it_as_prometheus_text() {
         .and_then(|a| a.strip_suffix("/metrics"))
         .unwrap_or_else(|| panic!("{line}"))
         .to_string();
-    let mut c = std::net::TcpStream::connect(&addr).expect("connect");
-    c.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\n\r\n")
-        .expect("request");
-    let mut body = String::new();
-    c.read_to_string(&mut body).expect("response");
+    let scrape = || {
+        let mut c = std::net::TcpStream::connect(&addr).expect("connect");
+        c.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\n\r\n")
+            .expect("request");
+        let mut body = String::new();
+        c.read_to_string(&mut body).expect("response");
+        body
+    };
+    // A status process that has just started has not heard from every
+    // stage yet (each reports once a second): scrape as Prometheus would,
+    // again, until the uplink's figures are in.
+    let mut body = scrape();
+    let scrape_deadline = Instant::now() + Duration::from_secs(10);
+    while !body.contains("wayside_uplink_connected 1") && Instant::now() < scrape_deadline {
+        std::thread::sleep(Duration::from_millis(200));
+        body = scrape();
+    }
     let _ = srv.kill();
     let _ = srv.wait();
     let _ = Command::new("kill")
