@@ -350,11 +350,22 @@ pub const DRAIN_LIMIT: Duration = Duration::from_secs(3);
 pub struct Shutdown {
     stop: Arc<AtomicBool>,
     since: Option<Instant>,
+    /// When the node last looked for a signal in [`Shutdown::idle_on`].
+    signals_seen: Option<Instant>,
 }
+
+/// How long [`Shutdown::idle_on`] goes without asking the node for a signal
+/// while its bell keeps ringing (a signal that comes while the stage sleeps
+/// ends the sleep and is seen at once).
+const SIGNAL_CHECK_EVERY: Duration = Duration::from_millis(100);
 
 impl Shutdown {
     pub fn new(stop: Arc<AtomicBool>) -> Shutdown {
-        Shutdown { stop, since: None }
+        Shutdown {
+            stop,
+            since: None,
+            signals_seen: None,
+        }
     }
 
     /// Whether a stop has been asked for.
@@ -376,13 +387,22 @@ impl Shutdown {
     }
 
     /// An idle turn of a consumer that `bell` wakes: until it rings or
-    /// `cycle` has passed (a signal is then seen on the node), or a short
-    /// plain sleep while draining after a stop.
-    pub fn idle_on(&self, node: &Node<Svc>, bell: &BellListener, cycle: Duration) {
+    /// `cycle` has passed, or a short plain sleep while draining after a
+    /// stop. A wait that ends without a ring (a timeout, or a signal) asks
+    /// the node for a signal; one that a ring ended does so only every
+    /// [`SIGNAL_CHECK_EVERY`]: asking takes two locks and a system call,
+    /// which was 8 % of the detector's CPU at 50 rings a second.
+    pub fn idle_on(&mut self, node: &Node<Svc>, bell: &BellListener, cycle: Duration) {
         if self.requested() {
             self.idle(node, Duration::from_millis(2));
-        } else {
-            bell.wait(cycle);
+            return;
+        }
+        let rang = bell.wait(cycle);
+        let due = self
+            .signals_seen
+            .is_none_or(|t| t.elapsed() >= SIGNAL_CHECK_EVERY);
+        if !rang || due {
+            self.signals_seen = Some(Instant::now());
             let _ = wait(node, Duration::ZERO);
         }
     }
