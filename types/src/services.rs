@@ -390,7 +390,7 @@ impl Shutdown {
     /// `cycle` has passed, or a short plain sleep while draining after a
     /// stop. A wait that ends without a ring (a timeout, or a signal) asks
     /// the node for a signal; one that a ring ended does so only every
-    /// [`SIGNAL_CHECK_EVERY`]: asking takes two locks and a system call,
+    /// `SIGNAL_CHECK_EVERY` (100 ms): asking takes two locks and a system call,
     /// which was 8 % of the detector's CPU at 50 rings a second.
     pub fn idle_on(&mut self, node: &Node<Svc>, bell: &BellListener, cycle: Duration) {
         if self.requested() {
