@@ -416,12 +416,14 @@ impl Shutdown {
     }
 }
 
-/// How long storage's sampler (a consumer of sample blocks that no alarm
-/// waits for: the detector and the analysers wait on [`SAMPLES_BELL`])
-/// sleeps when it finds none waiting.
+/// How long a consumer of sample blocks that need not look at every round
+/// (storage's sampler, whose raw windows follow their alarms; the
+/// analysers, whom the detector's events wake) sleeps when it finds none
+/// waiting.
 ///
-/// At live pace it sleeps [`SamplePoll::RELAXED`] once it has seen live
-/// traffic: its raw windows follow the alarms they belong to. When the
+/// At live pace it sleeps its own long sleep ([`SamplePoll::relaxed_to`]:
+/// storage's sampler 200 ms, the analysers 100 ms) once it has seen live
+/// traffic. When the
 /// blocks come in a rush (a replay), a long sleep lets the queue fill and
 /// stalls acquisition on its backpressure (the library replay took 4.6
 /// instead of 2.9 CPU-s with a 10 ms poll), so after a turn that took
@@ -457,18 +459,9 @@ impl SamplePoll {
     /// about 7 in 10 ms), and per millisecond of the sleep before.
     pub const RUSH_BLOCKS: usize = 20;
     pub const RUSH_BLOCKS_PER_MS: usize = 2;
-    /// The long sleep of a relaxed consumer.
-    pub const RELAXED: Duration = Duration::from_millis(50);
-
-    /// A consumer no alarm waits for: it sleeps [`SamplePoll::RELAXED`]
-    /// at live pace (a live site sends about 35 blocks in 50 ms; the sample
-    /// queue holds 512).
-    pub fn relaxed() -> SamplePoll {
-        SamplePoll::relaxed_to(Self::RELAXED)
-    }
-
-    /// [`SamplePoll::relaxed`] with a sleep of its own after live traffic
-    /// (the analysers, whom the detector's events wake).
+    /// A consumer that need not look at every round: it sleeps `settled`
+    /// after live traffic (a live site sends about 60 blocks in 100 ms; the
+    /// sample queue holds 512).
     pub fn relaxed_to(settled: Duration) -> SamplePoll {
         SamplePoll {
             settled,
@@ -804,12 +797,13 @@ mod tests {
         // A relaxed consumer: the live span until it sees live traffic,
         // then the long sleep; 50 ms of a live site is no rush, a replay is;
         // out of a rush through the live span.
-        let mut r = SamplePoll::relaxed();
+        let settled = Duration::from_millis(50);
+        let mut r = SamplePoll::relaxed_to(settled);
         assert_eq!(r.sleep(), SamplePoll::LIVE);
         r.took(7);
-        assert_eq!(r.sleep(), SamplePoll::RELAXED);
+        assert_eq!(r.sleep(), settled);
         r.took(35);
-        assert_eq!(r.sleep(), SamplePoll::RELAXED);
+        assert_eq!(r.sleep(), settled);
         r.took(64);
         r.took(64);
         assert_eq!(r.sleep(), SamplePoll::RUSH);
