@@ -461,6 +461,110 @@ fn wheel_loads(run: &wayside::accuracy::LogRun) -> Vec<f32> {
     by_axle.values().flatten().copied().collect()
 }
 
+/// Wheel loads of the `n`th pass of a run (in the order the passes ended),
+/// axle by axle, rail A then B.
+fn wheel_loads_of_pass(run: &wayside::accuracy::LogRun, n: usize) -> Vec<f32> {
+    let Some(id) = run
+        .events
+        .iter()
+        .filter(|e| e.event_kind() == Some(DetectorEventKind::PassEnd) && e.axle_count > 0)
+        .nth(n)
+        .map(|e| e.pass_id)
+    else {
+        return Vec::new();
+    };
+    let mut by_axle = std::collections::BTreeMap::new();
+    for r in run
+        .results
+        .iter()
+        .filter(|r| r.result_kind() == Some(ResultKind::Axle) && r.pass_id == id)
+    {
+        by_axle.insert(r.axle_index, r.wheels.map(|w| w.vertical_kn));
+    }
+    by_axle.values().flatten().copied().collect()
+}
+
+#[test]
+fn a_train_sent_moments_after_another_by_a_restarted_sender_is_measured_in_full() {
+    // On the vcan rig the freight train is sent 1.8 s after the commuter by
+    // a new `sim-rig live`, whose counters start afresh: counted on from
+    // the old ones, the groups' samples sat up to 1.75 s from their
+    // instants, and every freight wheel read 0 kN instead of 100. A
+    // converter that restarts does the same. Its frames must start new
+    // timelines: the freight's loads as when it is sent alone (live
+    // blocks; within 0.1 %, or one signal count).
+    let site = LoadedSite::reference().expect("site");
+    let alone = wayside::accuracy::run_log_spanned(
+        &site,
+        &back_to_back(&["freight-no-beacon"], 0.0),
+        Some(wayside_acquisition::LIVE_BLOCK_SPAN_NS),
+    );
+    let reference = wheel_loads_of_pass(&alone, 0);
+    assert_eq!(reference.len(), 48);
+    let count_kn = 0.2 * 0.36;
+    let mut problems = Vec::new();
+    // From a few counter laps to just under the fill limit (beyond it a
+    // gap always starts a new timeline).
+    let commuter = back_to_back(&["commuter-4car-80kmh"], 0.0);
+    let end = commuter
+        .lines()
+        .filter_map(|l| l.strip_prefix('(')?.split_once(')')?.0.parse::<f64>().ok())
+        .fold(f64::NEG_INFINITY, f64::max);
+    let freight = back_to_back(&["freight-no-beacon"], 0.0);
+    // The new sender as on the rig: 20 ms late after its first frame, then
+    // catching up at 75 us a frame (they are due every 83 us).
+    let late_start = as_sent_by_a_slow_sender(&freight, 20.0, |_| 75.0);
+    for (gap_s, sent) in [
+        (0.3, &freight),
+        (1.0, &freight),
+        (1.7965, &freight),
+        (1.95, &freight),
+        (1.7965, &late_start),
+    ] {
+        let first = sent
+            .lines()
+            .find_map(|l| l.strip_prefix('(')?.split_once(')')?.0.parse::<f64>().ok())
+            .expect("frames");
+        let mut text = commuter.clone();
+        for line in sent.lines() {
+            let Some((t, tail)) = line.strip_prefix('(').and_then(|r| r.split_once(')')) else {
+                continue;
+            };
+            let Ok(t) = t.parse::<f64>() else { continue };
+            text.push_str(&format!("({:.6}){tail}\n", t - first + end + gap_s));
+        }
+        let case = if std::ptr::eq(sent, &late_start) {
+            format!("gap {gap_s} s, the sender late at first")
+        } else {
+            format!("gap {gap_s} s")
+        };
+        let run = wayside::accuracy::run_log_spanned(
+            &site,
+            &text,
+            Some(wayside_acquisition::LIVE_BLOCK_SPAN_NS),
+        );
+        if run.lost_frames != 0 {
+            problems.push(format!("{case}: {} frames counted lost", run.lost_frames));
+        }
+        let got = wheel_loads_of_pass(&run, 1);
+        if got.len() != reference.len() {
+            problems.push(format!("{case}: {} loads of the freight", got.len()));
+            continue;
+        }
+        for (i, (a, b)) in got.iter().zip(&reference).enumerate() {
+            let d = (a - b).abs();
+            if d > (1e-3 * b.abs()).max(count_kn + 1e-4) {
+                problems.push(format!(
+                    "{case}: axle {} rail {}: {a:.3} kN, not {b:.3}",
+                    i / 2 + 1,
+                    ["A", "B"][i % 2]
+                ));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
 #[test]
 fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
     // On the vcan rig can0 fell silent for 0.4 s in the middle of a

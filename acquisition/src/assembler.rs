@@ -40,15 +40,42 @@ pub const ROUND_CLOSE_SPAN_NS: i64 = LIVE_BLOCK_SPAN_NS / 2;
 /// instead of filling it with NaN samples.
 pub const MAX_FILL_NS: i64 = 2_000_000_000;
 
-/// After a gap of whole counter laps, the frames that follow are held until
-/// this many have come (or this long has passed) to tell a delivery stall
-/// (they come in a burst) from a loss (they come at their pace).
+/// After a gap, the frames that follow may be held until this many have
+/// come (or this long has passed) to tell a delivery stall (they come in a
+/// burst), a loss (they come at their pace, where the counter puts them)
+/// and a converter's restart (elsewhere) apart; see `Assembler::resolve_held`.
 const HOLD_FRAMES: usize = 64;
 const HOLD_NS: i64 = 100_000_000;
+/// Held frames that come faster than half their pace (over the last this
+/// many) are a burst still catching up, and are held on until it ends
+/// (this many at most: a stall as long as `MAX_FILL_NS` at 2 kHz).
+const BURST_FRAMES: usize = 8;
+const MAX_HELD_FRAMES: usize = 4096;
 /// A frame whose counter follows its predecessor's by fewer than this many
 /// missing frames after a gap of whole laps by the receive times was late,
-/// not lost with whole laps (see `whole_laps_missing`).
+/// not lost with whole laps (see `judge_gap`).
 const STALL_SEQ_SLACK: i64 = 3;
+
+/// A frame whose counter puts it before its predecessor was reordered on
+/// the way only if it came soon after it (on CAN, frames of one identifier
+/// are never reordered on the bus; an adapter's or a merged capture's
+/// buffers shift them by milliseconds). Later, the counter went back: the
+/// converter restarted. (For the 10 Hz ambient thermometer, half its
+/// counter's lap is 12.8 s, and a restart 1.9 s after its last frame had
+/// every frame of the next 12 s dropped as from the past.)
+const MAX_REORDER_NS: i64 = 100_000_000;
+
+/// After frames lost by the counter, the frames that follow must come where
+/// the counter puts them on the group's clock: the earliest of them (the
+/// clock sits at the earliest receive times) within 1/this of a period.
+/// A converter that restarted (its power or its firmware) resumes on a
+/// counter that has nothing to do with its old clock, anywhere within half
+/// a lap of it (64 ms for an 8-bit counter at 2 kHz). Counted on, its
+/// samples sat that far from their instants, and a clock that late catches
+/// up only at `CLOCK_FOLLOW`'s pace: on the vcan rig a freight train sent
+/// 1.8 s after the previous one had every wheel's flat-top window between
+/// its wheels (loads of 0 kN instead of 100). Its timeline starts afresh.
+const COUNTER_CLOCK_DIVISOR: i64 = 4;
 
 /// A timeline starts at the median of its first frames' receive times (less
 /// their sampling offsets), taken over this many frames or this long,
@@ -153,18 +180,31 @@ struct GroupState {
     replaying: bool,
     /// Receive time of the previous sample.
     last_rx_ns: i64,
-    /// Frames held back after a gap of whole counter laps (see
-    /// `resolve_held`).
+    /// Frames held back after a gap (see `resolve_held`), and why.
     held: Vec<Held>,
+    hold: Hold,
 }
 
-/// What a gap of whole counter laps is.
-enum LapGap {
+/// What a gap in a group's frames is.
+enum Gap {
+    /// Nothing to judge: the frame is taken as it comes.
     None,
     /// A delivery stall: nothing lost.
     Stall,
     /// Held until the following frames tell.
-    Ambiguous,
+    Hold(Hold),
+}
+
+/// Why frames are held after a gap.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Hold {
+    /// Whole counter laps by the receive times: a delivery stall (the
+    /// frames come in a burst) or a loss (they come at their pace).
+    Laps,
+    /// Frames lost by the counter, and the frame after them came away from
+    /// where the counter puts it: a moment's latency, or a converter that
+    /// restarted (see `COUNTER_CLOCK_DIVISOR`).
+    Counted,
 }
 
 /// A sample of a timeline's warm-up, with what `push_sample` takes.
@@ -185,6 +225,17 @@ fn counter_delta(seq: u64, last: u64, modulus: u64) -> u64 {
         return seq.wrapping_sub(last) & (modulus - 1);
     }
     (seq % modulus + modulus - last % modulus) % modulus
+}
+
+/// Whether a frame whose counter is `delta` ahead of its predecessor's,
+/// received `dt` after it, is one from the past (reordered on the way; see
+/// `MAX_REORDER_NS`) rather than one after frames lost.
+fn is_late(delta: u64, modulus: u64, dt: i64, period: i64) -> bool {
+    delta > modulus / 2
+        && dt
+            < (modulus as i64 / 2)
+                .saturating_mul(period)
+                .min(MAX_REORDER_NS)
 }
 
 /// A decoded frame not yet taken.
@@ -286,6 +337,7 @@ impl Assembler {
                 replaying: false,
                 last_rx_ns: 0,
                 held: Vec::new(),
+                hold: Hold::Laps,
             })
             .collect();
         Assembler {
@@ -475,16 +527,19 @@ impl Assembler {
     /// Takes a frame that may follow a gap of whole counter laps: a stall
     /// (nothing lost), a loss, or held until the next frames tell.
     fn take_after_gap(&mut self, gi: usize, sample: Held, out: &mut Vec<Output>) -> bool {
-        match self.whole_laps_missing(gi, &sample) {
-            LapGap::None => self.take_held(gi, sample, false, out),
-            LapGap::Stall => {
+        match self.judge_gap(gi, &sample) {
+            Gap::None => self.take_held(gi, sample, false, out),
+            Gap::Stall => {
                 self.stats.delivery_stalls += 1;
                 self.take_held(gi, sample, true, out)
             }
-            // Lost, or only late (a stall of the path, then a burst)? The
-            // next frames say.
-            LapGap::Ambiguous => {
-                self.groups[gi].held.push(sample);
+            // Lost, or only late (a stall of the path, then a burst)? Does
+            // the counter still follow the converter's clock? The next
+            // frames say.
+            Gap::Hold(why) => {
+                let state = &mut self.groups[gi];
+                state.held.push(sample);
+                state.hold = why;
                 true
             }
         }
@@ -498,8 +553,8 @@ impl Assembler {
         taken
     }
 
-    /// Whether a frame's counter and receive time put whole laps of the
-    /// counter between it and its predecessor, and what that means.
+    /// What the gap before a frame is, by its counter and receive time:
+    /// whole laps of the counter, or frames lost by the counter.
     ///
     /// A path that stalls and then delivers late (a loaded machine, a USB
     /// adapter) keeps the counter running on: the frame after the stall
@@ -507,59 +562,163 @@ impl Assembler {
     /// lost. An outage ends on any counter value, so it ends within
     /// `STALL_SEQ_SLACK` of a lap boundary only that fraction of the time in
     /// the counter's modulus; otherwise the next frames decide.
-    fn whole_laps_missing(&self, gi: usize, h: &Held) -> LapGap {
+    ///
+    /// A frame after frames lost by the counter that came where the counter
+    /// puts it is taken; otherwise the next frames decide whether the
+    /// counter still follows the converter's clock.
+    fn judge_gap(&self, gi: usize, h: &Held) -> Gap {
         let state = &self.groups[gi];
         let (Some(last), Some(modulus)) = (state.last_seq, state.meta.seq_modulus) else {
-            return LapGap::None;
+            return Gap::None;
         };
         if !state.started {
-            return LapGap::None;
+            return Gap::None;
         }
         let period = state.meta.period_ns;
         let dt = h.t_ns.saturating_sub(state.last_rx_ns);
         let delta = counter_delta(h.seq, last, modulus);
-        if delta == 0 || delta > modulus / 2 || !(0..=MAX_FILL_NS).contains(&dt) {
-            return LapGap::None;
+        if delta == 0 || is_late(delta, modulus, dt, period) || !(0..=MAX_FILL_NS).contains(&dt) {
+            return Gap::None;
         }
         let by_seq = delta as i64 - 1;
         let by_time = rounded_div(dt, period) - 1;
-        if laps_by_time(by_time, by_seq, modulus) == 0 {
-            LapGap::None
-        } else if by_seq < STALL_SEQ_SLACK {
-            LapGap::Stall
+        if laps_by_time(by_time, by_seq, modulus) != 0 {
+            if by_seq < STALL_SEQ_SLACK {
+                Gap::Stall
+            } else {
+                Gap::Hold(Hold::Laps)
+            }
+        } else if by_seq > 0 && !self.counter_follows_clock(gi, std::slice::from_ref(h), true) {
+            Gap::Hold(Hold::Counted)
         } else {
-            LapGap::Ambiguous
+            Gap::None
         }
     }
 
-    /// Decides the frames held after a gap of whole counter laps once
-    /// enough have come (or `force`, or the hold has lasted long enough by
-    /// `now_ns`): if they came in a burst, the gap was a delivery stall and
-    /// nothing was lost; otherwise the laps were lost.
+    /// Whether the first frames after a gap came where the counter puts
+    /// them on the group's clock: the earliest of them, less its place,
+    /// within 1/`COUNTER_CLOCK_DIVISOR` of a period either way (a converter
+    /// that ran on cannot send a sample before it took it). The frames lost
+    /// are the counter's, with whole laps by the receive times if `laps`
+    /// (as `push_sample` counts them), without them otherwise (a delivery
+    /// stall). Frames of a group without a counter always do.
+    fn counter_follows_clock(&self, gi: usize, frames: &[Held], laps: bool) -> bool {
+        self.counter_clock_error(gi, frames, laps)
+            .is_none_or(|e| e.abs() <= self.groups[gi].meta.period_ns / COUNTER_CLOCK_DIVISOR)
+    }
+
+    /// How long after where the counter puts it on the group's clock the
+    /// earliest of `frames` came (negative: before it); see
+    /// `counter_follows_clock`.
+    fn counter_clock_error(&self, gi: usize, frames: &[Held], laps: bool) -> Option<i64> {
+        let state = &self.groups[gi];
+        let (Some(last), Some(modulus), Some(first)) =
+            (state.last_seq, state.meta.seq_modulus, frames.first())
+        else {
+            return None;
+        };
+        let period = state.meta.period_ns;
+        let by_seq = counter_delta(first.seq, last, modulus) as i64 - 1;
+        let dt = first.t_ns.saturating_sub(state.last_rx_ns).max(0);
+        let by_time = rounded_div(dt, period) - 1;
+        let laps = if laps {
+            laps_by_time(by_time, by_seq, modulus)
+        } else {
+            0
+        };
+        let missing = by_seq + laps * modulus as i64;
+        let mut place = state
+            .last_t_ns
+            .saturating_add(missing.saturating_add(1).saturating_mul(period));
+        let mut prev = first.seq;
+        let mut earliest = first.t_ns.saturating_sub(place);
+        for f in &frames[1..] {
+            let d = counter_delta(f.seq, prev, modulus);
+            // A duplicate or a frame from the past has no place of its own.
+            if d == 0 || d > modulus / 2 {
+                continue;
+            }
+            place = place.saturating_add(d as i64 * period);
+            prev = f.seq;
+            earliest = earliest.min(f.t_ns.saturating_sub(place));
+        }
+        Some(earliest)
+    }
+
+    /// Starts group `gi`'s timeline afresh before the frames held after a
+    /// gap, which its counter does not place on its clock: they warm a new
+    /// one up, as at the start of the stream.
+    fn restart_after_gap(&mut self, gi: usize, held: &[Held], out: &mut Vec<Output>) {
+        let error = self.counter_clock_error(gi, held, true).unwrap_or(0);
+        let state = &mut self.groups[gi];
+        tracing::warn!(
+            group = state.meta.index,
+            gap_ms = held
+                .first()
+                .map_or(0, |h| h.t_ns.saturating_sub(state.last_rx_ns) / 1_000_000),
+            off_by_us = error / 1_000,
+            "the frames after a gap are not where their counter puts them on the \
+             converter's clock (did it restart?): the group's timeline starts afresh"
+        );
+        close(state, &mut self.blocks, &mut self.stats, out);
+        state.started = false;
+        state.expected_t0 = None;
+        state.ahead_ns = 0;
+        self.stats.timeline_restarts += 1;
+        self.stats.gaps += 1;
+    }
+
+    /// Decides the frames held after a gap once enough have come (or
+    /// `force`, or the hold has lasted long enough by `now_ns`), and while
+    /// they come in a burst, once it has ended: frames that waited come
+    /// faster than their pace until they have caught up.
+    ///
+    /// After whole counter laps, frames that caught up with the group's
+    /// clock as their counter puts them without the laps were delivered
+    /// late after a stall, and nothing was lost but what the counter says.
+    /// Otherwise frames were lost, and are counted so if the counter still
+    /// places the frames that follow on the group's clock; if it does not
+    /// (a converter that restarted), the group's timeline starts afresh
+    /// with them.
     fn resolve_held(&mut self, gi: usize, now_ns: i64, force: bool, out: &mut Vec<Output>) {
         let state = &self.groups[gi];
-        let Some(first) = state.held.first() else {
+        let (Some(first), Some(last)) = (state.held.first(), state.held.last()) else {
             return;
         };
         let n = state.held.len();
-        let due = force || n >= HOLD_FRAMES || now_ns.saturating_sub(first.t_ns) >= HOLD_NS;
+        let modulus = state.meta.seq_modulus.unwrap_or(u64::MAX);
+        let recent = &state.held[n.saturating_sub(BURST_FRAMES)..];
+        let steps: i64 = recent
+            .windows(2)
+            .map(|w| counter_delta(w[1].seq, w[0].seq, modulus))
+            .filter(|&d| d <= modulus / 2)
+            .map(|d| d as i64)
+            .sum();
+        let span = last.t_ns.saturating_sub(recent[0].t_ns);
+        let bursting = steps > 0 && span.saturating_mul(2) < steps * state.meta.period_ns;
+        let catching_up =
+            bursting && n < MAX_HELD_FRAMES && now_ns.saturating_sub(last.t_ns) < HOLD_NS;
+        let due = force
+            || ((n >= HOLD_FRAMES || now_ns.saturating_sub(first.t_ns) >= HOLD_NS) && !catching_up);
         if !due {
             return;
         }
-        // Frames that waited come faster than their pace while they catch up.
-        let span = state.held[n - 1].t_ns - first.t_ns;
-        let burst = n >= 4 && span * 20 < (n as i64 - 1) * state.meta.period_ns * 19;
-        if burst {
+        let gap_ms = first.t_ns.saturating_sub(state.last_rx_ns) / 1_000_000;
+        let held = std::mem::take(&mut self.groups[gi].held);
+        let stall =
+            self.groups[gi].hold == Hold::Laps && self.counter_follows_clock(gi, &held, false);
+        if stall {
             self.stats.delivery_stalls += 1;
             tracing::info!(
-                group = state.meta.index,
-                gap_ms = first.t_ns.saturating_sub(state.last_rx_ns) / 1_000_000,
+                group = self.groups[gi].meta.index,
+                gap_ms,
                 "frames delivered late after a stall (counted by their counter, nothing lost)"
             );
+        } else if !self.counter_follows_clock(gi, &held, true) {
+            self.restart_after_gap(gi, &held, out);
         }
-        let held = std::mem::take(&mut self.groups[gi].held);
         for (k, h) in held.into_iter().enumerate() {
-            self.take_held(gi, h, k == 0 && burst, out);
+            self.take_held(gi, h, k == 0 && stall, out);
         }
     }
 
@@ -612,7 +771,7 @@ impl Assembler {
                     let delta = counter_delta(seq, last, modulus);
                     if delta == 0 {
                         Step::Duplicate
-                    } else if delta > modulus / 2 && dt < (modulus as i64 / 2) * period {
+                    } else if is_late(delta, modulus, dt, period) {
                         // A frame from the past (reordered on the way): its
                         // slot is already filled or published.
                         Step::Late
@@ -1423,6 +1582,146 @@ pub(crate) mod tests {
             let end = pair[0].t0_ns + i64::from(pair[0].n_samples) * period;
             assert!((pair[1].t0_ns - end).abs() <= period / 4);
         }
+    }
+
+    /// Samples of group `gi` in `out` as (time, value), in order.
+    fn samples_of(out: &[Output], gi: usize, w: &WireFormat) -> Vec<(i64, f32)> {
+        let period = w.groups[gi].period_ns() as i64;
+        let index = w.groups[gi].index;
+        blocks(out)
+            .into_iter()
+            .filter(|b| b.group == index)
+            .flat_map(|b| {
+                (0..b.n_samples as usize)
+                    .map(move |i| (b.t0_ns + i as i64 * period, b.samples[0][i]))
+            })
+            .collect()
+    }
+
+    /// A converter that restarts resumes on a counter that has nothing to do
+    /// with its old clock: wherever that counter would put its frames, they
+    /// start a new timeline at their own times, and nothing is counted lost.
+    #[test]
+    fn a_converter_that_restarted_after_a_silence_starts_a_new_timeline() {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let t0 = 3_000_000_000i64;
+        // Silences from a few laps to just under the fill limit, and new
+        // counters before and after where the old one would have come.
+        for (silence_ns, first_seq) in [
+            (1_796_000_000i64, 0u64),
+            (1_796_000_000, 200),
+            (250_000_000, 77),
+            (1_000_123_000, 130),
+            (40_017_000, 3),
+        ] {
+            let mut a = Assembler::new(w.clone());
+            let mut out = Vec::new();
+            for k in 0..2000u64 {
+                a.push(&frame(&w, 0, k, t0 + k as i64 * period, 1.0), &mut out);
+            }
+            let resumed = t0 + 1999 * period + silence_ns;
+            for j in 0..2000u64 {
+                a.push(
+                    &frame(&w, 0, first_seq + j, resumed + j as i64 * period, 2.0),
+                    &mut out,
+                );
+            }
+            a.flush(&mut out);
+            let case = format!("silence {silence_ns} ns, counter {first_seq}");
+            let s = a.stats();
+            assert_eq!(s.timeline_restarts, 1, "{case}: {s:?}");
+            assert_eq!(s.lost_frames, 0, "{case}: {s:?}");
+            assert_eq!(s.decoded_frames, 4000, "{case}: {s:?}");
+            let after: Vec<(i64, f32)> = samples_of(&out, 0, &w)
+                .into_iter()
+                .filter(|x| x.1 > 1.5)
+                .collect();
+            assert_eq!(after.len(), 2000, "{case}");
+            for (j, (t, _)) in after.iter().enumerate() {
+                assert_eq!(*t, resumed + j as i64 * period, "{case}: sample {j}");
+            }
+        }
+    }
+
+    /// A converter that ran on through a bus outage keeps its timeline: the
+    /// frames after it come where the counter (and the laps the receive
+    /// times tell) put them, late by the path's latency at most.
+    #[test]
+    fn frames_lost_while_the_converter_ran_on_are_counted_whatever_the_latency() {
+        let w = wire();
+        let period = w.groups[0].period_ns() as i64;
+        let t0 = 3_000_000_000i64;
+        for lost in [5u64, 120, 3000] {
+            let mut a = Assembler::new(w.clone());
+            let mut out = Vec::new();
+            let mut n = 0u64;
+            for k in (0..2000u64).chain(2000 + lost..4000 + lost) {
+                // Up to 300 us of latency, the same sequence every run.
+                let latency = (k * 7919 % 13) as i64 * 25_000;
+                a.push(
+                    &frame(&w, 0, k, t0 + k as i64 * period + latency, 1.0),
+                    &mut out,
+                );
+                n += 1;
+            }
+            a.flush(&mut out);
+            let s = a.stats();
+            assert_eq!(s.timeline_restarts, 0, "{lost} lost: {s:?}");
+            assert_eq!(s.lost_frames, lost, "{lost} lost: {s:?}");
+            assert_eq!(s.decoded_frames, n);
+            let all = samples_of(&out, 0, &w);
+            assert_eq!(all.len() as u64, n + lost);
+            // One timeline throughout, within a quarter period of the truth.
+            for (k, (t, _)) in all.iter().enumerate() {
+                let truth = t0 + k as i64 * period;
+                assert!(
+                    (t - truth).abs() <= period / 4,
+                    "{lost} lost: sample {k} at {t}, sampled at {truth}"
+                );
+            }
+        }
+    }
+
+    /// The 10 Hz ambient thermometer's counter laps in 25.6 s: one that
+    /// restarted 2 s after its last frame, on a counter behind the old one,
+    /// is not taken for frames from the past.
+    #[test]
+    fn a_slow_converter_restarted_on_an_earlier_counter_is_not_dropped_as_late() {
+        let w = wire();
+        let gi = w
+            .groups
+            .iter()
+            .position(|g| g.period_ns() == 100_000_000)
+            .expect("the reference site has a 10 Hz group");
+        let period = w.groups[gi].period_ns() as i64;
+        let t0 = 3_000_000_000i64;
+        let mut a = Assembler::new(w.clone());
+        let mut out = Vec::new();
+        for k in 0..119u64 {
+            a.push(&frame(&w, gi, k, t0 + k as i64 * period, 20.0), &mut out);
+        }
+        let resumed = t0 + 118 * period + 1_852_000_000;
+        for j in 0..100u64 {
+            a.push(
+                &frame(&w, gi, j, resumed + j as i64 * period, 21.0),
+                &mut out,
+            );
+        }
+        a.flush(&mut out);
+        let s = a.stats();
+        assert_eq!(
+            (s.late_frames, s.lost_frames, s.timeline_restarts),
+            (0, 0, 1),
+            "{s:?}"
+        );
+        let after: Vec<i64> = samples_of(&out, gi, &w)
+            .into_iter()
+            .filter(|x| x.1 > 20.5)
+            .map(|x| x.0)
+            .collect();
+        assert_eq!(after.len(), 100);
+        assert_eq!(after[0], resumed);
     }
 
     #[test]
