@@ -10,7 +10,8 @@
 #     (`sim-rig live`, real time) while `candump` records the buses and the
 #     SocketCAN conformance check (examples/socketcan_conformance.rs) reads
 #     them;
-#  1. a commuter and a freight scenario are sent live to the daemon;
+#  1. a commuter and a freight scenario are sent live to the daemon, the
+#     freight by a new sender 0.7-1.8 s after the commuter's last frame;
 #  2. a third train is sent and vcan0 is taken down for two seconds in the
 #     middle of it;
 #  3. error frames are injected with `cansend` on vcan1 (three error-passive
@@ -160,7 +161,11 @@ health=\$!
 cap_start daemon
 sleep 5
 mark commuter-start; live commuter; mark commuter-end
-sleep 1
+# The freight comes from a new sender right after (0.7-1.8 s between their
+# frames, within acquisition's 2 s fill limit), its counters started
+# afresh, as from a converter that restarted: every group must start a new
+# timeline, not count on from the old counters (which put the freight's
+# wheels between their flat-top windows: 0 kN).
 mark freight-start; live freight; mark freight-end
 cp /proc/net/softnet_stat \$W/softnet_stat.before-fault
 cap_stop daemon
@@ -323,6 +328,8 @@ if len(live) != 4:
 else:
     compare("commuter", live[0], rep["commuter"][0])
     compare("freight", live[1], rep["freight"][0])
+    restarts = open(f"{W}/daemon.log").read().count("timeline starts afresh")
+    print(f"vcan rig: {restarts} group timelines started afresh after a new sender's first frames (7 groups a sender that starts within 2 s of the last one's frames)")
     compare("commuter after the faults", live[3], rep["commuter"][0])
     print(f"vcan rig: the train with vcan0 down for {marks['up'] - marks['down']:.1f} s: {live[2]['axle_count']} axles, validity {live[2].get('validity')}")
     # Its wheels over rail A had no samples: the report must say so.
