@@ -484,6 +484,32 @@ fn wheel_loads_of_pass(run: &wayside::accuracy::LogRun, n: usize) -> Vec<f32> {
     by_axle.values().flatten().copied().collect()
 }
 
+/// Wheel loads (axle by axle, rail A then B) that differ from the
+/// reference's by more than 0.1 %, or one signal count of a vertical
+/// bridge (0.2 uV/V at 0.36 kN per uV/V) where that is more.
+fn load_differences(case: &str, got: &[f32], reference: &[f32]) -> Vec<String> {
+    if got.len() != reference.len() {
+        return vec![format!(
+            "{case}: {} loads, not {}",
+            got.len(),
+            reference.len()
+        )];
+    }
+    let count_kn = 0.2 * 0.36;
+    got.iter()
+        .zip(reference)
+        .enumerate()
+        .filter(|(_, (a, b))| (*a - *b).abs() > (1e-3 * b.abs()).max(count_kn + 1e-4))
+        .map(|(i, (a, b))| {
+            format!(
+                "{case}: axle {} rail {}: {a:.3} kN, not {b:.3}",
+                i / 2 + 1,
+                ["A", "B"][i % 2]
+            )
+        })
+        .collect()
+}
+
 #[test]
 fn a_train_sent_moments_after_another_by_a_restarted_sender_is_measured_in_full() {
     // On the vcan rig the freight train is sent 1.8 s after the commuter by
@@ -501,7 +527,6 @@ fn a_train_sent_moments_after_another_by_a_restarted_sender_is_measured_in_full(
     );
     let reference = wheel_loads_of_pass(&alone, 0);
     assert_eq!(reference.len(), 48);
-    let count_kn = 0.2 * 0.36;
     let mut problems = Vec::new();
     // From a few counter laps to just under the fill limit (beyond it a
     // gap always starts a new timeline).
@@ -546,21 +571,11 @@ fn a_train_sent_moments_after_another_by_a_restarted_sender_is_measured_in_full(
         if run.lost_frames != 0 {
             problems.push(format!("{case}: {} frames counted lost", run.lost_frames));
         }
-        let got = wheel_loads_of_pass(&run, 1);
-        if got.len() != reference.len() {
-            problems.push(format!("{case}: {} loads of the freight", got.len()));
-            continue;
-        }
-        for (i, (a, b)) in got.iter().zip(&reference).enumerate() {
-            let d = (a - b).abs();
-            if d > (1e-3 * b.abs()).max(count_kn + 1e-4) {
-                problems.push(format!(
-                    "{case}: axle {} rail {}: {a:.3} kN, not {b:.3}",
-                    i / 2 + 1,
-                    ["A", "B"][i % 2]
-                ));
-            }
-        }
+        problems.extend(load_differences(
+            &case,
+            &wheel_loads_of_pass(&run, 1),
+            &reference,
+        ));
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));
 }
@@ -683,8 +698,6 @@ fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() 
     let clean = wayside::accuracy::run_log(&site, &text);
     let reference = wheel_loads(&clean);
     assert_eq!(reference.len(), 32);
-    // One signal count of a vertical bridge (0.2 uV/V at 0.36 kN per uV/V).
-    let count_kn = 0.2 * 0.36;
     let mut problems = Vec::new();
     // 90 us a frame (12 000 frames/s come every 83 us) for 435 ms of every
     // 500, then 30 us: 35 ms behind, then on time for about 20 ms. With 450
@@ -698,24 +711,8 @@ fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() 
             &sent,
             Some(wayside_acquisition::LIVE_BLOCK_SPAN_NS),
         );
-        let got = wheel_loads(&run);
-        if got.len() != reference.len() {
-            problems.push(format!(
-                "stall {stall_ms} ms, slow {slow_periods}: {} loads",
-                got.len()
-            ));
-            continue;
-        }
-        for (i, (a, b)) in got.iter().zip(&reference).enumerate() {
-            let d = (a - b).abs();
-            if d > (1e-3 * b.abs()).max(count_kn + 1e-4) {
-                problems.push(format!(
-                    "stall {stall_ms} ms, slow {slow_periods}: axle {} rail {}: {a:.3} kN, not {b:.3}",
-                    i / 2 + 1,
-                    ["A", "B"][i % 2]
-                ));
-            }
-        }
+        let case = format!("stall {stall_ms} ms, slow {slow_periods}");
+        problems.extend(load_differences(&case, &wheel_loads(&run), &reference));
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));
 }
