@@ -227,6 +227,8 @@ pub fn run(
         bad_lines = stats.bad_lines,
         unknown_ids = stats.unknown_id_frames,
         lost_frames = stats.lost_frames,
+        timeline_restarts = stats.timeline_restarts,
+        delivery_stalls = stats.delivery_stalls,
         dropped_blocks = stats.dropped_blocks,
         elapsed_s = started.elapsed().as_secs_f64(),
         "acquisition finished"
