@@ -258,6 +258,13 @@ fn laps_by_time(by_time: i64, by_seq: i64, modulus: u64) -> i64 {
     rounded_div(surplus, modulus as i64)
 }
 
+/// The whole laps of a counter of `modulus` the receive times put before a
+/// frame whose counter is `by_seq + 1` ahead of its predecessor's and which
+/// came `dt` after it (see `laps_by_time`).
+fn laps_between(by_seq: i64, dt: i64, period: i64, modulus: u64) -> i64 {
+    laps_by_time(rounded_div(dt.max(0), period) - 1, by_seq, modulus)
+}
+
 /// `n / d` rounded to the nearest integer, halves up, for `n >= 0` and
 /// `d > 0`: what `(n as f64 / d as f64).round()` gives, without the float
 /// round-trip and the libm call on every frame.
@@ -581,36 +588,33 @@ impl Assembler {
             return Gap::None;
         }
         let by_seq = delta as i64 - 1;
-        let by_time = rounded_div(dt, period) - 1;
-        if laps_by_time(by_time, by_seq, modulus) != 0 {
+        if laps_between(by_seq, dt, period, modulus) != 0 {
             if by_seq < STALL_SEQ_SLACK {
                 Gap::Stall
             } else {
                 Gap::Hold(Hold::Laps)
             }
-        } else if by_seq > 0 && !self.counter_follows_clock(gi, std::slice::from_ref(h), true) {
+        } else if by_seq > 0
+            && self
+                .clock_mismatch(gi, std::slice::from_ref(h), true)
+                .is_some()
+        {
             Gap::Hold(Hold::Counted)
         } else {
             Gap::None
         }
     }
 
-    /// Whether the first frames after a gap came where the counter puts
-    /// them on the group's clock: the earliest of them, less its place,
-    /// within 1/`COUNTER_CLOCK_DIVISOR` of a period either way (a converter
-    /// that ran on cannot send a sample before it took it). The frames lost
-    /// are the counter's, with whole laps by the receive times if `laps`
-    /// (as `push_sample` counts them), without them otherwise (a delivery
-    /// stall). Frames of a group without a counter always do.
-    fn counter_follows_clock(&self, gi: usize, frames: &[Held], laps: bool) -> bool {
-        self.counter_clock_error(gi, frames, laps)
-            .is_none_or(|e| e.abs() <= self.groups[gi].meta.period_ns / COUNTER_CLOCK_DIVISOR)
-    }
-
-    /// How long after where the counter puts it on the group's clock the
-    /// earliest of `frames` came (negative: before it); see
-    /// `counter_follows_clock`.
-    fn counter_clock_error(&self, gi: usize, frames: &[Held], laps: bool) -> Option<i64> {
+    /// Whether the first frames after a gap came away from where the
+    /// counter puts them on the group's clock, and by how much: the earliest
+    /// of them, less its place, beyond 1/`COUNTER_CLOCK_DIVISOR` of a period
+    /// either way (a converter that ran on cannot send a sample before it
+    /// took it; negative: before it). The frames lost are the counter's,
+    /// with whole laps by the receive times if `laps` (as `push_sample`
+    /// counts them), without them otherwise (a delivery stall). `None`
+    /// where they came where it puts them, and for a group without a
+    /// counter.
+    fn clock_mismatch(&self, gi: usize, frames: &[Held], laps: bool) -> Option<i64> {
         let state = &self.groups[gi];
         let (Some(last), Some(modulus), Some(first)) =
             (state.last_seq, state.meta.seq_modulus, frames.first())
@@ -619,10 +623,13 @@ impl Assembler {
         };
         let period = state.meta.period_ns;
         let by_seq = counter_delta(first.seq, last, modulus) as i64 - 1;
-        let dt = first.t_ns.saturating_sub(state.last_rx_ns).max(0);
-        let by_time = rounded_div(dt, period) - 1;
         let laps = if laps {
-            laps_by_time(by_time, by_seq, modulus)
+            laps_between(
+                by_seq,
+                first.t_ns.saturating_sub(state.last_rx_ns),
+                period,
+                modulus,
+            )
         } else {
             0
         };
@@ -642,21 +649,27 @@ impl Assembler {
             prev = f.seq;
             earliest = earliest.min(f.t_ns.saturating_sub(place));
         }
-        Some(earliest)
+        (earliest.abs() > period / COUNTER_CLOCK_DIVISOR).then_some(earliest)
     }
 
     /// Starts group `gi`'s timeline afresh before the frames held after a
     /// gap, which its counter does not place on its clock: they warm a new
-    /// one up, as at the start of the stream.
-    fn restart_after_gap(&mut self, gi: usize, held: &[Held], out: &mut Vec<Output>) {
-        let error = self.counter_clock_error(gi, held, true).unwrap_or(0);
+    /// one up, as at the start of the stream. `off_by_ns`: how far from
+    /// their place they came (see `clock_mismatch`).
+    fn restart_after_gap(
+        &mut self,
+        gi: usize,
+        held: &[Held],
+        off_by_ns: i64,
+        out: &mut Vec<Output>,
+    ) {
         let state = &mut self.groups[gi];
         tracing::warn!(
             group = state.meta.index,
             gap_ms = held
                 .first()
                 .map_or(0, |h| h.t_ns.saturating_sub(state.last_rx_ns) / 1_000_000),
-            off_by_us = error / 1_000,
+            off_by_us = off_by_ns / 1_000,
             "the frames after a gap are not where their counter puts them on the \
              converter's clock (did it restart?): the group's timeline starts afresh"
         );
@@ -706,7 +719,7 @@ impl Assembler {
         let gap_ms = first.t_ns.saturating_sub(state.last_rx_ns) / 1_000_000;
         let held = std::mem::take(&mut self.groups[gi].held);
         let stall =
-            self.groups[gi].hold == Hold::Laps && self.counter_follows_clock(gi, &held, false);
+            self.groups[gi].hold == Hold::Laps && self.clock_mismatch(gi, &held, false).is_none();
         if stall {
             self.stats.delivery_stalls += 1;
             tracing::info!(
@@ -714,8 +727,8 @@ impl Assembler {
                 gap_ms,
                 "frames delivered late after a stall (counted by their counter, nothing lost)"
             );
-        } else if !self.counter_follows_clock(gi, &held, true) {
-            self.restart_after_gap(gi, &held, out);
+        } else if let Some(off_by_ns) = self.clock_mismatch(gi, &held, true) {
+            self.restart_after_gap(gi, &held, off_by_ns, out);
         }
         for (k, h) in held.into_iter().enumerate() {
             self.take_held(gi, h, k == 0 && stall, out);
@@ -805,14 +818,13 @@ impl Assembler {
                         self.stats.timeline_restarts += 1;
                         self.stats.gaps += 1;
                     } else {
-                        let by_time = rounded_div(dt, period) - 1;
                         missing = match by_seq {
                             // The counter wraps; the timestamps say how many laps.
                             Some((by_seq, modulus)) => {
                                 let laps = if no_laps {
                                     0
                                 } else {
-                                    laps_by_time(by_time, by_seq, modulus)
+                                    laps_between(by_seq, dt, period, modulus)
                                 };
                                 if laps > 0 {
                                     tracing::warn!(
@@ -824,7 +836,7 @@ impl Assembler {
                                 }
                                 by_seq + laps * modulus as i64
                             }
-                            None => by_time.max(0),
+                            None => (rounded_div(dt, period) - 1).max(0),
                         };
                     }
                 }
