@@ -40,6 +40,63 @@ const SCENARIOS: [&str; 7] = [
     "freight-40-uneven",
 ];
 
+/// The bench site's roster (`[[formation]]`): the bookings of the library
+/// trains above whose beacon sends no consist telegram, so that their
+/// reports need not wait for the quiet rule. Train 1905K
+/// (curve-400m-lateral) is left out: it shows what a train that is neither
+/// announced nor booked waits.
+const ROSTER: &str = r#"
+[[formation]]
+operator = 9
+train_numbers = [8103]
+vehicles = 6
+axles = 26
+
+[[formation]]
+operator = 3
+train_numbers = [3311]
+suffix = "M"
+vehicles = 4
+axles = 16
+
+[[formation]]
+operator = 3
+train_numbers = [1641]
+suffix = "M"
+vehicles = 3
+axles = 12
+
+[[formation]]
+operator = 9
+train_numbers = [5312]
+vehicles = 4
+axles = 18
+"#;
+
+/// How a train's end was known.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum EndKnownBy {
+    Telegram,
+    Roster,
+    QuietRule,
+}
+
+impl EndKnownBy {
+    const ALL: [EndKnownBy; 3] = [
+        EndKnownBy::Telegram,
+        EndKnownBy::Roster,
+        EndKnownBy::QuietRule,
+    ];
+
+    fn label(self) -> &'static str {
+        match self {
+            EndKnownBy::Telegram => "with a consist telegram",
+            EndKnownBy::Roster => "booked in the roster, no telegram",
+            EndKnownBy::QuietRule => "neither (the quiet rule)",
+        }
+    }
+}
+
 /// A candump log replayed at real time from a recorded start instant, in
 /// the rounds a live reader hands frames over in: a frame is released at the
 /// first round boundary at or after its time (as the stage's own pacer and
@@ -319,12 +376,18 @@ fn run_scenario(
 fn main() -> anyhow::Result<()> {
     wayside_types::services::quiet_iceoryx_logs();
     let tmp = tempfile::tempdir()?;
-    let site = LoadedSite::reference()?;
+    let mut site = LoadedSite::reference()?;
+    site.site.formations = wayside_types::config::SiteConfig::from_toml_str(
+        &format!("{}\n{ROSTER}", wayside_types::REFERENCE_SITE_TOML),
+        std::path::Path::new("."),
+    )?
+    .formations;
     let model = SiteModel::build(&site.site)?;
     let broker = EmbeddedBroker::start()?;
     let inbox = subscribe(broker.port);
     let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let (mut all_alarms, mut all_reports, mut all_after_end) = (Vec::new(), Vec::new(), Vec::new());
+    let mut reports_by: Vec<(EndKnownBy, f64)> = Vec::new();
     let mut vehicle_alarms = Vec::new();
     println!(
         "{:<24} {:>6} {:>13} {:>13} {:>20}",
@@ -337,6 +400,17 @@ fn main() -> anyhow::Result<()> {
             out: BufWriter::new(std::fs::File::create(&log)?),
         };
         let truth = generate_into(&site.site, &site.wire, &model, &sc, name, &mut sink)?;
+        let known_by = match &sc.beacon {
+            Some(b) if b.consist => EndKnownBy::Telegram,
+            Some(b)
+                if site.site.formations.iter().any(|f| {
+                    f.operator == b.operator && f.train_numbers.contains(&b.train_number)
+                }) =>
+            {
+                EndKnownBy::Roster
+            }
+            _ => EndKnownBy::QuietRule,
+        };
         drop(sink);
         let mut s = site.clone();
         s.site
@@ -361,6 +435,7 @@ fn main() -> anyhow::Result<()> {
         all_alarms.extend(a.iter().filter(|x| x.0).map(|x| x.1));
         vehicle_alarms.extend(a.iter().filter(|x| !x.0).map(|x| x.1));
         all_reports.extend(r.iter().map(|x| x.0));
+        reports_by.extend(r.iter().map(|x| (known_by, x.0)));
         all_after_end.extend(r.iter().map(|x| x.1).filter(|x| x.is_finite()));
     }
     let na = all_alarms.len();
@@ -383,6 +458,21 @@ fn main() -> anyhow::Result<()> {
         percentile(&mut all_reports, 99.0),
         all_reports.iter().copied().fold(f64::NAN, f64::max)
     );
+    for by in EndKnownBy::ALL {
+        let mut v: Vec<f64> = reports_by
+            .iter()
+            .filter(|x| x.0 == by)
+            .map(|x| x.1)
+            .collect();
+        println!(
+            "  trains {}: n={} p50 {:.1} ms p99 {:.1} ms max {:.1} ms",
+            by.label(),
+            v.len(),
+            percentile(&mut v, 50.0),
+            percentile(&mut v, 99.0),
+            v.iter().copied().fold(f64::NAN, f64::max)
+        );
+    }
     println!(
         "  of which after the detector closed the pass (pass end -> train report at the broker): p50 {:.1} ms p99 {:.1} ms",
         percentile(&mut all_after_end, 50.0),

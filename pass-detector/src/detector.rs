@@ -9,7 +9,7 @@
 //! pulse of every channel is the k-th axle; its times over the stations give
 //! speed (a least-squares fit of time against position) and direction.
 
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 
 use wayside_types::config::{ChannelKind, SiteConfig};
 use wayside_types::payload::{
@@ -52,6 +52,16 @@ fn bogies(axles: &[AxleInfo], bogie_max_m: f64) -> Vec<(usize, usize)> {
 /// Vehicles of a train's axles: two bogies to a vehicle.
 fn vehicle_count(axles: &[AxleInfo], bogie_max_m: f64) -> usize {
     bogies(axles, bogie_max_m).len().div_ceil(2)
+}
+
+/// The consist a pass is checked against.
+#[derive(Debug, Clone, Copy)]
+struct ExpectedConsist {
+    axles: usize,
+    /// 0: not announced.
+    vehicles: usize,
+    /// From the roster (`[[formation]]`), not from a telegram.
+    booked: bool,
 }
 
 /// A pass whose announced axles have all crossed is closed once every crib
@@ -149,6 +159,8 @@ pub struct DetectorStats {
     pub count_disagreements: u64,
     /// Passes closed as soon as the consist telegram's axles had crossed.
     pub consist_closes: u64,
+    /// Passes closed as soon as the booked formation's axles had crossed.
+    pub formation_closes: u64,
     /// Pulses whose wheel left while the channel's samples were missing.
     pub pulses_cut_by_gaps: u64,
     /// Passes that formed no axle (pulses on too few bridges: noise, or
@@ -171,6 +183,10 @@ pub struct Detector {
     quiet_ns: i64,
     /// Close a pass once its consist telegram's axles have crossed.
     close_on_consist: bool,
+    /// (operator, train number, suffix or 0) → booked (axles, vehicles).
+    formations: HashMap<(u8, u32, u8), (u16, u8)>,
+    /// A train closed on its booked formation runs this far on first.
+    formation_close_gap_m: f64,
     /// Time of the first sample of any bridge.
     first_t: Option<i64>,
     beacon_window_ns: i64,
@@ -242,6 +258,16 @@ impl Detector {
             off_kn: d.wheel_off_kn,
             quiet_ns: d.pass_end_quiet_ms as i64 * 1_000_000,
             close_on_consist: d.close_on_consist,
+            formations: site
+                .formations
+                .iter()
+                .flat_map(|f| {
+                    f.train_numbers
+                        .iter()
+                        .map(move |&n| ((f.operator, n, f.suffix), (f.axles, f.vehicles)))
+                })
+                .collect(),
+            formation_close_gap_m: d.formation_close_gap_m,
             first_t: None,
             beacon_window_ns: (d.beacon_window_s * 1e9) as i64,
             min_valid_mps: kmh_to_mps(d.min_valid_speed_kmh),
@@ -987,17 +1013,30 @@ impl Detector {
         } else {
             self.quiet_ns.max(gap_ns)
         };
-        // A consist telegram announced the axle count, and every working
-        // crib has counted exactly that many axles going one way: the train
-        // has left, and its report need not wait for the quiet time. A
-        // braking train may still come back; it waits as before.
-        let announced = self.pass.as_ref().map_or(0, |p| {
-            if self.close_on_consist && p.train.has_consist() && p.reversals == 0 {
-                p.train.axle_count as usize
-            } else {
-                0
+        // A consist telegram announced the axle count (or the roster books
+        // one for the train the beacon named), and every working crib has
+        // counted exactly that many axles going one way: the train has
+        // left, and its report need not wait for the quiet time. A braking
+        // train may still come back; it waits as before.
+        let expected = self
+            .pass
+            .as_ref()
+            .filter(|p| self.close_on_consist && p.reversals == 0)
+            .and_then(|p| self.expected_consist(&p.train));
+        let (announced, announced_vehicles) = expected.map_or((0, 0), |e| (e.axles, e.vehicles));
+        // A booked formation is what was planned, not what the train says
+        // of itself: before closing, wait until a vehicle coupled on that
+        // was not booked would have shown its first axle.
+        let settle = match expected {
+            Some(e) if e.booked => {
+                if !(v.is_finite() && v > 0.05) {
+                    i64::MAX
+                } else {
+                    CONSIST_CLOSE_QUIET_NS.max((self.formation_close_gap_m / v * 1e9) as i64)
+                }
             }
-        });
+            _ => CONSIST_CLOSE_QUIET_NS,
+        };
         let complete = announced > 0
             && !braking
             && balanced
@@ -1006,14 +1045,13 @@ impl Detector {
             && live
                 .iter()
                 .all(|&i| self.channels[i].pulses.len() == announced)
-            && quiet >= CONSIST_CLOSE_QUIET_NS
+            && quiet >= settle
             && self.pass.as_ref().is_some_and(|p| {
                 // The vehicles formed so far must be the announced ones too
                 // (axles not yet emitted are the ones just counted).
-                p.train.vehicle_count == 0
+                announced_vehicles == 0
                     || (p.emitted_axles == announced
-                        && vehicle_count(&p.axles, self.bogie_max_m)
-                            == p.train.vehicle_count as usize)
+                        && vehicle_count(&p.axles, self.bogie_max_m) == announced_vehicles)
             });
         // Counts that do not balance (a wheel may stand between cribs) or
         // pulses still held wait as long as a train may stand on the site;
@@ -1028,10 +1066,39 @@ impl Detector {
         {
             self.settle_held();
             if complete {
-                self.stats.consist_closes += 1;
+                if expected.is_some_and(|e| e.booked) {
+                    self.stats.formation_closes += 1;
+                } else {
+                    self.stats.consist_closes += 1;
+                }
             }
             self.close_pass(now, 0, out);
         }
+    }
+
+    /// The axles and vehicles a train should have: those its consist
+    /// telegram announced, else those the roster books for it.
+    fn expected_consist(&self, train: &TrainId) -> Option<ExpectedConsist> {
+        if train.has_consist() {
+            return Some(ExpectedConsist {
+                axles: train.axle_count as usize,
+                vehicles: train.vehicle_count as usize,
+                booked: false,
+            });
+        }
+        if !train.is_identified() || self.formations.is_empty() {
+            return None;
+        }
+        let key = (train.operator, train.train_number, train.suffix);
+        let &(axles, vehicles) = self
+            .formations
+            .get(&key)
+            .or_else(|| self.formations.get(&(key.0, key.1, 0)))?;
+        Some(ExpectedConsist {
+            axles: axles as usize,
+            vehicles: vehicles as usize,
+            booked: true,
+        })
     }
 
     /// Ends an open pass at the end of the stream.
@@ -1120,18 +1187,19 @@ impl Detector {
             out.push(ev);
         }
 
-        // The beacon's consist against what crossed the site (a train that
-        // reversed shows only the axles that reached it).
-        if pass.train.has_consist() && pass.reversals == 0 {
+        // The beacon's consist (or the booked formation) against what
+        // crossed the site (a train that reversed shows only the axles that
+        // reached it).
+        if let Some(e) = self.expected_consist(&pass.train)
+            && pass.reversals == 0
+        {
             let vehicles = out
                 .iter()
                 .filter(|e| {
                     e.event_kind() == Some(DetectorEventKind::Vehicle) && e.pass_id == pass.id
                 })
                 .count();
-            if pass.train.axle_count as usize != n_axles
-                || (pass.train.vehicle_count > 0 && pass.train.vehicle_count as usize != vehicles)
-            {
+            if e.axles != n_axles || (e.vehicles > 0 && e.vehicles != vehicles) {
                 pass.flags |= result_flags::CONSIST_MISMATCH;
             }
         }

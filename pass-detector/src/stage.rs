@@ -179,6 +179,8 @@ pub fn run(
         passes = stats.passes,
         axles = stats.axles,
         beacons = stats.beacons,
+        consist_closes = stats.consist_closes,
+        formation_closes = stats.formation_closes,
         "pass detector stopped"
     );
     Ok(stats)

@@ -53,6 +53,25 @@ pub struct RawSiteConfig {
     pub uplink: RawUplink,
     #[serde(default)]
     pub crosstalk: RawCrosstalk,
+    /// The operator's roster: formations of the trains booked over the site.
+    #[serde(rename = "formation", default)]
+    pub formations: Vec<RawFormation>,
+}
+
+/// A booked formation (`[[formation]]`): the trains the beacon names with
+/// these numbers run with this many vehicles and axles. For sites whose
+/// beacon sends no consist telegram, it says when such a train has passed.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFormation {
+    /// Operating company code, as the beacon sends it.
+    pub operator: u8,
+    pub train_numbers: Vec<u32>,
+    /// Only trains with this suffix letter (any suffix when absent).
+    #[serde(default)]
+    pub suffix: Option<String>,
+    pub vehicles: u8,
+    pub axles: u16,
 }
 
 /// Vertical/lateral cross-talk of the bridge pairs, from calibration:
@@ -326,6 +345,17 @@ pub struct RawDetection {
     /// tags may under-announce a train sets this false.
     #[serde(default = "default_true")]
     pub close_on_consist: bool,
+    /// A train closed on its booked formation (`[[formation]]`, no consist
+    /// telegram) is closed only once it has run this far past its last
+    /// axle: a vehicle coupled on that was not booked shows its first axle
+    /// before that (the overhangs of two coupled vehicles, 4–5 m for
+    /// commuter stock).
+    #[serde(default = "default_formation_close_gap")]
+    pub formation_close_gap_m: f64,
+}
+
+fn default_formation_close_gap() -> f64 {
+    6.0
 }
 
 fn default_wheel_diameter() -> f64 {
@@ -880,6 +910,18 @@ pub struct Detection {
     pub min_valid_speed_kmh: f64,
     pub zero_tracking_tau_s: f64,
     pub close_on_consist: bool,
+    pub formation_close_gap_m: f64,
+}
+
+/// A booked formation: the trains of `operator` with these numbers (and
+/// suffix letter, 0 for any) run with `vehicles` vehicles and `axles` axles.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Formation {
+    pub operator: u8,
+    pub train_numbers: Vec<u32>,
+    pub suffix: u8,
+    pub vehicles: u8,
+    pub axles: u16,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -976,6 +1018,8 @@ pub struct SiteConfig {
     pub storage: Storage,
     pub uplink: Uplink,
     pub crosstalk: RawCrosstalk,
+    /// The booked formations, in the order written.
+    pub formations: Vec<Formation>,
 }
 
 /// One problem found in a configuration: the dotted key and what is wrong.
@@ -1059,6 +1103,65 @@ fn parse_direction(s: &str) -> Option<TravelDirection> {
         "increasing" => Some(TravelDirection::Increasing),
         "decreasing" => Some(TravelDirection::Decreasing),
         _ => None,
+    }
+}
+
+impl RawSiteConfig {
+    /// The `[[formation]]` tables; a train number may be booked once (per
+    /// operator and suffix).
+    fn validate_formations(&self, p: &mut Problems) -> Vec<Formation> {
+        let mut out: Vec<Formation> = Vec::new();
+        let mut seen: std::collections::HashMap<(u8, u32, u8), usize> =
+            std::collections::HashMap::new();
+        for (i, f) in self.formations.iter().enumerate() {
+            let key = |k: &str| format!("formation[{i}].{k}");
+            let suffix = match f.suffix.as_deref() {
+                None => 0,
+                Some(s) if s.len() == 1 && s.as_bytes()[0].is_ascii_uppercase() => s.as_bytes()[0],
+                Some(s) => {
+                    p.push(key("suffix"), format!("must be one letter A-Z, got {s:?}"));
+                    0
+                }
+            };
+            if f.train_numbers.is_empty() {
+                p.push(key("train_numbers"), "must name at least one train number");
+            }
+            if f.vehicles == 0 {
+                p.push(key("vehicles"), "must be at least 1");
+            }
+            if f.axles < 2 * u16::from(f.vehicles) {
+                p.push(
+                    key("axles"),
+                    format!(
+                        "{} axles for {} vehicles: a vehicle has at least two",
+                        f.axles, f.vehicles
+                    ),
+                );
+            }
+            for &n in &f.train_numbers {
+                match seen.insert((f.operator, n, suffix), i) {
+                    Some(j) if j == i => {
+                        p.push(key("train_numbers"), format!("lists train {n} twice"))
+                    }
+                    Some(j) => p.push(
+                        key("train_numbers"),
+                        format!(
+                            "train {n} of operator {} is already booked in formation[{j}]",
+                            f.operator
+                        ),
+                    ),
+                    None => {}
+                }
+            }
+            out.push(Formation {
+                operator: f.operator,
+                train_numbers: f.train_numbers.clone(),
+                suffix,
+                vehicles: f.vehicles,
+                axles: f.axles,
+            });
+        }
+        out
     }
 }
 
@@ -1703,6 +1806,13 @@ impl RawSiteConfig {
         if d.min_valid_speed_kmh.is_nan() || d.min_valid_speed_kmh < 0.0 {
             p.push("detection.min_valid_speed_kmh", "must be zero or positive");
         }
+        if !(d.formation_close_gap_m > 0.0 && d.formation_close_gap_m < d.max_axle_gap_m) {
+            p.push(
+                "detection.formation_close_gap_m",
+                "must be positive and shorter than detection.max_axle_gap_m",
+            );
+        }
+        let formations = self.validate_formations(&mut p);
 
         // thresholds
         let t = &self.thresholds;
@@ -1923,6 +2033,7 @@ impl RawSiteConfig {
                 min_valid_speed_kmh: d.min_valid_speed_kmh,
                 zero_tracking_tau_s: d.zero_tracking_tau_s,
                 close_on_consist: d.close_on_consist,
+                formation_close_gap_m: d.formation_close_gap_m,
             },
             thresholds: Thresholds {
                 imbalance_percent: t.imbalance_percent,
@@ -1958,6 +2069,7 @@ impl RawSiteConfig {
                 max_queued_bytes: self.storage.max_queued_mb.saturating_mul(1 << 20),
             },
             crosstalk: self.crosstalk,
+            formations,
             uplink: Uplink {
                 host: broker.host,
                 port: broker.port,
@@ -2042,6 +2154,73 @@ mod tests {
         ] {
             assert!(keys.iter().any(|x| x == k), "{k} missing from {keys:?}");
         }
+    }
+
+    #[test]
+    fn booked_formations_are_read_and_checked() {
+        let table = |body: &str| format!("{REFERENCE_SITE_TOML}\n{body}");
+        let s = parse(&table(
+            "[[formation]]\noperator = 3\ntrain_numbers = [1234, 1236]\nsuffix = \"M\"\nvehicles = 4\naxles = 16\n\n\
+             [[formation]]\noperator = 9\ntrain_numbers = [8103]\nvehicles = 6\naxles = 26\n",
+        ))
+        .expect("valid");
+        assert_eq!(
+            s.formations,
+            vec![
+                Formation {
+                    operator: 3,
+                    train_numbers: vec![1234, 1236],
+                    suffix: b'M',
+                    vehicles: 4,
+                    axles: 16
+                },
+                Formation {
+                    operator: 9,
+                    train_numbers: vec![8103],
+                    suffix: 0,
+                    vehicles: 6,
+                    axles: 26
+                },
+            ]
+        );
+        assert!(
+            parse(REFERENCE_SITE_TOML)
+                .expect("valid")
+                .formations
+                .is_empty()
+        );
+
+        let bad = problems(&table(
+            "[[formation]]\noperator = 3\ntrain_numbers = [1234]\nsuffix = \"mx\"\nvehicles = 4\naxles = 7\n\n\
+             [[formation]]\noperator = 3\ntrain_numbers = []\nvehicles = 0\naxles = 4\n\n\
+             [[formation]]\noperator = 9\ntrain_numbers = [8103, 8103]\nvehicles = 2\naxles = 8\n",
+        ));
+        let has =
+            |key: &str, text: &str| bad.iter().any(|p| p.key == key && p.problem.contains(text));
+        assert!(has("formation[0].suffix", "one letter"), "{bad:?}");
+        assert!(has("formation[0].axles", "at least two"), "{bad:?}");
+        assert!(has("formation[1].train_numbers", "at least one"), "{bad:?}");
+        assert!(has("formation[1].vehicles", "at least 1"), "{bad:?}");
+        assert!(
+            has("formation[2].train_numbers", "lists train 8103 twice"),
+            "{bad:?}"
+        );
+        assert_eq!(bad.len(), 5, "{bad:?}");
+
+        // The same train booked twice over two tables.
+        let twice = problems(&table(
+            "[[formation]]\noperator = 3\ntrain_numbers = [1234]\nvehicles = 4\naxles = 16\n\n\
+             [[formation]]\noperator = 3\ntrain_numbers = [1234]\nvehicles = 3\naxles = 12\n",
+        ));
+        assert_eq!(twice.len(), 1, "{twice:?}");
+        assert_eq!(twice[0].key, "formation[1].train_numbers");
+        assert!(twice[0].problem.contains("formation[0]"), "{twice:?}");
+
+        let gap = problems(&REFERENCE_SITE_TOML.replace(
+            "formation_close_gap_m = 6.0",
+            "formation_close_gap_m = 40.0",
+        ));
+        assert_eq!(gap[0].key, "detection.formation_close_gap_m");
     }
 
     #[test]
