@@ -12,7 +12,7 @@ With --threads, the stages run as threads of one `wayside run` process.
 
 Usage: scripts/bench-live.py [--threads] [SCENARIO ...]
 (default: commuter-4car-80kmh freight-40-uneven; release binaries in
-target/release, built with `cargo build --release --bin wayside --bin sim-rig`)
+target/release, built with `cargo build --release --workspace --bins`)
 """
 
 import os
@@ -26,6 +26,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # WAYSIDE_BIN: another build of the daemon, to compare two builds back to back.
 WAYSIDE = os.environ.get("WAYSIDE_BIN") or os.path.join(REPO, "target/release/wayside")
 SIMRIG = os.path.join(REPO, "target/release/sim-rig")
+# WAYSIDE_SITE: another site file, for a build that reads an older schema.
+SITE = os.environ.get("WAYSIDE_SITE") or os.path.join(REPO, "config/site.toml")
 STAGES = ["storage", "uplink", "analyzers", "pass-detector", "acquisition"]
 TCK = os.sysconf("SC_CLK_TCK")
 
@@ -120,7 +122,7 @@ def main():
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(0.3)
     ns = f"live-{os.getpid()}"
-    common = ["--config", os.path.join(REPO, "config/site.toml"), "--broker",
+    common = ["--config", SITE, "--broker",
               f"mqtt://127.0.0.1:{port}", "--namespace", ns, "--data-dir", os.path.join(tmp, "data")]
     env = dict(os.environ, RUST_LOG="warn")
     procs = {}

@@ -101,7 +101,15 @@ pub fn run(
             busy = true;
             an.push_event(e.payload(), &mut out);
         }
-        let sent = !out.is_empty();
+        // Storage is woken for what goes on to the depot (alarms, train
+        // reports) and for the end of a stream; per-axle and per-vehicle
+        // results wait in its queue for its next turn (100 ms at most).
+        let urgent = out.iter().any(|r| {
+            matches!(
+                r.result_kind(),
+                Some(ResultKind::Alarm | ResultKind::Pass | ResultKind::EndOfStream)
+            )
+        });
         report.health.sent += out.len() as u64;
         for r in out.drain(..) {
             // (A restarted acquisition stage streams on after its marker.)
@@ -113,8 +121,7 @@ pub fn run(
                 .send()
                 .map_err(|e| err(RESULTS.name)(format!("{e:?}")))?;
         }
-        if sent {
-            // Storage sleeps until results come (an alarm is on its way).
+        if urgent {
             bell.ring();
         }
         if report.due() {

@@ -139,10 +139,10 @@ const RETRY_MAX: Duration = Duration::from_secs(5);
 /// How often a refusal is logged again, and health is reported at the least.
 const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(60);
 const HEALTH_EVERY: Duration = Duration::from_secs(5);
-/// The longest storage sleeps between turns when idle: results and
-/// acknowledgements wake it at once (the analysers and uplink ring
-/// [`services::STORAGE_BELL`]); health snapshots, retention and a signal
-/// are taken at the next turn.
+/// The longest storage sleeps between turns when idle: alarms, train
+/// reports and acknowledgements wake it at once (the analysers and uplink
+/// ring [`services::STORAGE_BELL`]); per-axle and per-vehicle results,
+/// health snapshots, retention and a signal are taken at the next turn.
 const IDLE_WAIT: Duration = Duration::from_millis(100);
 /// The sampler's sleep at live pace: about 140 of the 512 blocks its queue
 /// holds. Raw windows and traces wait for it, but their alarms and reports
@@ -196,8 +196,11 @@ fn count_samples(q: &Queued, stats: &StorageStats) {
     );
 }
 
-fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), StorageError> {
+/// Stores one result; true when it queued a message for uplink (a train
+/// report or an alarm).
+fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<bool, StorageError> {
     let r = &q.r;
+    let mut queued = false;
     match r.result_kind() {
         Some(ResultKind::Axle) => {
             store.record_axle(r)?;
@@ -213,6 +216,7 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), 
         Some(ResultKind::Alarm) if store.alarm_is_recorded(r)? => {}
         Some(ResultKind::Pass) => {
             let id = store.complete_pass_with_trace(r, &q.traces)?;
+            queued = true;
             stats.passes.fetch_add(1, Ordering::Relaxed);
             count_samples(q, stats);
             tracing::info!(
@@ -225,6 +229,7 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), 
         }
         Some(ResultKind::Alarm) => {
             let id = store.record_alarm_with_windows(r, &q.windows)?;
+            queued = true;
             stats.alarms.fetch_add(1, Ordering::Relaxed);
             count_samples(q, stats);
             tracing::warn!(
@@ -241,7 +246,7 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<(), 
         }
         Some(ResultKind::EndOfStream) | None => {}
     }
-    Ok(())
+    Ok(queued)
 }
 
 /// The sampler thread: storage's subscriber on the samples service, feeding
@@ -569,6 +574,8 @@ impl Writer<'_> {
             return;
         };
         let mut written = 0;
+        // Messages queued for uplink by this turn.
+        let mut for_uplink = 0;
         let mut failed = None;
         while let Some(q) = self.queue.front() {
             // A bounded batch, so that acknowledgements (and new results)
@@ -581,8 +588,9 @@ impl Writer<'_> {
                 // The alarm or train report is written (and queued for
                 // uplink) now; its samples follow once they are in the ring.
                 match write_one(store, q, &self.stats) {
-                    Ok(()) => {
+                    Ok(queued) => {
                         written += 1;
+                        for_uplink += usize::from(queued);
                         if let Some(q) = self.queue.pop_front() {
                             self.later.push_back(q);
                         }
@@ -595,8 +603,9 @@ impl Writer<'_> {
                 }
             }
             match write_one(store, q, &self.stats) {
-                Ok(()) => {
+                Ok(queued) => {
                     written += 1;
+                    for_uplink += usize::from(queued);
                     let q = self.queue.pop_front();
                     if let Some(q) = q {
                         self.queued_bytes = self.queued_bytes.saturating_sub(q.bytes());
@@ -690,10 +699,11 @@ impl Writer<'_> {
         if written > 0 || acked > 0 {
             self.outbox_len = store.outbox_len().unwrap_or(0).max(0) as u64;
         }
-        if written > 0
+        if for_uplink > 0
             && let Some(b) = &self.outbox_bell
         {
-            // Uplink sleeps until the outbox has rows for it.
+            // Uplink sleeps until the outbox has rows for it (per-axle and
+            // per-vehicle rows are not sent on).
             b.ring();
         }
         if let Some(e) = failed {
@@ -1006,8 +1016,10 @@ pub fn run(
             } else if w.refusal.is_some() {
                 SHORT_WAIT
             } else {
-                // The analysers ring when they send results; acknowledgements
-                // and health snapshots wait for the next turn.
+                // The analysers ring when they send an alarm, a train report
+                // or the end of a stream; per-axle and per-vehicle results,
+                // acknowledgements and health snapshots wait for the next
+                // turn.
                 IDLE_WAIT
             };
             if !busy && let Some(p) = &w.health_pub {
