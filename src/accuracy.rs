@@ -68,6 +68,18 @@ pub fn run_log(site: &LoadedSite, text: &str) -> LogRun {
 /// [`run_log`] with the assembler's blocks closed at `span_ns` of source
 /// time, as for a live source (`Some(LIVE_BLOCK_SPAN_NS)`).
 pub fn run_log_spanned(site: &LoadedSite, text: &str, span_ns: Option<i64>) -> LogRun {
+    run_log_edited(site, text, span_ns, &mut |_| {})
+}
+
+/// [`run_log_spanned`] with each detector event passed through `edit` on
+/// its way to the analysers (the events kept in the run are as edited): to
+/// see what the analysers make of events that disagree with the samples.
+pub fn run_log_edited(
+    site: &LoadedSite,
+    text: &str,
+    span_ns: Option<i64>,
+    edit: &mut dyn FnMut(&mut DetectorEvent),
+) -> LogRun {
     let mut asm = Assembler::new(site.wire.clone());
     if let Some(span) = span_ns {
         asm.set_max_block_span(span);
@@ -89,19 +101,20 @@ pub fn run_log_spanned(site: &LoadedSite, text: &str, span_ns: Option<i64>) -> L
     let mut events = Vec::new();
     let mut results = Vec::new();
     let mut bad_lines = 0;
-    let feed = |outs: &mut Vec<Output>,
-                det: &mut Detector,
-                an: &mut Analyzer,
-                ev: &mut Vec<DetectorEvent>,
-                events: &mut Vec<DetectorEvent>,
-                results: &mut Vec<ResultMessage>| {
+    let mut feed = |outs: &mut Vec<Output>,
+                    det: &mut Detector,
+                    an: &mut Analyzer,
+                    ev: &mut Vec<DetectorEvent>,
+                    events: &mut Vec<DetectorEvent>,
+                    results: &mut Vec<ResultMessage>| {
         for o in outs.drain(..) {
             match o {
                 Output::Beacon(b) => det.push_beacon(&b),
                 Output::Block(b) => {
                     an.push_block(&b, results);
                     det.push(&b, ev);
-                    for e in ev.drain(..) {
+                    for mut e in ev.drain(..) {
+                        edit(&mut e);
                         an.push_event(&e, results);
                         events.push(e);
                     }

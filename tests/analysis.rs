@@ -4,7 +4,9 @@
 use wayside::accuracy::{Stat, evaluate_library, run_cores};
 use wayside_acquisition::LoadedSite;
 use wayside_sim_rig::{Scenario, SiteModel};
-use wayside_types::payload::{ResultKind, alarm_codes, wheel_flags};
+use wayside_types::payload::{
+    DetectorEvent, ResultKind, ResultMessage, alarm_codes, result_flags, wheel_flags,
+};
 
 use crate::common::repo;
 
@@ -101,6 +103,126 @@ fn library_results_are_within_the_stated_tolerances() {
         "{flats:?}"
     );
     assert!(healthy.n > 1000, "{healthy:?}");
+    // No axle the detector timed over the whole site contradicts its
+    // detection (light empty wagons, unloaded wheels in curves and flats
+    // included), and no pass is flagged. (An axle that reached only the
+    // first stations before its train reversed has no load to measure.)
+    let partial = result_flags::INCOMPLETE_STATIONS | result_flags::DIRECTION_UNKNOWN;
+    for (_, run, _) in &runs {
+        for r in &run.results {
+            if r.flags & result_flags::IMPLAUSIBLE_LOADS != 0 {
+                assert!(
+                    r.result_kind() == Some(ResultKind::Axle) && r.flags & partial != 0,
+                    "{}: {:?} {} flagged implausible ({:#x})",
+                    run.truth.scenario,
+                    r.result_kind(),
+                    r.axle_index,
+                    r.flags
+                );
+            }
+        }
+    }
+}
+
+/// Detector events that disagree with the samples (the samples' timing gone
+/// wrong, as when acquisition put a group's samples off their instants):
+/// each wheel's window falls between the wheels and reads about nothing.
+/// Those loads are flagged implausible, raise no alarm, and the report is
+/// not valid; the same train timed right has no such flag.
+#[test]
+fn loads_that_contradict_their_detection_are_flagged_not_reported_as_measured() {
+    let site = LoadedSite::reference().expect("site");
+    let model = SiteModel::build(&site.site).expect("model");
+    // The unevenly loaded freight (60 km/h): timed right, it raises
+    // imbalance alarms.
+    let sc =
+        Scenario::from_file(&repo().join("scenarios/freight-40-uneven.toml")).expect("scenario");
+    let mut sink = wayside_sim_rig::LogSink { out: Vec::new() };
+    wayside_sim_rig::generate_into(&site.site, &site.wire, &model, &sc, "f", &mut sink)
+        .expect("generate");
+    let text = String::from_utf8(sink.out).expect("utf-8");
+    let kinds = |run: &wayside::accuracy::LogRun, kind: ResultKind| -> Vec<ResultMessage> {
+        run.results
+            .iter()
+            .filter(|r| r.result_kind() == Some(kind))
+            .copied()
+            .collect()
+    };
+    let right = wayside::accuracy::run_log(&site, &text);
+    let axles = kinds(&right, ResultKind::Axle);
+    assert!(axles.len() >= 24, "{} axle results", axles.len());
+    assert!(
+        right
+            .results
+            .iter()
+            .all(|r| r.flags & result_flags::IMPLAUSIBLE_LOADS == 0),
+        "flagged when timed right"
+    );
+    assert!(
+        !kinds(&right, ResultKind::Alarm).is_empty(),
+        "the freight raises alarms"
+    );
+
+    // Every axle's times 55 ms late: at 60 km/h the wheels have run 0.92 m
+    // on, and the windows fall midway between the wheels of a bogie (1.8
+    // and 1.9 m apart) or in the gap behind it.
+    let late = 55_000_000;
+    let wrong = wayside::accuracy::run_log_edited(&site, &text, None, &mut |e| {
+        if e.event_kind() == Some(wayside_types::payload::DetectorEventKind::Axle) {
+            e.t_ns += late;
+            for t in &mut e.station_t_ns[..e.n_stations as usize] {
+                if *t != DetectorEvent::NO_TIME {
+                    *t += late;
+                }
+            }
+        }
+    });
+    // The last published result of each axle (corrected at the pass end).
+    let mut last: std::collections::BTreeMap<u32, ResultMessage> = Default::default();
+    for r in kinds(&wrong, ResultKind::Axle) {
+        last.insert(r.axle_index, r);
+    }
+    let indexes: std::collections::BTreeSet<u32> = axles.iter().map(|r| r.axle_index).collect();
+    assert_eq!(last.len(), indexes.len());
+    let on = site.site.detection.wheel_on_kn as f32;
+    for r in last.values() {
+        let sum = r.wheels[0].vertical_kn + r.wheels[1].vertical_kn;
+        assert!(
+            sum < on,
+            "axle {}: {sum} kN between the wheels",
+            r.axle_index
+        );
+        assert_ne!(
+            r.flags & result_flags::IMPLAUSIBLE_LOADS,
+            0,
+            "axle {}",
+            r.axle_index
+        );
+        assert!(
+            r.wheels
+                .iter()
+                .all(|w| w.flags & wheel_flags::IMPLAUSIBLE != 0),
+            "axle {}",
+            r.axle_index
+        );
+        assert!(r.imbalance_percent.is_nan(), "axle {}", r.axle_index);
+    }
+    let alarms = kinds(&wrong, ResultKind::Alarm);
+    assert!(
+        alarms.is_empty(),
+        "alarms from implausible loads: {:?}",
+        alarms.iter().map(|a| a.alarm.code).collect::<Vec<_>>()
+    );
+    let pass = kinds(&wrong, ResultKind::Pass);
+    assert_eq!(pass.len(), 1);
+    assert_ne!(pass[0].flags & result_flags::IMPLAUSIBLE_LOADS, 0);
+    for v in kinds(&wrong, ResultKind::Vehicle) {
+        assert!(
+            v.imbalance_percent.is_nan() || v.imbalance_percent == 0.0,
+            "vehicle {}",
+            v.vehicle_index
+        );
+    }
 }
 
 /// The curve scenario's short flange hit over a lateral crib: the Japanese

@@ -16,7 +16,7 @@ use crate::accel::{self, Envelope};
 use wayside_types::config::{ChannelKind, QpRule, SiteConfig, Thresholds};
 use wayside_types::payload::{
     AlarmInfo, DetectorEvent, DetectorEventKind, ResultKind, ResultMessage, SampleBlock,
-    WheelResult, alarm_codes, wheel_flags,
+    WheelResult, alarm_codes, result_flags, wheel_flags,
 };
 use wayside_types::units::{Rail, kn_to_tonnes};
 
@@ -202,6 +202,9 @@ pub struct AnalyzerStats {
     pub wheels_without_data: u64,
     /// Passes the detector ended without an axle (not reported).
     pub passes_without_axles: u64,
+    /// Axles whose loads did not match their detection
+    /// ([`result_flags::IMPLAUSIBLE_LOADS`]), as published at the pass end.
+    pub implausible_axles: u64,
 }
 
 /// The analyser.
@@ -219,6 +222,8 @@ pub struct Analyzer {
     wheel_diameter_m: f64,
     stations_x: Vec<f64>,
     min_qp_load_kn: f64,
+    /// The detector's threshold for a wheel in a crib.
+    wheel_on_kn: f64,
     th: Thresholds,
     /// Cross-talk per rail: vertical reads a·Q, lateral reads b·P.
     crosstalk: [(f64, f64); 2],
@@ -295,6 +300,7 @@ impl Analyzer {
             wheel_diameter_m: site.detection.nominal_wheel_diameter_m,
             stations_x: site.stations.iter().map(|s| s.position_m).collect(),
             min_qp_load_kn: site.thresholds.min_vertical_for_qp_kn,
+            wheel_on_kn: site.detection.wheel_on_kn,
             th: site.thresholds.clone(),
             crosstalk: [
                 site.crosstalk.for_rail(Rail::A),
@@ -533,16 +539,19 @@ impl Analyzer {
                     // its side of the train (absolute alarms already raised
                     // are not repeated).
                     for rail in 0..2 {
-                        let mut temps: Vec<f64> = p
-                            .axles
-                            .iter()
+                        let plausible = || {
+                            p.axles
+                                .iter()
+                                .filter(|a| a.flags & result_flags::IMPLAUSIBLE_LOADS == 0)
+                        };
+                        let mut temps: Vec<f64> = plausible()
                             .map(|a| a.wheels[rail].box_above_ambient_k as f64)
                             .filter(|t| t.is_finite())
                             .collect();
                         let Some(med) = median(&mut temps) else {
                             continue;
                         };
-                        for a in &p.axles {
+                        for a in plausible() {
                             let t = a.wheels[rail].box_above_ambient_k as f64;
                             if t.is_finite()
                                 && t - med >= self.th.hot_box_outlier_k
@@ -570,7 +579,25 @@ impl Analyzer {
                         .iter()
                         .any(|a| a.wheels.iter().any(|w| w.flags & wheel_flags::NO_DATA != 0))
                     {
-                        r.flags |= wayside_types::payload::result_flags::DATA_GAP;
+                        r.flags |= result_flags::DATA_GAP;
+                    }
+                    // An axle timed over the whole site whose loads
+                    // contradict its detection: the measurement chain has
+                    // gone wrong (an axle that reached only the first
+                    // stations before its train reversed is flagged
+                    // itself, but says nothing of the chain).
+                    let partial =
+                        result_flags::INCOMPLETE_STATIONS | result_flags::DIRECTION_UNKNOWN;
+                    let implausible = p
+                        .axles
+                        .iter()
+                        .filter(|a| {
+                            a.flags & result_flags::IMPLAUSIBLE_LOADS != 0 && a.flags & partial == 0
+                        })
+                        .count();
+                    if implausible > 0 {
+                        r.flags |= result_flags::IMPLAUSIBLE_LOADS;
+                        self.stats.implausible_axles += implausible as u64;
                     }
                 }
                 r.total_load_kn = r.rail_load_kn[0] + r.rail_load_kn[1];
@@ -678,6 +705,9 @@ impl Analyzer {
     fn axle_alarms(&self, r: &ResultMessage) -> Vec<ResultMessage> {
         let th = &self.th;
         let mut out = Vec::new();
+        if r.flags & result_flags::IMPLAUSIBLE_LOADS != 0 {
+            return out;
+        }
         let level = |v: f64, levels: &[f64]| levels.iter().filter(|l| v >= **l).count() as u8;
         let nadal = th.nadal_limit();
         let mut box_alarm = false;
@@ -1100,7 +1130,17 @@ impl Analyzer {
             r.wheels[0].vertical_kn as f64,
             r.wheels[1].vertical_kn as f64,
         );
-        if r.wheels.iter().all(|w| w.flags & wheel_flags::NO_DATA == 0) && a + b > 0.0 {
+        let measured = r.wheels.iter().all(|w| w.flags & wheel_flags::NO_DATA == 0);
+        // The detector saw this axle on these bridges (a crib above
+        // wheel_on_kn); if both wheels together read less than that, the
+        // windows missed the wheels: the samples' timing or the wiring has
+        // gone wrong. Flagged, and kept out of imbalances and alarms.
+        if measured && a + b < self.wheel_on_kn {
+            for w in &mut r.wheels {
+                w.flags |= wheel_flags::IMPLAUSIBLE;
+            }
+            r.flags |= result_flags::IMPLAUSIBLE_LOADS;
+        } else if measured && a + b > 0.0 {
             r.imbalance_percent = (100.0 * (a - b).abs() / (a + b)) as f32;
             r.unloading_ratio = ((a - b).abs() / (a + b)) as f32;
             r.unloaded_rail = if a < b { 0 } else { 1 };
@@ -1167,7 +1207,10 @@ fn vehicle_result(ev: &DetectorEvent, axles: &[ResultMessage]) -> ResultMessage 
     let complete = axles
         .iter()
         .filter(|a| (a.axle_index as usize) >= first && (a.axle_index as usize) < last)
-        .all(|a| a.wheels.iter().all(|w| w.flags & wheel_flags::NO_DATA == 0));
+        .all(|a| {
+            a.flags & result_flags::IMPLAUSIBLE_LOADS == 0
+                && a.wheels.iter().all(|w| w.flags & wheel_flags::NO_DATA == 0)
+        });
     if r.total_load_kn > 0.0 && complete {
         r.imbalance_percent =
             100.0 * (r.rail_load_kn[0] - r.rail_load_kn[1]).abs() / r.total_load_kn;

@@ -114,6 +114,14 @@ pub fn run(
         for r in out.drain(..) {
             // (A restarted acquisition stage streams on after its marker.)
             ended = r.result_kind() == Some(ResultKind::EndOfStream);
+            if r.result_kind() == Some(ResultKind::Pass)
+                && r.flags & wayside_types::payload::result_flags::IMPLAUSIBLE_LOADS != 0
+            {
+                tracing::warn!(
+                    pass_id = %uuid::Uuid::from_bytes(r.pass_id),
+                    "some axles of the train read, both wheels together, less than the detection threshold on the bridges that detected them: the samples' timing or the wiring has gone wrong; their loads are flagged implausible and the report is not valid"
+                );
+            }
             let s = results
                 .loan_uninit()
                 .map_err(|e| err(RESULTS.name)(format!("{e:?}")))?;

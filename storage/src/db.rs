@@ -1451,4 +1451,43 @@ mod tests {
         assert!(!reader.passes().expect("passes")[0].uplink_pending);
         let _ = std::fs::remove_dir_all(dir);
     }
+
+    #[test]
+    fn loads_that_contradict_their_detection_are_not_valid_and_neither_is_the_report() {
+        use wayside_types::payload::{result_flags, wheel_flags};
+        let dir = tmp("implausible");
+        let site = site_in(&dir);
+        let mut store = Store::open(&site).expect("open");
+        let pass = [9u8; 16];
+        store.record_axle(&axle(pass, 1, 60.0)).expect("axle 1");
+        let mut bad = axle(pass, 2, 0.1);
+        bad.flags |= result_flags::IMPLAUSIBLE_LOADS;
+        for w in &mut bad.wheels {
+            w.flags |= wheel_flags::IMPLAUSIBLE;
+        }
+        store.record_axle(&bad).expect("axle 2");
+        let mut p = ResultMessage::new(ResultKind::Pass, pass);
+        p.axle_count = 2;
+        p.direction = 1;
+        p.flags = result_flags::IMPLAUSIBLE_LOADS;
+        store.complete_pass(&p).expect("complete");
+        let reader = Reader::open(store.path()).expect("reader");
+        let report = reader.report(&site, &uuid_text(&pass)).expect("report");
+        assert!(!report.validity.valid);
+        assert!(
+            report
+                .validity
+                .flags
+                .contains(&"implausible_loads".to_string()),
+            "{:?}",
+            report.validity.flags
+        );
+        assert!(report.axles[0].valid && report.axles[0].wheels.iter().all(|w| w.valid));
+        assert!(!report.axles[1].valid);
+        for w in &report.axles[1].wheels {
+            assert!(!w.valid);
+            assert_eq!(w.flags, vec!["implausible".to_string()]);
+        }
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

@@ -156,6 +156,7 @@ pub fn wheel_flag_names(flags: u16) -> Vec<String> {
         (wheel_flags::LIGHT_WHEEL, "light_wheel"),
         (wheel_flags::QP_EVENT_UNBOUNDED, "qp_event_unbounded"),
         (wheel_flags::ACCEL_IMPACT, "accel_impact"),
+        (wheel_flags::IMPLAUSIBLE, "implausible"),
     ]
     .into_iter()
     .filter(|(bit, _)| flags & bit != 0)
@@ -174,6 +175,7 @@ pub fn flag_names(flags: u32) -> Vec<String> {
         (result_flags::DIRECTION_UNKNOWN, "direction_unknown"),
         (result_flags::CONSIST_MISMATCH, "consist_mismatch"),
         (result_flags::DATA_GAP, "data_gap"),
+        (result_flags::IMPLAUSIBLE_LOADS, "implausible_loads"),
     ] {
         if flags & bit != 0 {
             v.push(name.to_string());
@@ -323,12 +325,15 @@ pub fn train_report(
                     coverage: r.get(15)?,
                     accel_peak_mps2: r.get(16)?,
                     cribs: r.get(4)?,
-                    valid: vertical.is_some() && wflags & wheel_flags::NO_DATA == 0,
+                    valid: vertical.is_some()
+                        && wflags & (wheel_flags::NO_DATA | wheel_flags::IMPLAUSIBLE) == 0,
                     flags: wheel_flag_names(wflags),
                 })
             })?
             .collect::<Result<Vec<_>, _>>()?;
-        let invalid = result_flags::LOW_SPEED | result_flags::DIRECTION_UNKNOWN;
+        let invalid = result_flags::LOW_SPEED
+            | result_flags::DIRECTION_UNKNOWN
+            | result_flags::IMPLAUSIBLE_LOADS;
         axles.push(AxleReport {
             index,
             vehicle,
@@ -365,7 +370,8 @@ pub fn train_report(
     let invalid = result_flags::LOW_SPEED
         | result_flags::TRUNCATED
         | result_flags::DIRECTION_UNKNOWN
-        | result_flags::DATA_GAP;
+        | result_flags::DATA_GAP
+        | result_flags::IMPLAUSIBLE_LOADS;
     Ok(TrainReport {
         schema: TRAIN_REPORT_SCHEMA.to_string(),
         message_id: message_id.to_string(),

@@ -227,6 +227,11 @@ pub mod result_flags {
     /// Some wheels of the pass have no measurement (a bus went down or fell
     /// silent while the train passed): the train's totals are incomplete.
     pub const DATA_GAP: u32 = 1 << 6;
+    /// Some axles' wheels read together less than the detector needs to see
+    /// one wheel, on the bridges that detected them: their windows missed
+    /// the wheels (the samples' timing or the wiring has gone wrong). Their
+    /// loads are not measurements.
+    pub const IMPLAUSIBLE_LOADS: u32 = 1 << 7;
 }
 
 /// Pass boundaries, axles and vehicles, from the pass detector.
@@ -314,6 +319,9 @@ pub mod wheel_flags {
     /// The rail accelerometer saw an impact above the evidence level while
     /// this wheel was the one nearest to it.
     pub const ACCEL_IMPACT: u16 = 1 << 4;
+    /// This wheel's axle read, both wheels together, less than the
+    /// detector's threshold for one wheel ([`super::result_flags::IMPLAUSIBLE_LOADS`]).
+    pub const IMPLAUSIBLE: u16 = 1 << 5;
 }
 
 /// The results of one wheel.
