@@ -109,7 +109,7 @@ mark() { echo "\$1 \$(date +%s.%N)" >> \$W/marks; }
 # The simulator stands in for the site's converters, which nothing on the
 # PC can slow down: it runs at real-time priority, ahead of everything else
 # in the guest.
-live() { chrt -f 50 "$BIN/sim-rig" live --log "\$W/\$1.log" --site "\$W/site.toml" --interface can0=vcan0,can1=vcan1 >> \$W/live.out 2>&1; }
+live() { n=\$1; shift; chrt -f 50 "$BIN/sim-rig" live --log "\$W/\$n.log" --site "\$W/site.toml" --interface can0=vcan0,can1=vcan1 "\$@" >> \$W/live.out 2>&1; }
 ip link set lo up
 [ -d /dev/shm ] || mkdir -p /dev/shm
 mountpoint -q /dev/shm || mount -t tmpfs tmpfs /dev/shm
@@ -160,13 +160,18 @@ health=\$!
 # Let the stages finish starting (the uplink connects, storage opens).
 cap_start daemon
 sleep 5
-mark commuter-start; live commuter; mark commuter-end
-# The freight comes from a new sender right after (0.7-1.8 s between their
-# frames, within acquisition's 2 s fill limit), its counters started
-# afresh, as from a converter that restarted: every group must start a new
-# timeline, not count on from the old counters (which put the freight's
-# wheels between their flat-top windows: 0 kN).
-mark freight-start; live freight; mark freight-end
+# The freight comes from a new sender 1 s after the commuter's last frame
+# (within acquisition's 2 s fill limit), its counters started afresh, as
+# from a converter that restarted: every group must start a new timeline,
+# not count on from the old counters (which put the freight's wheels
+# between their flat-top windows: 0 kN). The sender is started now and
+# waits, ready, so that how long it takes to start in the emulated guest
+# (0.7-2.5 s) does not set the gap.
+rm -f \$W/commuter.sent
+live freight --start-when \$W/commuter.sent --start-delay-ms 1000 &
+freight=\$!
+mark commuter-start; live commuter; touch \$W/commuter.sent; mark commuter-end
+mark freight-start; wait \$freight; mark freight-end
 cp /proc/net/softnet_stat \$W/softnet_stat.before-fault
 cap_stop daemon
 sleep 1
@@ -329,7 +334,14 @@ else:
     compare("commuter", live[0], rep["commuter"][0])
     compare("freight", live[1], rep["freight"][0])
     restarts = open(f"{W}/daemon.log").read().count("timeline starts afresh")
-    print(f"vcan rig: {restarts} group timelines started afresh after a new sender's first frames (7 groups a sender that starts within 2 s of the last one's frames)")
+    print(f"vcan rig: {restarts} group timelines started afresh after a new sender's first frames (the freight's 7 groups, 1 s after the commuter's last frame)")
+    # Each group restarts unless its new counter lands within 3 of where
+    # the old one would be (then it is counted on, 1.5 ms off at most).
+    if restarts < 1:
+        fail("no group timeline started afresh for the freight, sent by a new sender 1 s after the commuter")
+    for k in (0, 1, 3):
+        if "implausible_loads" in (live[k].get("validity") or {}).get("flags", []):
+            fail(f"pass {k + 1} was stored with loads that contradict its detection: {live[k].get('validity')}")
     compare("commuter after the faults", live[3], rep["commuter"][0])
     print(f"vcan rig: the train with vcan0 down for {marks['up'] - marks['down']:.1f} s: {live[2]['axle_count']} axles, validity {live[2].get('validity')}")
     # Its wheels over rail A had no samples: the report must say so.

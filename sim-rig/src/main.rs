@@ -56,6 +56,14 @@ enum Command {
         truth: Option<PathBuf>,
         #[arg(long)]
         site: Option<PathBuf>,
+        /// Get ready (site, sockets), then wait until this file exists
+        /// before sending: a sender started early begins at a set moment,
+        /// however long the process took to start.
+        #[arg(long)]
+        start_when: Option<PathBuf>,
+        /// Then wait this long more.
+        #[arg(long, default_value_t = 0)]
+        start_delay_ms: u64,
     },
     /// List the scenarios in a folder with their purpose.
     List {
@@ -185,6 +193,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             interface,
             truth,
             site,
+            start_when,
+            start_delay_ms,
         } => {
             let site = LoadedSite::from_file_or_reference(site.as_deref())?;
             let mut map = HashMap::new();
@@ -205,6 +215,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
             let mut sink = open_live(&site.site, &map)?;
+            if let Some(path) = &start_when {
+                while !path.exists() {
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+            }
+            std::thread::sleep(std::time::Duration::from_millis(start_delay_ms));
             let what = match (scenario, log) {
                 (Some(scenario), _) => {
                     let sc = Scenario::from_file(&scenario)?;
