@@ -340,9 +340,11 @@ pub struct RawDetection {
     #[serde(default = "default_wheel_diameter")]
     pub nominal_wheel_diameter_m: f64,
     /// End the pass as soon as the axles the beacon's consist telegram
-    /// announced have crossed every crib (both its axle and vehicle counts
+    /// announced, or the roster (`[[formation]]`) booked for the train it
+    /// named, have crossed every crib (both the axle and the vehicle counts
     /// must agree), instead of waiting `pass_end_quiet_ms`. A site whose
-    /// tags may under-announce a train sets this false.
+    /// tags may under-announce a train, or whose roster may be wrong, sets
+    /// this false.
     #[serde(default = "default_true")]
     pub close_on_consist: bool,
     /// A train closed on its booked formation (`[[formation]]`, no consist
