@@ -403,9 +403,13 @@ fn main() -> anyhow::Result<()> {
         let known_by = match &sc.beacon {
             Some(b) if b.consist => EndKnownBy::Telegram,
             Some(b)
-                if site.site.formations.iter().any(|f| {
-                    f.operator == b.operator && f.train_numbers.contains(&b.train_number)
-                }) =>
+                if wayside_types::config::booking(
+                    &site.site.formations,
+                    b.operator,
+                    b.train_number,
+                    b.suffix.bytes().next().unwrap_or(0),
+                )
+                .is_some() =>
             {
                 EndKnownBy::Roster
             }

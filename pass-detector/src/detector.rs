@@ -9,9 +9,9 @@
 //! pulse of every channel is the k-th axle; its times over the stations give
 //! speed (a least-squares fit of time against position) and direction.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 
-use wayside_types::config::{ChannelKind, SiteConfig};
+use wayside_types::config::{self, ChannelKind, Formation, SiteConfig};
 use wayside_types::payload::{
     BeaconEvent, ChannelHealth, DetectorEvent, DetectorEventKind, MAX_HEALTH_CHANNELS,
     MAX_STATIONS, SampleBlock, TrainId, block_flags, result_flags,
@@ -183,8 +183,8 @@ pub struct Detector {
     quiet_ns: i64,
     /// Close a pass once its consist telegram's axles have crossed.
     close_on_consist: bool,
-    /// (operator, train number, suffix or 0) → booked (axles, vehicles).
-    formations: HashMap<(u8, u32, u8), (u16, u8)>,
+    /// The roster (`[[formation]]`).
+    formations: Vec<Formation>,
     /// A train closed on its booked formation runs this far on first.
     formation_close_gap_m: f64,
     /// Time of the first sample of any bridge.
@@ -258,15 +258,7 @@ impl Detector {
             off_kn: d.wheel_off_kn,
             quiet_ns: d.pass_end_quiet_ms as i64 * 1_000_000,
             close_on_consist: d.close_on_consist,
-            formations: site
-                .formations
-                .iter()
-                .flat_map(|f| {
-                    f.train_numbers
-                        .iter()
-                        .map(move |&n| ((f.operator, n, f.suffix), (f.axles, f.vehicles)))
-                })
-                .collect(),
+            formations: site.formations.clone(),
             formation_close_gap_m: d.formation_close_gap_m,
             first_t: None,
             beacon_window_ns: (d.beacon_window_s * 1e9) as i64,
@@ -1086,17 +1078,18 @@ impl Detector {
                 booked: false,
             });
         }
-        if !train.is_identified() || self.formations.is_empty() {
+        if !train.is_identified() {
             return None;
         }
-        let key = (train.operator, train.train_number, train.suffix);
-        let &(axles, vehicles) = self
-            .formations
-            .get(&key)
-            .or_else(|| self.formations.get(&(key.0, key.1, 0)))?;
+        let f = config::booking(
+            &self.formations,
+            train.operator,
+            train.train_number,
+            train.suffix,
+        )?;
         Some(ExpectedConsist {
-            axles: axles as usize,
-            vehicles: vehicles as usize,
+            axles: f.axles as usize,
+            vehicles: f.vehicles as usize,
             booked: true,
         })
     }

@@ -926,6 +926,21 @@ pub struct Formation {
     pub axles: u16,
 }
 
+/// The booking of a train the beacon named (`suffix` 0 when it sent none):
+/// the one for its own suffix letter, else one for any suffix.
+pub fn booking(
+    formations: &[Formation],
+    operator: u8,
+    train_number: u32,
+    suffix: u8,
+) -> Option<&Formation> {
+    let books = |f: &&Formation, s: u8| {
+        f.operator == operator && f.suffix == s && f.train_numbers.contains(&train_number)
+    };
+    let own = formations.iter().find(|f| suffix != 0 && books(f, suffix));
+    own.or_else(|| formations.iter().find(|f| books(f, 0)))
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Thresholds {
     pub imbalance_percent: f64,
@@ -2191,6 +2206,18 @@ mod tests {
                 .formations
                 .is_empty()
         );
+        // A train's own suffix first, else a booking for any suffix.
+        let both = parse(&table(
+            "[[formation]]\noperator = 3\ntrain_numbers = [1234]\nvehicles = 3\naxles = 12\n\n\
+             [[formation]]\noperator = 3\ntrain_numbers = [1234]\nsuffix = \"M\"\nvehicles = 4\naxles = 16\n",
+        ))
+        .expect("valid");
+        let axles = |suffix| booking(&both.formations, 3, 1234, suffix).map(|f| f.axles);
+        assert_eq!(axles(b'M'), Some(16));
+        assert_eq!(axles(b'K'), Some(12));
+        assert_eq!(axles(0), Some(12));
+        assert_eq!(booking(&both.formations, 9, 1234, 0), None);
+        assert_eq!(booking(&both.formations, 3, 1235, b'M'), None);
 
         let bad = problems(&table(
             "[[formation]]\noperator = 3\ntrain_numbers = [1234]\nsuffix = \"mx\"\nvehicles = 4\naxles = 7\n\n\
