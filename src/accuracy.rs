@@ -308,11 +308,17 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
         by_index.insert(r.axle_index, r);
     }
     let axles: Vec<&ResultMessage> = by_index.into_values().collect();
-    let vehicles: Vec<&ResultMessage> = run
+    // A vehicle is published when the next one's first axle completes it,
+    // and again, corrected, at the pass end: the last result counts.
+    let mut vehicles_by_index: std::collections::BTreeMap<u32, &ResultMessage> = Default::default();
+    for r in run
         .results
         .iter()
         .filter(|r| r.result_kind() == Some(ResultKind::Vehicle) && r.pass_id == p.pass_id)
-        .collect();
+    {
+        vehicles_by_index.insert(r.vehicle_index, r);
+    }
+    let vehicles: Vec<&ResultMessage> = vehicles_by_index.values().copied().collect();
     s.vehicles_ok = t.reverses
         || vehicles.len() == t.vehicles.len()
             && vehicles
@@ -376,12 +382,7 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
             }
         }
         s.mass_err_pct = Some(100.0 * (p.mass_t as f64 - t.mass_t) / t.mass_t);
-        let mut vehicles_by_index: std::collections::BTreeMap<u32, &ResultMessage> =
-            Default::default();
-        for v in &vehicles {
-            vehicles_by_index.insert(v.vehicle_index, v);
-        }
-        for (v, tv) in vehicles_by_index.values().zip(&t.vehicles) {
+        for (v, tv) in vehicles.iter().zip(&t.vehicles) {
             if v.imbalance_percent.is_finite() {
                 s.imbalance_err_pp
                     .push(v.imbalance_percent as f64 - tv.imbalance_percent);

@@ -2,6 +2,7 @@
 
 use wayside::accuracy::{FAULT_SCENARIOS, compare_alarms, evaluate_library};
 use wayside_acquisition::LoadedSite;
+use wayside_types::payload::{ResultKind, alarm_codes};
 
 use crate::common::repo;
 
@@ -52,6 +53,48 @@ fn alarms_are_raised_where_the_truth_says_and_nowhere_else() {
             }
         }
     }
+}
+
+/// A vehicle's imbalance is judged as soon as the next vehicle's first axle
+/// shows its bogies complete, not when the train has left: on the 40-wagon
+/// freight, each alarmed wagon's alarm goes out before the next wagon's
+/// first axle is reported.
+#[test]
+fn a_vehicle_imbalance_is_alarmed_before_the_next_vehicle_has_passed() {
+    let site = LoadedSite::reference().expect("site");
+    let runs = evaluate_library(&site, &repo().join("scenarios")).expect("library");
+    let mut checked = 0;
+    for (_, run, _) in &runs {
+        let Some(t) = run.truth.trains.first().filter(|t| !t.reverses) else {
+            continue;
+        };
+        for (i, r) in run.results.iter().enumerate() {
+            if r.result_kind() != Some(ResultKind::Alarm)
+                || r.alarm.code != alarm_codes::VEHICLE_IMBALANCE
+                || r.vehicle_index as usize >= t.vehicles.len()
+            {
+                continue;
+            }
+            // The next vehicle's first axle, as first published.
+            let next = t.vehicles[r.vehicle_index as usize].first_axle;
+            let at = run.results.iter().position(|a| {
+                a.result_kind() == Some(ResultKind::Axle)
+                    && a.pass_id == r.pass_id
+                    && a.axle_index == next
+            });
+            assert!(
+                at.is_some_and(|at| i < at),
+                "{}: vehicle {}'s alarm (result {i}) came after axle {next} ({at:?})",
+                run.truth.scenario,
+                r.vehicle_index
+            );
+            checked += 1;
+        }
+    }
+    assert!(
+        checked >= 2,
+        "the library has vehicles alarmed before its last: {checked}"
+    );
 }
 
 #[test]

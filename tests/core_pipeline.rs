@@ -62,11 +62,15 @@ fn check_loads(run: &Run, tol: f64) {
         pass.mass_t,
         truth.mass_t
     );
+    // Each vehicle is published twice: when the next one completes it,
+    // and corrected at the pass end.
     let vehicles = run
         .results
         .iter()
         .filter(|r| r.result_kind() == Some(ResultKind::Vehicle))
-        .count();
+        .map(|r| r.vehicle_index)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
     assert_eq!(vehicles, truth.vehicles.len(), "vehicle count");
 }
 

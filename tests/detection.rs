@@ -99,6 +99,40 @@ fn every_library_train_is_detected_exactly() {
                 );
             }
         }
+        // A vehicle is announced as soon as it is complete: right before the
+        // next vehicle's first axle, and the last one before the pass end.
+        for (i, e) in run.events.iter().enumerate() {
+            if e.event_kind() != Some(DetectorEventKind::Vehicle) {
+                continue;
+            }
+            let next = run.events[i + 1..]
+                .iter()
+                .find(|n| n.pass_id == e.pass_id)
+                .map(|n| (n.event_kind(), n.axle_index));
+            let after_its_axles = run.events[..i]
+                .iter()
+                .filter(|a| {
+                    a.pass_id == e.pass_id && a.event_kind() == Some(DetectorEventKind::Axle)
+                })
+                .count() as u32;
+            let ok = match next {
+                Some((Some(DetectorEventKind::Axle), k)) => {
+                    k == e.axle_index + e.axle_count && after_its_axles == k - 1
+                }
+                Some((Some(DetectorEventKind::Vehicle | DetectorEventKind::PassEnd), _)) => {
+                    after_its_axles >= e.axle_index + e.axle_count - 1
+                }
+                _ => false,
+            };
+            assert!(
+                ok,
+                "{}: vehicle {} (axles {}..{}) announced before {next:?} after {after_its_axles} axles",
+                run.truth.scenario,
+                e.vehicle_index,
+                e.axle_index,
+                e.axle_index + e.axle_count
+            );
+        }
         // No pass without a train.
         let starts = count_events(run, DetectorEventKind::PassStart);
         assert_eq!(
@@ -739,11 +773,15 @@ fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
                 problems.push(format!("{case}: {} passes", passes.len()));
                 continue;
             };
+            // Each vehicle is published twice: when the next one completes it,
+            // and corrected at the pass end.
             let vehicles = run
                 .results
                 .iter()
                 .filter(|r| r.result_kind() == Some(ResultKind::Vehicle))
-                .count();
+                .map(|r| r.vehicle_index)
+                .collect::<std::collections::BTreeSet<_>>()
+                .len();
             if p.axle_count != 16 || vehicles != 4 || p.flags & result_flags::CONSIST_MISMATCH != 0
             {
                 problems.push(format!(

@@ -497,9 +497,27 @@ impl Analyzer {
                 }
             }
             Some(DetectorEventKind::Vehicle) => {
-                // Summed at the pass end, from the corrected axles.
+                // Judged at once, from its axles as first published (the
+                // detector announces a vehicle when the next one's first
+                // axle shows its bogies complete, so that a shifted load is
+                // reported before a long train has left), and summed again
+                // at the pass end from the corrected axles.
+                let th = self.th.imbalance_percent;
                 if let Some(p) = self.pass.as_mut().filter(|p| p.id == ev.pass_id) {
+                    let vr = vehicle_result(ev, &p.axles);
+                    out.push(vr);
+                    if vr.imbalance_percent as f64 >= th {
+                        out.push(alarm(
+                            &vr,
+                            alarm_codes::VEHICLE_IMBALANCE,
+                            2,
+                            255,
+                            vr.imbalance_percent,
+                            th as f32,
+                        ));
+                    }
                     p.vehicle_events.push(*ev);
+                    self.stats.vehicles += 1;
                 }
             }
             // Pulses that formed no axle are not a train: nothing to report
@@ -520,20 +538,14 @@ impl Analyzer {
                 r.train = ev.train;
                 if let Some(mut p) = self.pass.take() {
                     self.correct_zero(&mut p, ev.t_ns, out);
+                    // The corrected vehicles replace the first ones; their
+                    // alarms went out with them (as an axle's do).
                     for v in &p.vehicle_events {
-                        let vr = vehicle_result(v, &p.axles);
+                        let mut vr = vehicle_result(v, &p.axles);
+                        // The train as the pass end knows it (its beacon
+                        // may have come after the vehicle was announced).
+                        vr.train = ev.train;
                         out.push(vr);
-                        if vr.imbalance_percent as f64 >= self.th.imbalance_percent {
-                            out.push(alarm(
-                                &vr,
-                                alarm_codes::VEHICLE_IMBALANCE,
-                                2,
-                                255,
-                                vr.imbalance_percent,
-                                self.th.imbalance_percent as f32,
-                            ));
-                        }
-                        self.stats.vehicles += 1;
                     }
                     // Train-relative outliers: a box far above the median of
                     // its side of the train (absolute alarms already raised

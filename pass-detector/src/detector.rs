@@ -54,6 +54,40 @@ fn vehicle_count(axles: &[AxleInfo], bogie_max_m: f64) -> usize {
     bogies(axles, bogie_max_m).len().div_ceil(2)
 }
 
+/// The vehicle events of `pass` from its `announced_vehicles` on, called
+/// when every bogie of the pass's axles is complete (an axle farther than
+/// `bogie_max_m` is about to follow, or the pass ends): the vehicles of two
+/// bogies, and with `at_end` a last vehicle of one bogie too. Axles are only
+/// ever appended to a pass, so the vehicles announced during the train are
+/// the ones its end would have formed.
+fn announce_vehicles(
+    pass: &mut OpenPass,
+    bogie_max_m: f64,
+    at_end: bool,
+    out: &mut Vec<DetectorEvent>,
+) {
+    let mut bogies = bogies(&pass.axles, bogie_max_m);
+    if !at_end && bogies.len() % 2 == 1 {
+        // The next axle may begin this vehicle's second bogie.
+        bogies.pop();
+    }
+    for (vi, pair) in bogies.chunks(2).enumerate().skip(pass.announced_vehicles) {
+        let first = pair[0].0;
+        let count: usize = pair.iter().map(|b| b.1).sum();
+        let mut ev = DetectorEvent::new(
+            DetectorEventKind::Vehicle,
+            pass.id,
+            pass.axles[first].t_first,
+        );
+        ev.vehicle_index = vi as u32 + 1;
+        ev.axle_index = first as u32 + 1;
+        ev.axle_count = count as u32;
+        ev.train = pass.train;
+        out.push(ev);
+        pass.announced_vehicles = vi + 1;
+    }
+}
+
 /// The consist a pass is checked against.
 #[derive(Debug, Clone, Copy)]
 struct ExpectedConsist {
@@ -131,6 +165,9 @@ struct OpenPass {
     last_beacon_t: i64,
     emitted_axles: usize,
     axles: Vec<AxleInfo>,
+    /// Vehicles already announced: each as soon as the next vehicle's first
+    /// axle showed its second bogie complete (the last one at the pass end).
+    announced_vehicles: usize,
     train: TrainId,
     flags: u32,
 }
@@ -754,6 +791,7 @@ impl Detector {
             last_beacon_t: beacon_t,
             emitted_axles: 0,
             axles: Vec::new(),
+            announced_vehicles: 0,
             train,
             flags: 0,
         });
@@ -848,6 +886,13 @@ impl Detector {
                     ev.acceleration_mps2 =
                         ((ev.speed_mps as f64 - prev.speed_mps) / dt.abs()) as f32;
                 }
+            }
+            // An axle farther than a bogie from the one before completes
+            // that one's bogie: a vehicle whose two bogies are now complete
+            // goes out before the axle, so that the analysers judge it as
+            // soon as its own axles are in.
+            if spacing.is_some_and(|s| s > self.bogie_max_m) {
+                announce_vehicles(pass, self.bogie_max_m, false, out);
             }
             pass.axles.push(AxleInfo {
                 t_first: ev.t_ns,
@@ -1163,22 +1208,9 @@ impl Detector {
             self.stats.passes_without_axles += 1;
         }
 
-        // Vehicles: bogies from short spacings, two bogies to a vehicle.
-        let bogies = bogies(&pass.axles, self.bogie_max_m);
-        for (vi, pair) in bogies.chunks(2).enumerate() {
-            let first = pair[0].0;
-            let count: usize = pair.iter().map(|b| b.1).sum();
-            let mut ev = DetectorEvent::new(
-                DetectorEventKind::Vehicle,
-                pass.id,
-                pass.axles[first].t_first,
-            );
-            ev.vehicle_index = vi as u32 + 1;
-            ev.axle_index = first as u32 + 1;
-            ev.axle_count = count as u32;
-            ev.train = pass.train;
-            out.push(ev);
-        }
+        // Vehicles: bogies from short spacings, two bogies to a vehicle (those
+        // not yet announced during the train).
+        announce_vehicles(&mut pass, self.bogie_max_m, true, out);
 
         // The beacon's consist (or the booked formation) against what
         // crossed the site (a train that reversed shows only the axles that
@@ -1186,12 +1218,7 @@ impl Detector {
         if let Some(e) = self.expected_consist(&pass.train)
             && pass.reversals == 0
         {
-            let vehicles = out
-                .iter()
-                .filter(|e| {
-                    e.event_kind() == Some(DetectorEventKind::Vehicle) && e.pass_id == pass.id
-                })
-                .count();
+            let vehicles = pass.announced_vehicles;
             if e.axles != n_axles || (e.vehicles > 0 && e.vehicles != vehicles) {
                 pass.flags |= result_flags::CONSIST_MISMATCH;
             }
