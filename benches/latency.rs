@@ -452,7 +452,7 @@ fn main() -> anyhow::Result<()> {
     );
     let nv = vehicle_alarms.len();
     println!(
-        "vehicle alarms (imbalance, judged when the next vehicle's first axle completes the vehicle, the last one at the pass end), from the vehicle's last axle: n={nv} p50 {:.1} ms p99 {:.1} ms",
+        "vehicle alarms (imbalance, judged once the vehicle is complete: at the next vehicle's first axle, or when the train has run on two bogie lengths), from the vehicle's last axle: n={nv} p50 {:.1} ms p99 {:.1} ms",
         percentile(&mut vehicle_alarms, 50.0),
         percentile(&mut vehicle_alarms, 99.0)
     );

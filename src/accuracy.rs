@@ -22,6 +22,9 @@ use wayside_types::payload::{
 pub struct CoreRun {
     pub truth: Truth,
     pub events: Vec<DetectorEvent>,
+    /// For each of `events`, the source time the detector had samples up
+    /// to when it emitted it ([`Detector::time_ns`]).
+    pub emitted_at_ns: Vec<i64>,
     pub results: Vec<ResultMessage>,
     pub bad_lines: u64,
     pub unknown_ids: u64,
@@ -32,6 +35,9 @@ pub struct CoreRun {
 #[derive(Debug, Clone, Default)]
 pub struct LogRun {
     pub events: Vec<DetectorEvent>,
+    /// For each of `events`, the source time the detector had samples up
+    /// to when it emitted it ([`Detector::time_ns`]).
+    pub emitted_at_ns: Vec<i64>,
     pub results: Vec<ResultMessage>,
     pub bad_lines: u64,
     pub unknown_ids: u64,
@@ -52,6 +58,7 @@ pub fn run_cores(
     Ok(CoreRun {
         truth,
         events: r.events,
+        emitted_at_ns: r.emitted_at_ns,
         results: r.results,
         bad_lines: r.bad_lines,
         unknown_ids: r.unknown_ids,
@@ -99,6 +106,7 @@ pub fn run_log_edited(
     let mut outs = Vec::new();
     let mut ev = Vec::new();
     let mut events = Vec::new();
+    let mut emitted_at_ns = Vec::new();
     let mut results = Vec::new();
     let mut bad_lines = 0;
     let mut feed = |outs: &mut Vec<Output>,
@@ -106,6 +114,7 @@ pub fn run_log_edited(
                     an: &mut Analyzer,
                     ev: &mut Vec<DetectorEvent>,
                     events: &mut Vec<DetectorEvent>,
+                    emitted_at_ns: &mut Vec<i64>,
                     results: &mut Vec<ResultMessage>| {
         for o in outs.drain(..) {
             match o {
@@ -117,6 +126,7 @@ pub fn run_log_edited(
                         edit(&mut e);
                         an.push_event(&e, results);
                         events.push(e);
+                        emitted_at_ns.push(det.time_ns());
                     }
                 }
             }
@@ -140,6 +150,7 @@ pub fn run_log_edited(
                     &mut an,
                     &mut ev,
                     &mut events,
+                    &mut emitted_at_ns,
                     &mut results,
                 );
             }
@@ -153,10 +164,12 @@ pub fn run_log_edited(
         &mut an,
         &mut ev,
         &mut events,
+        &mut emitted_at_ns,
         &mut results,
     );
     LogRun {
         events,
+        emitted_at_ns,
         results,
         bad_lines,
         unknown_ids: asm.stats().unknown_id_frames,

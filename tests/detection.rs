@@ -133,6 +133,47 @@ fn every_library_train_is_detected_exactly() {
                 e.axle_index + e.axle_count
             );
         }
+        // No vehicle of the library is announced before its end and formed
+        // otherwise at it.
+        let mut announced = std::collections::BTreeSet::new();
+        for e in &run.events {
+            if e.event_kind() == Some(DetectorEventKind::Vehicle) {
+                assert!(
+                    announced.insert((e.pass_id, e.vehicle_index)),
+                    "{}: vehicle {} announced twice",
+                    run.truth.scenario,
+                    e.vehicle_index
+                );
+            }
+        }
+        // A train that neither stops nor reverses has its last vehicle
+        // announced once it has run on twice a bogie's length (at least
+        // 0.2 s) past its last axle and over the site's cribs (2.4 m), not
+        // when the quiet rule ends the pass.
+        if run.truth.trains.iter().all(|t| !t.stops && !t.reverses) {
+            for (i, end) in run.events.iter().enumerate() {
+                if end.event_kind() != Some(DetectorEventKind::PassEnd) || end.axle_count == 0 {
+                    continue;
+                }
+                let last_vehicle = run.events[..i].iter().rposition(|e| {
+                    e.pass_id == end.pass_id && e.event_kind() == Some(DetectorEventKind::Vehicle)
+                });
+                let Some(k) = last_vehicle else {
+                    panic!("{}: a pass without vehicles", run.truth.scenario);
+                };
+                let closed_after_s = (run.emitted_at_ns[i] - end.last_axle_t_ns) as f64 * 1e-9;
+                let announced_after_s = (run.emitted_at_ns[k] - end.last_axle_t_ns) as f64 * 1e-9;
+                let v = end.speed_mps as f64;
+                let run_on_s =
+                    (2.0 * site.site.detection.bogie_max_axle_spacing_m / v).max(0.2) + 2.4 / v;
+                assert!(
+                    announced_after_s <= run_on_s + 0.1,
+                    "{}: the last vehicle came {announced_after_s:.2} s after the last axle \
+                     (the run-on takes {run_on_s:.2} s), the pass end {closed_after_s:.2} s",
+                    run.truth.scenario
+                );
+            }
+        }
         // No pass without a train.
         let starts = count_events(run, DetectorEventKind::PassStart);
         assert_eq!(

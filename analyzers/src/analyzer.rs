@@ -516,8 +516,19 @@ impl Analyzer {
                             th as f32,
                         ));
                     }
-                    p.vehicle_events.push(*ev);
-                    self.stats.vehicles += 1;
+                    // A vehicle announced again (formed otherwise at the
+                    // pass end) replaces its first announcement.
+                    match p
+                        .vehicle_events
+                        .iter_mut()
+                        .find(|v| v.vehicle_index == ev.vehicle_index)
+                    {
+                        Some(v) => *v = *ev,
+                        None => {
+                            p.vehicle_events.push(*ev);
+                            self.stats.vehicles += 1;
+                        }
+                    }
                 }
             }
             // Pulses that formed no axle are not a train: nothing to report

@@ -54,12 +54,18 @@ fn vehicle_count(axles: &[AxleInfo], bogie_max_m: f64) -> usize {
     bogies(axles, bogie_max_m).len().div_ceil(2)
 }
 
-/// The vehicle events of `pass` from its `announced_vehicles` on, called
-/// when every bogie of the pass's axles is complete (an axle farther than
-/// `bogie_max_m` is about to follow, or the pass ends): the vehicles of two
-/// bogies, and with `at_end` a last vehicle of one bogie too. Axles are only
-/// ever appended to a pass, so the vehicles announced during the train are
-/// the ones its end would have formed.
+/// The vehicle events of `pass` not yet announced, called when every bogie
+/// of the pass's axles is complete (an axle farther than `bogie_max_m` is
+/// about to follow, the train has run on past its last one, or the pass
+/// ends): the vehicles of two bogies, and with `at_end` a last vehicle of
+/// one bogie too. Axles are only ever appended to a pass, so the vehicles
+/// announced during the train are the ones its end forms. The run-on waits
+/// twice a bogie's length at the slowest of the last axles' speeds, and the
+/// next axle's spacing is its time behind the last one at their mean speed,
+/// so an axle that comes after the run-on is always spaced beyond a bogie.
+/// Were a vehicle formed otherwise at the end all the same, the pass end
+/// announces it again, under the same index, and its results replace the
+/// first ones.
 fn announce_vehicles(
     pass: &mut OpenPass,
     bogie_max_m: f64,
@@ -71,9 +77,24 @@ fn announce_vehicles(
         // The next axle may begin this vehicle's second bogie.
         bogies.pop();
     }
-    for (vi, pair) in bogies.chunks(2).enumerate().skip(pass.announced_vehicles) {
+    for (vi, pair) in bogies.chunks(2).enumerate() {
         let first = pair[0].0;
         let count: usize = pair.iter().map(|b| b.1).sum();
+        match pass.announced.get(vi) {
+            Some(&a) if a == (first, count) => continue,
+            Some(&(was_first, was_count)) => {
+                tracing::warn!(
+                    vehicle = vi + 1,
+                    was_first = was_first + 1,
+                    was_count,
+                    first = first + 1,
+                    count,
+                    "a vehicle announced before the pass end is formed otherwise: announced again"
+                );
+                pass.announced[vi] = (first, count);
+            }
+            None => pass.announced.push((first, count)),
+        }
         let mut ev = DetectorEvent::new(
             DetectorEventKind::Vehicle,
             pass.id,
@@ -84,7 +105,6 @@ fn announce_vehicles(
         ev.axle_count = count as u32;
         ev.train = pass.train;
         out.push(ev);
-        pass.announced_vehicles = vi + 1;
     }
 }
 
@@ -165,9 +185,10 @@ struct OpenPass {
     last_beacon_t: i64,
     emitted_axles: usize,
     axles: Vec<AxleInfo>,
-    /// Vehicles already announced: each as soon as the next vehicle's first
-    /// axle showed its second bogie complete (the last one at the pass end).
-    announced_vehicles: usize,
+    /// Vehicles already announced, as (first axle index, axle count): each
+    /// as soon as its second bogie was known complete (the next vehicle's
+    /// first axle, or the train having run on twice a bogie's length).
+    announced: Vec<(usize, usize)>,
     train: TrainId,
     flags: u32,
 }
@@ -791,7 +812,7 @@ impl Detector {
             last_beacon_t: beacon_t,
             emitted_axles: 0,
             axles: Vec::new(),
-            announced_vehicles: 0,
+            announced: Vec::new(),
             train,
             flags: 0,
         });
@@ -1045,6 +1066,26 @@ impl Detector {
                 && decel > 0.01
                 && b.speed_mps * b.speed_mps / (2.0 * decel) < self.max_axle_gap_m
         });
+        // The last bogie is complete once the train has run on twice a
+        // bogie's length past its last axle with no wheel on a crib: a
+        // vehicle it completes need not wait for the pass end (the train's
+        // last one above all, whose end is not known yet).
+        if !braking && balanced && !pending && v.is_finite() && v > 0.05 {
+            let run_on_ns = CONSIST_CLOSE_QUIET_NS.max((2.0 * self.bogie_max_m / v * 1e9) as i64);
+            let bogie_max_m = self.bogie_max_m;
+            let all_emitted = |p: &OpenPass| {
+                live.iter()
+                    .all(|&i| self.channels[i].pulses.len() == p.emitted_axles)
+            };
+            if quiet >= run_on_ns
+                && let Some(p) = self.pass.as_ref()
+                && p.reversals == 0
+                && all_emitted(p)
+                && let Some(p) = self.pass.as_mut()
+            {
+                announce_vehicles(p, bogie_max_m, false, out);
+            }
+        }
         let wait = if braking {
             self.standstill_timeout_ns.max(gap_ns)
         } else {
@@ -1218,7 +1259,7 @@ impl Detector {
         if let Some(e) = self.expected_consist(&pass.train)
             && pass.reversals == 0
         {
-            let vehicles = pass.announced_vehicles;
+            let vehicles = pass.announced.len();
             if e.axles != n_axles || (e.vehicles > 0 && e.vehicles != vehicles) {
                 pass.flags |= result_flags::CONSIST_MISMATCH;
             }
