@@ -482,6 +482,37 @@ impl Store {
         }
     }
 
+    /// Starts a batch: what is written until [`Store::commit_batch`] is one
+    /// transaction, so one sync of the write-ahead log makes it durable
+    /// (each `record_*` is then a savepoint inside it; outside a batch it is
+    /// its own transaction). Storage's loop writes a turn's results so: a
+    /// train's end brings its corrected axles and vehicles, its report and
+    /// its alarms at once, and a sync each cost 0.5–1 ms and about a tenth
+    /// of the stage's CPU.
+    pub fn begin_batch(&mut self) -> Result<(), StorageError> {
+        self.conn
+            .execute_batch("BEGIN IMMEDIATE")
+            .map_err(self.sq())
+    }
+
+    /// Commits the batch begun by [`Store::begin_batch`].
+    pub fn commit_batch(&mut self) -> Result<(), StorageError> {
+        let done = self.conn.execute_batch("COMMIT").map_err(self.sq());
+        if done.is_err() {
+            self.rollback_batch();
+        }
+        done
+    }
+
+    /// Drops the batch begun by [`Store::begin_batch`]: nothing of it stays.
+    pub fn rollback_batch(&mut self) {
+        if !self.conn.is_autocommit()
+            && let Err(e) = self.conn.execute_batch("ROLLBACK")
+        {
+            tracing::warn!(error = %e, "cannot roll back a batch of writes");
+        }
+    }
+
     /// Stores one axle and its wheels (creating the pass row on its first axle).
     pub fn record_axle(&mut self, r: &ResultMessage) -> Result<(), StorageError> {
         let pass_id = uuid_text(&r.pass_id);
@@ -491,7 +522,7 @@ impl Store {
             path: path.clone(),
             source,
         };
-        let tx = self.conn.transaction().map_err(&sq)?;
+        let tx = self.conn.savepoint().map_err(&sq)?;
         tx.prepare_cached(
             "INSERT OR IGNORE INTO passes (pass_id, site_id, status, start_ns, flags, stored_ns)
              VALUES (?1, ?2, 'open', ?3, 0, ?4)",
@@ -566,7 +597,7 @@ impl Store {
             path: path.clone(),
             source,
         };
-        let tx = self.conn.transaction().map_err(&sq)?;
+        let tx = self.conn.savepoint().map_err(&sq)?;
         let exists: Option<i64> = tx
             .query_row("SELECT 1 FROM passes WHERE pass_id = ?1", [&pass_id], |r| {
                 r.get(0)
@@ -648,7 +679,7 @@ impl Store {
             source,
         };
         let train = &r.train;
-        let tx = self.conn.transaction().map_err(&sq)?;
+        let tx = self.conn.savepoint().map_err(&sq)?;
         tx.execute(
             "INSERT OR IGNORE INTO passes (pass_id, site_id, status, start_ns, flags, stored_ns)
              VALUES (?1, ?2, 'open', ?3, 0, ?4)",
@@ -756,7 +787,7 @@ impl Store {
         };
         let side = rail.and_then(|rl| side_of(&self.site, rl, r.direction));
         let kind = wayside_types::payload::alarm_codes::name(a.code);
-        let tx = self.conn.transaction().map_err(&sq)?;
+        let tx = self.conn.savepoint().map_err(&sq)?;
         tx.execute(
             "INSERT OR IGNORE INTO passes (pass_id, site_id, status, start_ns, flags, stored_ns)
              VALUES (?1, ?2, 'open', ?3, 0, ?4)",
@@ -884,7 +915,7 @@ impl Store {
             path: path.clone(),
             source,
         };
-        let tx = self.conn.transaction().map_err(&sq)?;
+        let tx = self.conn.savepoint().map_err(&sq)?;
         for w in windows {
             let Some(ch) = self.site.channels.get(w.channel) else {
                 continue;
@@ -924,7 +955,7 @@ impl Store {
             path: path.clone(),
             source,
         };
-        let tx = self.conn.transaction().map_err(&sq)?;
+        let tx = self.conn.savepoint().map_err(&sq)?;
         for t in traces {
             let Some(ch) = self.site.channels.get(t.channel) else {
                 continue;
@@ -957,7 +988,7 @@ impl Store {
             path: path.clone(),
             source,
         };
-        let tx = self.conn.transaction().map_err(&sq)?;
+        let tx = self.conn.savepoint().map_err(&sq)?;
         for i in 0..(h.n_channels as usize).min(h.channel.len()) {
             let Some(ch) = self.site.channels.get(h.channel[i] as usize) else {
                 continue;
@@ -1379,6 +1410,63 @@ mod tests {
         store
             .record_axle(&axle(pass, failed_at, 60.0))
             .expect("space returned");
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn a_batch_is_one_transaction_that_a_refused_write_leaves_no_part_of() {
+        let dir = tmp("batch");
+        let site = site_in(&dir);
+        let mut store = Store::open(&site).expect("open");
+        let pass = [7u8; 16];
+        let count = |store: &Store| -> i64 {
+            store
+                .conn
+                .query_row("SELECT COUNT(*) FROM axles", [], |r| r.get(0))
+                .expect("count")
+        };
+        store.begin_batch().expect("begin");
+        for i in 1..=3 {
+            store.record_axle(&axle(pass, i, 60.0)).expect("axle");
+        }
+        store.commit_batch().expect("commit");
+        assert_eq!(count(&store), 3);
+        // A batch that fills the database part-way: none of it is kept.
+        let pages: i64 = store
+            .conn
+            .query_row("PRAGMA page_count", [], |r| r.get(0))
+            .expect("pages");
+        let _: i64 = store
+            .conn
+            .query_row(&format!("PRAGMA max_page_count = {}", pages + 3), [], |r| {
+                r.get(0)
+            })
+            .expect("limit");
+        store.begin_batch().expect("begin");
+        let mut refused = None;
+        for i in 4..=2000 {
+            if let Err(e) = store.record_axle(&axle(pass, i, 60.0)) {
+                refused = Some(e);
+                break;
+            }
+        }
+        assert!(refused.expect("the database filled up").is_disk_full());
+        store.rollback_batch();
+        assert_eq!(count(&store), 3);
+        // Space returns: the next batch is written whole, and a record
+        // outside a batch is its own transaction again.
+        let _: i64 = store
+            .conn
+            .query_row("PRAGMA max_page_count = 1000000", [], |r| r.get(0))
+            .expect("limit");
+        store.begin_batch().expect("begin");
+        for i in 4..=6 {
+            store.record_axle(&axle(pass, i, 60.0)).expect("axle");
+        }
+        store.commit_batch().expect("commit");
+        store.record_axle(&axle(pass, 7, 60.0)).expect("alone");
+        assert!(store.conn.is_autocommit());
+        assert_eq!(count(&store), 7);
         let _ = std::fs::remove_dir_all(dir);
     }
 

@@ -196,27 +196,55 @@ fn count_samples(q: &Queued, stats: &StorageStats) {
     );
 }
 
-/// Stores one result; true when it queued a message for uplink (a train
-/// report or an alarm).
-fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<bool, StorageError> {
+/// What writing one result did: told (counted and logged) once its batch
+/// has committed, since a batch that fails leaves nothing behind.
+enum Written {
+    Nothing,
+    Axle,
+    Vehicle,
+    /// A train report, queued for uplink under this message ID.
+    Pass(String),
+    /// An alarm, queued for uplink under this message ID.
+    Alarm(String),
+}
+
+/// Stores one result (inside the turn's batch).
+fn write_one(store: &mut Store, q: &Queued) -> Result<Written, StorageError> {
     let r = &q.r;
-    let mut queued = false;
-    match r.result_kind() {
+    Ok(match r.result_kind() {
         Some(ResultKind::Axle) => {
             store.record_axle(r)?;
-            stats.axles.fetch_add(1, Ordering::Relaxed);
+            Written::Axle
         }
         Some(ResultKind::Vehicle) => {
             store.record_vehicle(r)?;
-            stats.vehicles.fetch_add(1, Ordering::Relaxed);
+            Written::Vehicle
         }
         // A result replayed from the results service's history after a
         // restart, already stored before the crash, is not stored twice.
-        Some(ResultKind::Pass) if store.pass_is_complete(r)? => {}
-        Some(ResultKind::Alarm) if store.alarm_is_recorded(r)? => {}
-        Some(ResultKind::Pass) => {
-            let id = store.complete_pass_with_trace(r, &q.traces)?;
-            queued = true;
+        Some(ResultKind::Pass) if store.pass_is_complete(r)? => Written::Nothing,
+        Some(ResultKind::Alarm) if store.alarm_is_recorded(r)? => Written::Nothing,
+        Some(ResultKind::Pass) => Written::Pass(store.complete_pass_with_trace(r, &q.traces)?),
+        Some(ResultKind::Alarm) => Written::Alarm(store.record_alarm_with_windows(r, &q.windows)?),
+        Some(ResultKind::EndOfStream) | None => Written::Nothing,
+    })
+}
+
+/// Counts and logs a result whose batch has committed; true when it queued
+/// a message for uplink (a train report or an alarm).
+fn tell(q: &Queued, w: &Written, stats: &StorageStats) -> bool {
+    let r = &q.r;
+    match w {
+        Written::Nothing => false,
+        Written::Axle => {
+            stats.axles.fetch_add(1, Ordering::Relaxed);
+            false
+        }
+        Written::Vehicle => {
+            stats.vehicles.fetch_add(1, Ordering::Relaxed);
+            false
+        }
+        Written::Pass(id) => {
             stats.passes.fetch_add(1, Ordering::Relaxed);
             count_samples(q, stats);
             tracing::info!(
@@ -226,10 +254,9 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<bool
                 axles = r.axle_count,
                 "pass stored"
             );
+            true
         }
-        Some(ResultKind::Alarm) => {
-            let id = store.record_alarm_with_windows(r, &q.windows)?;
-            queued = true;
+        Written::Alarm(id) => {
             stats.alarms.fetch_add(1, Ordering::Relaxed);
             count_samples(q, stats);
             tracing::warn!(
@@ -243,10 +270,9 @@ fn write_one(store: &mut Store, q: &Queued, stats: &StorageStats) -> Result<bool
                 windows = q.windows.len(),
                 "alarm"
             );
+            true
         }
-        Some(ResultKind::EndOfStream) | None => {}
     }
-    Ok(queued)
 }
 
 /// The sampler thread: storage's subscriber on the samples service, feeding
@@ -573,77 +599,86 @@ impl Writer<'_> {
         let Some(store) = self.store.as_mut() else {
             return;
         };
-        let mut written = 0;
-        // Messages queued for uplink by this turn.
-        let mut for_uplink = 0;
+        // The head of the queue, up to a bounded batch, in one transaction:
+        // one sync of the log for all of it. The batch is bounded so that
+        // acknowledgements (and new results) are taken between batches in
+        // a busy stream: an acknowledged row left in the outbox is sent
+        // again after a crash. Results leave the queue only once their
+        // batch has committed; a batch the database refuses leaves nothing
+        // behind, and is written again when it takes writes.
+        let mut done: Vec<Written> = Vec::new();
         let mut failed = None;
-        while let Some(q) = self.queue.front() {
-            // A bounded batch, so that acknowledgements (and new results)
-            // are taken between batches in a busy stream: an acknowledged
-            // row left in the outbox is sent again after a crash.
-            if written >= WRITE_BATCH {
-                break;
-            }
-            if q.capture.is_some() {
-                // The alarm or train report is written (and queued for
-                // uplink) now; its samples follow once they are in the ring.
-                match write_one(store, q, &self.stats) {
-                    Ok(queued) => {
-                        written += 1;
-                        for_uplink += usize::from(queued);
-                        if let Some(q) = self.queue.pop_front() {
-                            self.later.push_back(q);
-                        }
-                        continue;
-                    }
+        if !self.queue.is_empty() {
+            failed = store.begin_batch().err();
+        }
+        if failed.is_none() && !self.queue.is_empty() {
+            for q in self.queue.iter().take(WRITE_BATCH) {
+                match write_one(store, q) {
+                    Ok(w) => done.push(w),
                     Err(e) => {
                         failed = Some(e);
                         break;
                     }
                 }
             }
-            match write_one(store, q, &self.stats) {
-                Ok(queued) => {
-                    written += 1;
-                    for_uplink += usize::from(queued);
-                    let q = self.queue.pop_front();
-                    if let Some(q) = q {
-                        self.queued_bytes = self.queued_bytes.saturating_sub(q.bytes());
-                        if q.r.result_kind() == Some(ResultKind::EndOfStream) {
-                            self.end_pending = true;
-                        }
-                    }
-                }
-                Err(e) => {
-                    failed = Some(e);
-                    break;
-                }
+            match failed {
+                None => failed = store.commit_batch().err(),
+                Some(_) => store.rollback_batch(),
             }
         }
-        // Samples of results already written, in any order they are ready.
-        if failed.is_none() {
-            let mut i = 0;
-            while i < self.later.len() {
-                if self.later[i].capture.is_some() {
-                    i += 1;
-                    continue;
-                }
-                let q = &self.later[i];
-                let done = match q.r.result_kind() {
-                    Some(ResultKind::Alarm) => store.record_raw_windows(&q.r, &q.windows),
-                    Some(ResultKind::Pass) => store.record_pass_traces(&q.r, &q.traces),
-                    _ => Ok(()),
-                };
-                match done {
-                    Ok(()) => {
-                        count_samples(q, &self.stats);
-                        if let Some(q) = self.later.remove(i) {
-                            self.queued_bytes = self.queued_bytes.saturating_sub(q.bytes());
-                        }
+        if failed.is_some() {
+            done.clear();
+        }
+        let written = done.len();
+        // Messages queued for uplink by this turn.
+        let mut for_uplink = 0;
+        for w in done {
+            let Some(q) = self.queue.pop_front() else {
+                break;
+            };
+            for_uplink += usize::from(tell(&q, &w, &self.stats));
+            if q.capture.is_some() {
+                // The alarm or train report is written (and queued for
+                // uplink); its samples follow once they are in the ring.
+                self.later.push_back(q);
+                continue;
+            }
+            self.queued_bytes = self.queued_bytes.saturating_sub(q.bytes());
+            if q.r.result_kind() == Some(ResultKind::EndOfStream) {
+                self.end_pending = true;
+            }
+        }
+        // Samples of results already written, in any order they are ready,
+        // in one transaction.
+        if failed.is_none() && self.later.iter().any(|q| q.capture.is_none()) {
+            let mut stored = Vec::new();
+            failed = store.begin_batch().err();
+            if failed.is_none() {
+                for (i, q) in self.later.iter().enumerate() {
+                    if q.capture.is_some() {
+                        continue;
                     }
-                    Err(e) => {
+                    let done = match q.r.result_kind() {
+                        Some(ResultKind::Alarm) => store.record_raw_windows(&q.r, &q.windows),
+                        Some(ResultKind::Pass) => store.record_pass_traces(&q.r, &q.traces),
+                        _ => Ok(()),
+                    };
+                    if let Err(e) = done {
                         failed = Some(e);
                         break;
+                    }
+                    stored.push(i);
+                }
+                match failed {
+                    None => failed = store.commit_batch().err(),
+                    Some(_) => store.rollback_batch(),
+                }
+            }
+            if failed.is_none() {
+                for &i in stored.iter().rev() {
+                    if let Some(q) = self.later.remove(i) {
+                        count_samples(&q, &self.stats);
+                        self.queued_bytes = self.queued_bytes.saturating_sub(q.bytes());
                     }
                 }
             }
@@ -671,30 +706,40 @@ impl Writer<'_> {
             return;
         };
         let mut failed = None;
+        // Acknowledged messages and health events, in one transaction.
         let mut acked = 0;
-        while let Some(id) = self.acks.front() {
-            match store.ack(id) {
-                Ok(_) => {
-                    self.stats.acks.fetch_add(1, Ordering::Relaxed);
-                    self.acks.pop_front();
+        let mut events = 0;
+        if !self.acks.is_empty() || !self.events.is_empty() {
+            failed = store.begin_batch().err();
+            if failed.is_none() {
+                for id in &self.acks {
+                    if let Err(e) = store.ack(id) {
+                        tracing::warn!(error = %e, message_id = %id, "cannot remove an acknowledged message");
+                        failed = Some(e);
+                        break;
+                    }
                     acked += 1;
                 }
-                Err(e) => {
-                    tracing::warn!(error = %e, message_id = %id, "cannot remove an acknowledged message");
-                    failed = Some(e);
-                    break;
+                if failed.is_none() {
+                    for ev in &self.events {
+                        if let Err(e) = store.record_health_event(ev) {
+                            failed = Some(e);
+                            break;
+                        }
+                        events += 1;
+                    }
+                }
+                match failed {
+                    None => failed = store.commit_batch().err(),
+                    Some(_) => store.rollback_batch(),
                 }
             }
-        }
-        while failed.is_none()
-            && let Some(ev) = self.events.first()
-        {
-            match store.record_health_event(ev) {
-                Ok(()) => {
-                    self.events.remove(0);
-                }
-                Err(e) => failed = Some(e),
+            if failed.is_some() {
+                (acked, events) = (0, 0);
             }
+            self.acks.drain(..acked);
+            self.events.drain(..events);
+            self.stats.acks.fetch_add(acked as u64, Ordering::Relaxed);
         }
         if written > 0 || acked > 0 {
             self.outbox_len = store.outbox_len().unwrap_or(0).max(0) as u64;
