@@ -437,7 +437,7 @@ fn open_connection(path: &Path, read_only: bool) -> Result<Connection, StorageEr
             });
         }
         // FULL: every commit is on disk before we report it stored. Commits
-        // are few (one per axle and per pass), and a trackside PC loses power.
+        // are few (one per turn of storage's loop that wrote), and a trackside PC loses power.
         conn.pragma_update(None, "synchronous", "FULL")
             .map_err(sq)?;
         // The WAL file is cut back to this after a checkpoint instead of
@@ -464,6 +464,10 @@ impl Store {
     pub fn open_path(path: &Path, site: SiteConfig) -> Result<Store, StorageError> {
         let mut conn = open_connection(path, false)?;
         migrate(&mut conn, path)?;
+        // Every statement the writer runs stays prepared (rusqlite keeps 16
+        // by default, fewer than the writer has: parsing them again was a
+        // tenth of storage's CPU at live pace).
+        conn.set_prepared_statement_cache_capacity(64);
         Ok(Store {
             conn,
             path: path.to_path_buf(),
@@ -497,7 +501,12 @@ impl Store {
 
     /// Commits the batch begun by [`Store::begin_batch`].
     pub fn commit_batch(&mut self) -> Result<(), StorageError> {
-        let done = self.conn.execute_batch("COMMIT").map_err(self.sq());
+        let done = self
+            .conn
+            .prepare_cached("COMMIT")
+            .and_then(|mut st| st.execute([]))
+            .map(drop)
+            .map_err(self.sq());
         if done.is_err() {
             self.rollback_batch();
         }
@@ -599,10 +608,8 @@ impl Store {
         };
         let tx = self.conn.savepoint().map_err(&sq)?;
         let exists: Option<i64> = tx
-            .query_row("SELECT 1 FROM passes WHERE pass_id = ?1", [&pass_id], |r| {
-                r.get(0)
-            })
-            .optional()
+            .prepare_cached("SELECT 1 FROM passes WHERE pass_id = ?1")
+            .and_then(|mut st| st.query_row([&pass_id], |r| r.get(0)).optional())
             .map_err(&sq)?;
         if exists.is_none() {
             // A vehicle of a pass none of whose axles arrived: keep the pass.
@@ -680,11 +687,12 @@ impl Store {
         };
         let train = &r.train;
         let tx = self.conn.savepoint().map_err(&sq)?;
-        tx.execute(
+        tx.prepare_cached(
             "INSERT OR IGNORE INTO passes (pass_id, site_id, status, start_ns, flags, stored_ns)
              VALUES (?1, ?2, 'open', ?3, 0, ?4)",
-            params![pass_id, self.site.site.id, r.start_t_ns, now_ns()],
         )
+        .map_err(&sq)?
+        .execute(params![pass_id, self.site.site.id, r.start_t_ns, now_ns()])
         .map_err(&sq)?;
         let vehicles: i64 = tx
             .query_row(
@@ -693,13 +701,11 @@ impl Store {
                 |row| row.get(0),
             )
             .map_err(&sq)?;
-        tx.execute(
-            "UPDATE passes SET status = 'complete', start_ns = ?2, end_ns = ?3, direction = ?4, speed_kmh = ?5,
+        tx.prepare_cached("UPDATE passes SET status = 'complete', start_ns = ?2, end_ns = ?3, direction = ?4, speed_kmh = ?5,
                  axle_count = ?6, vehicle_count = ?7, train_identified = ?8, operator = ?9, train_number = ?10,
                  operation_number = ?11, total_load_kn = ?12, mass_t = ?13, load_rail_a_kn = ?14,
                  load_rail_b_kn = ?15, flags = ?16
-             WHERE pass_id = ?1",
-            params![
+             WHERE pass_id = ?1").map_err(&sq)?.execute(params![
                 pass_id,
                 r.start_t_ns,
                 r.end_t_ns,
@@ -729,20 +735,16 @@ impl Store {
             "{}/{}/pass",
             self.site.uplink.topic_prefix, self.site.site.id
         );
-        tx.execute(
-            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
-             VALUES (?1, 'train_report', ?2, ?3, 0, ?4, ?5, ?6)",
-            params![message_id, topic, payload, PRIORITY_REPORT, now_ns(), pass_id],
+        tx.prepare_cached("INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
+             VALUES (?1, 'train_report', ?2, ?3, 0, ?4, ?5, ?6)").map_err(&sq)?.execute(params![message_id, topic, payload, PRIORITY_REPORT, now_ns(), pass_id],
         )
         .map_err(&sq)?;
         for t in traces {
             let Some(ch) = self.site.channels.get(t.channel) else {
                 continue;
             };
-            tx.execute(
-                "INSERT OR REPLACE INTO pass_traces (pass_id, channel_id, t0_ns, bin_ns, n_bins, scale, minmax)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                params![
+            tx.prepare_cached("INSERT OR REPLACE INTO pass_traces (pass_id, channel_id, t0_ns, bin_ns, n_bins, scale, minmax)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)").map_err(&sq)?.execute(params![
                     pass_id,
                     ch.id,
                     t.t0_ns,
@@ -788,16 +790,15 @@ impl Store {
         let side = rail.and_then(|rl| side_of(&self.site, rl, r.direction));
         let kind = wayside_types::payload::alarm_codes::name(a.code);
         let tx = self.conn.savepoint().map_err(&sq)?;
-        tx.execute(
+        tx.prepare_cached(
             "INSERT OR IGNORE INTO passes (pass_id, site_id, status, start_ns, flags, stored_ns)
              VALUES (?1, ?2, 'open', ?3, 0, ?4)",
-            params![pass_id, self.site.site.id, r.t_ns, now_ns()],
         )
+        .map_err(&sq)?
+        .execute(params![pass_id, self.site.site.id, r.t_ns, now_ns()])
         .map_err(&sq)?;
-        tx.execute(
-            "INSERT INTO alarms (message_id, pass_id, t_ns, kind, level, axle_index, vehicle_index, rail, side, value, limit_value, stored_ns)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
-            params![
+        tx.prepare_cached("INSERT INTO alarms (message_id, pass_id, t_ns, kind, level, axle_index, vehicle_index, rail, side, value, limit_value, stored_ns)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)").map_err(&sq)?.execute(params![
                 message_id,
                 pass_id,
                 r.t_ns,
@@ -822,10 +823,8 @@ impl Store {
             "{}/{}/alarm",
             self.site.uplink.topic_prefix, self.site.site.id
         );
-        tx.execute(
-            "INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
-             VALUES (?1, 'alarm', ?2, ?3, 0, ?4, ?5, ?6)",
-            params![
+        tx.prepare_cached("INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
+             VALUES (?1, 'alarm', ?2, ?3, 0, ?4, ?5, ?6)").map_err(&sq)?.execute(params![
                 message_id,
                 topic,
                 payload,
@@ -839,10 +838,8 @@ impl Store {
             let Some(ch) = self.site.channels.get(w.channel) else {
                 continue;
             };
-            tx.execute(
-                "INSERT OR IGNORE INTO raw_windows (pass_id, channel_id, t0_ns, first_axle, last_axle, rail, period_ns, n_samples, samples)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
-                params![
+            tx.prepare_cached("INSERT OR IGNORE INTO raw_windows (pass_id, channel_id, t0_ns, first_axle, last_axle, rail, period_ns, n_samples, samples)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)").map_err(&sq)?.execute(params![
                     pass_id,
                     ch.id,
                     w.t0_ns,
@@ -864,11 +861,10 @@ impl Store {
     pub fn pass_is_complete(&self, r: &ResultMessage) -> Result<bool, StorageError> {
         let path = self.path.clone();
         self.conn
-            .query_row(
+            .prepare_cached(
                 "SELECT COUNT(*) FROM passes WHERE pass_id = ?1 AND status = 'complete'",
-                [uuid_text(&r.pass_id)],
-                |row| row.get::<_, i64>(0),
             )
+            .and_then(|mut st| st.query_row([uuid_text(&r.pass_id)], |row| row.get::<_, i64>(0)))
             .map(|n| n > 0)
             .map_err(|source| StorageError::Sqlite { path, source })
     }
@@ -882,19 +878,23 @@ impl Store {
             _ => None,
         };
         self.conn
-            .query_row(
+            .prepare_cached(
                 "SELECT COUNT(*) FROM alarms WHERE pass_id = ?1 AND t_ns = ?2 AND kind = ?3
                  AND rail IS ?4 AND axle_index IS ?5 AND vehicle_index IS ?6",
-                params![
-                    uuid_text(&r.pass_id),
-                    r.t_ns,
-                    wayside_types::payload::alarm_codes::name(r.alarm.code),
-                    rail,
-                    (r.axle_index > 0).then_some(r.axle_index),
-                    (r.vehicle_index > 0).then_some(r.vehicle_index)
-                ],
-                |row| row.get::<_, i64>(0),
             )
+            .and_then(|mut st| {
+                st.query_row(
+                    params![
+                        uuid_text(&r.pass_id),
+                        r.t_ns,
+                        wayside_types::payload::alarm_codes::name(r.alarm.code),
+                        rail,
+                        (r.axle_index > 0).then_some(r.axle_index),
+                        (r.vehicle_index > 0).then_some(r.vehicle_index)
+                    ],
+                    |row| row.get::<_, i64>(0),
+                )
+            })
             .map(|n| n > 0)
             .map_err(|source| StorageError::Sqlite { path, source })
     }
@@ -920,10 +920,8 @@ impl Store {
             let Some(ch) = self.site.channels.get(w.channel) else {
                 continue;
             };
-            tx.execute(
-                "INSERT OR IGNORE INTO raw_windows (pass_id, channel_id, t0_ns, first_axle, last_axle, rail, period_ns, n_samples, samples)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
-                params![
+            tx.prepare_cached("INSERT OR IGNORE INTO raw_windows (pass_id, channel_id, t0_ns, first_axle, last_axle, rail, period_ns, n_samples, samples)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)").map_err(&sq)?.execute(params![
                     pass_id,
                     ch.id,
                     w.t0_ns,
@@ -960,10 +958,8 @@ impl Store {
             let Some(ch) = self.site.channels.get(t.channel) else {
                 continue;
             };
-            tx.execute(
-                "INSERT OR REPLACE INTO pass_traces (pass_id, channel_id, t0_ns, bin_ns, n_bins, scale, minmax)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                params![
+            tx.prepare_cached("INSERT OR REPLACE INTO pass_traces (pass_id, channel_id, t0_ns, bin_ns, n_bins, scale, minmax)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)").map_err(&sq)?.execute(params![
                     pass_id,
                     ch.id,
                     t.t0_ns,
@@ -993,10 +989,8 @@ impl Store {
             let Some(ch) = self.site.channels.get(h.channel[i] as usize) else {
                 continue;
             };
-            tx.execute(
-                "INSERT OR REPLACE INTO channel_health (t_ns, channel_id, zero_kn, drift_kn, noise_kn, latest_sample_ns)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-                params![
+            tx.prepare_cached("INSERT OR REPLACE INTO channel_health (t_ns, channel_id, zero_kn, drift_kn, noise_kn, latest_sample_ns)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6)").map_err(&sq)?.execute(params![
                     h.t_ns,
                     ch.id,
                     finite(h.zero_kn[i]),
@@ -1014,7 +1008,8 @@ impl Store {
     pub fn ack(&mut self, message_id: &str) -> Result<bool, StorageError> {
         let n = self
             .conn
-            .execute("DELETE FROM outbox WHERE message_id = ?1", [message_id])
+            .prepare_cached("DELETE FROM outbox WHERE message_id = ?1")
+            .and_then(|mut st| st.execute([message_id]))
             .map_err(self.sq())?;
         Ok(n > 0)
     }
@@ -1050,7 +1045,8 @@ impl Store {
     /// Messages waiting for the broker.
     pub fn outbox_len(&self) -> Result<i64, StorageError> {
         self.conn
-            .query_row(wayside_types::outbox::COUNT_PENDING, [], |r| r.get(0))
+            .prepare_cached(wayside_types::outbox::COUNT_PENDING)
+            .and_then(|mut st| st.query_row([], |r| r.get(0)))
             .map_err(self.sq())
     }
 }
