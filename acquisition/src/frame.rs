@@ -29,6 +29,20 @@ pub struct FrameRecord {
 }
 
 impl FrameRecord {
+    /// A record to be filled (ID 0, no payload).
+    pub const EMPTY: FrameRecord = FrameRecord {
+        t_ns: 0,
+        bus: 0,
+        id: CanId {
+            raw: 0,
+            extended: false,
+        },
+        fd: false,
+        brs: false,
+        len: 0,
+        data: [0; MAX_PAYLOAD],
+    };
+
     pub fn new(t_ns: i64, bus: usize, id: CanId, payload: &[u8]) -> Option<FrameRecord> {
         if payload.len() > MAX_PAYLOAD {
             return None;
@@ -365,12 +379,19 @@ fn pack(s: &[u8]) -> Option<u64> {
 
 /// The line `candump -L` writes, `(seconds.fraction) iface ID#DATA` and its
 /// newline, read in one pass where it lies in the read buffer `buf`, the
-/// frame written straight into its record. Returns the frame and the bytes
-/// the line took (its newline included), or `None` for any other line (other spacing, a comment, an
-/// unknown interface, a line not whole in `buf`, an error): the general
-/// parser [`parse_candump_bytes`] then reads it and says what it is. Where
-/// this accepts a line, it gives what the general parser gives.
-pub(crate) fn parse_canonical_line(buf: &[u8], buses: &BusNames) -> Option<(FrameRecord, usize)> {
+/// frame written straight into `f`, a record the caller keeps (a log replay
+/// parses millions of lines: the record is not moved about for each).
+/// Returns the bytes the line took (its newline included), or `None` for any
+/// other line (other spacing, a comment, an unknown interface, a line not
+/// whole in `buf`, an error), and then `f` holds nothing of use: the general
+/// parser [`parse_candump_bytes`] reads the line and says what it is. Where
+/// this accepts a line, `f` is what the general parser gives, whatever it
+/// held before.
+pub(crate) fn parse_canonical_line_into(
+    buf: &[u8],
+    buses: &BusNames,
+    f: &mut FrameRecord,
+) -> Option<usize> {
     let at = |i: usize| buf.get(i).copied().unwrap_or(0);
     if at(0) != b'(' {
         return None;
@@ -420,15 +441,11 @@ pub(crate) fn parse_canonical_line(buf: &[u8], buses: &BusNames) -> Option<(Fram
         (false, false)
     };
     let max = if fd { MAX_PAYLOAD } else { 8 };
-    let mut f = FrameRecord {
-        t_ns,
-        bus,
-        id,
-        fd,
-        brs,
-        len: 0,
-        data: [0; MAX_PAYLOAD],
-    };
+    f.t_ns = t_ns;
+    f.bus = bus;
+    f.id = id;
+    f.fd = fd;
+    f.brs = brs;
     let mut len = 0;
     loop {
         let hi = HEX[at(i) as usize];
@@ -443,10 +460,12 @@ pub(crate) fn parse_canonical_line(buf: &[u8], buses: &BusNames) -> Option<(Fram
         len += 1;
         i += 2;
     }
+    // Bytes beyond the payload read as zero, as in a record made new.
+    f.data[len..].fill(0);
     f.len = len as u8;
     match (at(i), at(i + 1)) {
-        (b'\n', _) => Some((f, i + 1)),
-        (b'\r', b'\n') => Some((f, i + 2)),
+        (b'\n', _) => Some(i + 1),
+        (b'\r', b'\n') => Some(i + 2),
         _ => None,
     }
 }

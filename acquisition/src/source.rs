@@ -15,7 +15,9 @@ use wayside_types::config::SiteConfig;
 use wayside_types::payload::BusHealth;
 
 use crate::assembler::ScanRecord;
-use crate::frame::{BusNames, FrameRecord, LineError, parse_candump_bytes, parse_canonical_line};
+use crate::frame::{
+    BusNames, FrameRecord, LineError, parse_candump_bytes, parse_canonical_line_into,
+};
 use crate::iio::IioError;
 
 /// What a source produced.
@@ -77,6 +79,19 @@ pub trait FrameSource {
     /// stage takes frames in runs this way: a log replay is millions of
     /// frames, each worth only a few dozen nanoseconds of work.
     fn next_ready_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
+        Ok(None)
+    }
+    /// Hands up to `max` frames that are at hand and due now to `take`,
+    /// without waiting, and says how many it handed over and whether more
+    /// are at hand; `None` if the source does not take frames this way (the
+    /// stage then calls [`FrameSource::next_ready_frame`]). A log replay
+    /// parses each line into one record it keeps, instead of moving a
+    /// record through several returns for every frame.
+    fn take_ready(
+        &mut self,
+        _max: usize,
+        _take: &mut dyn FnMut(&FrameRecord),
+    ) -> Result<Option<(usize, bool)>, SourceError> {
         Ok(None)
     }
     /// Health counters so far.
@@ -221,9 +236,9 @@ fn judge_line(line: &[u8], buses: &BusNames) -> Verdict {
     }
 }
 
-/// The log's next record, as its pace releases it.
+/// Whether the log's next record (in the slot) is released by its pace.
 enum Due {
-    Frame(FrameRecord),
+    Frame,
     NotYet,
     End,
 }
@@ -246,7 +261,9 @@ pub struct CandumpSource {
     pacer: Pacer,
     line_no: u64,
     buf: Vec<u8>,
-    pending: Option<FrameRecord>,
+    /// The next record, read but not yet due (when `slot_full`).
+    slot: FrameRecord,
+    slot_full: bool,
     stats: SourceStats,
     /// The first bad lines, with their numbers.
     pub first_bad_lines: Vec<BadLine>,
@@ -265,30 +282,33 @@ impl CandumpSource {
             pacer: Pacer::new(pace),
             line_no: 0,
             buf: Vec::new(),
-            pending: None,
+            slot: FrameRecord::EMPTY,
+            slot_full: false,
             stats: SourceStats::default(),
             first_bad_lines: Vec::new(),
         })
     }
 
-    fn read_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
+    /// Reads the next frame into the slot; false at the end of the log.
+    fn read_frame(&mut self) -> Result<bool, SourceError> {
         loop {
-            // A line is parsed where it lies in the reader's buffer; only a
-            // line across the buffer's end is copied out first.
+            // A line is parsed where it lies in the reader's buffer, into
+            // the slot; only a line across the buffer's end is copied out
+            // first.
             let found = {
                 let buf = self
                     .reader
                     .fill_buf()
                     .map_err(read_error(&self.path, self.line_no + 1))?;
                 if buf.is_empty() {
-                    return Ok(None);
+                    return Ok(false);
                 }
-                match parse_canonical_line(buf, &self.buses) {
-                    Some((f, used)) => Some((used, Verdict::Frame(f))),
+                match parse_canonical_line_into(buf, &self.buses, &mut self.slot) {
+                    Some(used) => Some((used, None)),
                     None => buf
                         .iter()
                         .position(|&b| b == b'\n')
-                        .map(|nl| (nl + 1, judge_line(&buf[..nl], &self.buses))),
+                        .map(|nl| (nl + 1, Some(judge_line(&buf[..nl], &self.buses)))),
                 }
             };
             let verdict = match found {
@@ -301,35 +321,49 @@ impl CandumpSource {
                     self.reader
                         .read_until(b'\n', &mut self.buf)
                         .map_err(read_error(&self.path, self.line_no + 1))?;
-                    judge_line(&self.buf, &self.buses)
+                    Some(judge_line(&self.buf, &self.buses))
                 }
             };
             self.line_no += 1;
             match verdict {
-                Verdict::Frame(f) => return Ok(Some(f)),
-                Verdict::Skip => {}
-                Verdict::UnknownBus => self.stats.unknown_bus_frames += 1,
-                Verdict::Bad(e) => self.bad(e),
+                // Parsed into the slot.
+                None => return Ok(true),
+                Some(Verdict::Frame(f)) => {
+                    self.slot = f;
+                    return Ok(true);
+                }
+                Some(Verdict::Skip) => {}
+                Some(Verdict::UnknownBus) => self.stats.unknown_bus_frames += 1,
+                Some(Verdict::Bad(e)) => self.bad(e),
             }
         }
     }
 
-    /// The next record once it is due (waiting at most `timeout`); a record
-    /// not due yet is kept for the next call.
-    fn next_due(&mut self, timeout: Duration) -> Result<Due, SourceError> {
-        let frame = match self.pending.take() {
-            Some(f) => f,
-            None => match self.read_frame()? {
-                Some(f) => f,
-                None => return Ok(Due::End),
-            },
-        };
-        if self.pacer.wait(frame.t_ns, timeout) {
-            Ok(Due::Frame(frame))
+    /// Whether the slot holds the next record once it is due (waiting at
+    /// most `timeout`); a record not due yet stays in the slot for the next
+    /// call.
+    fn slot_due(&mut self, timeout: Duration) -> Result<Due, SourceError> {
+        if !self.slot_full {
+            if !self.read_frame()? {
+                return Ok(Due::End);
+            }
+            self.slot_full = true;
+        }
+        if self.pacer.wait(self.slot.t_ns, timeout) {
+            self.slot_full = false;
+            Ok(Due::Frame)
         } else {
-            self.pending = Some(frame);
             Ok(Due::NotYet)
         }
+    }
+
+    /// The next record once it is due (waiting at most `timeout`).
+    fn next_due(&mut self, timeout: Duration) -> Result<Option<Option<FrameRecord>>, SourceError> {
+        Ok(match self.slot_due(timeout)? {
+            Due::Frame => Some(Some(self.slot)),
+            Due::NotYet => Some(None),
+            Due::End => None,
+        })
     }
 
     fn bad(&mut self, error: LineError) {
@@ -346,18 +380,43 @@ impl CandumpSource {
 impl FrameSource for CandumpSource {
     fn next_event(&mut self, timeout: Duration) -> Result<SourceEvent, SourceError> {
         Ok(match self.next_due(timeout)? {
-            Due::Frame(f) => SourceEvent::Frame(f),
-            Due::NotYet => SourceEvent::Idle,
-            Due::End => SourceEvent::End,
+            Some(Some(f)) => SourceEvent::Frame(f),
+            Some(None) => SourceEvent::Idle,
+            None => SourceEvent::End,
         })
     }
 
     fn next_ready_frame(&mut self) -> Result<Option<FrameRecord>, SourceError> {
-        Ok(match self.next_due(Duration::ZERO)? {
-            Due::Frame(f) => Some(f),
-            // The end included: next_event says so.
-            Due::NotYet | Due::End => None,
-        })
+        // The end included: next_event says so.
+        Ok(self.next_due(Duration::ZERO)?.flatten())
+    }
+
+    fn take_ready(
+        &mut self,
+        max: usize,
+        take: &mut dyn FnMut(&FrameRecord),
+    ) -> Result<Option<(usize, bool)>, SourceError> {
+        let mut n = 0;
+        while n < max {
+            match self.slot_due(Duration::ZERO)? {
+                Due::Frame => {
+                    take(&self.slot);
+                    n += 1;
+                }
+                Due::NotYet | Due::End => return Ok(Some((n, false))),
+            }
+        }
+        // One more read tells whether the round is over; it stays in the
+        // slot.
+        let more = match self.slot_due(Duration::ZERO)? {
+            Due::Frame => {
+                // Due: hand it over with the next run.
+                self.slot_full = true;
+                true
+            }
+            Due::NotYet | Due::End => false,
+        };
+        Ok(Some((n, more)))
     }
 
     fn stats(&self) -> SourceStats {
@@ -617,7 +676,18 @@ mod tests {
             }
             line.push(b'\n');
             line.extend_from_slice(b"(1.0) can0 101#00\n");
-            let fast = parse_canonical_line(&line, &buses);
+            // Into a record that still holds another frame, as the
+            // source's slot does.
+            let mut rec = FrameRecord {
+                t_ns: -1,
+                bus: 7,
+                id: crate::codec::CanId::extended(0x1ABC_DEF0).expect("id"),
+                fd: true,
+                brs: true,
+                len: crate::frame::MAX_PAYLOAD as u8,
+                data: [0xA5; crate::frame::MAX_PAYLOAD],
+            };
+            let fast = parse_canonical_line_into(&line, &buses, &mut rec).map(|used| (rec, used));
             let nl = line.iter().position(|&b| b == b'\n').expect("newline");
             let general = judge_line(&line[..nl], &buses);
             match (fast, general) {

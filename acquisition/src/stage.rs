@@ -320,6 +320,15 @@ impl Driver {
                 self.asm.push(&f, out);
                 // And the frames due right after it, up to a run's worth;
                 // one more tells whether the round is over.
+                let (asm, latest) = (&mut self.asm, &mut self.latest_ns);
+                let taken = source.take_ready(FRAME_RUN - 1, &mut |f| {
+                    *latest = (*latest).max(f.t_ns);
+                    asm.push(f, out);
+                })?;
+                if let Some((_, more)) = taken {
+                    self.drained = !more;
+                    return Ok(self.end_of_step(out));
+                }
                 for k in 1..=FRAME_RUN {
                     let Some(f) = source.next_ready_frame()? else {
                         break;
@@ -347,11 +356,16 @@ impl Driver {
                 return Ok(false);
             }
         }
+        Ok(self.end_of_step(out))
+    }
+
+    /// A live round's end closes its blocks. True: the source goes on.
+    fn end_of_step(&mut self, out: &mut Vec<Output>) -> bool {
         if self.live && self.drained {
             self.asm
                 .close_blocks_spanning(crate::assembler::ROUND_CLOSE_SPAN_NS, out);
         }
-        Ok(true)
+        true
     }
 
     /// Closes the open blocks (on stop).
