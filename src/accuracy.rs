@@ -321,8 +321,8 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
         by_index.insert(r.axle_index, r);
     }
     let axles: Vec<&ResultMessage> = by_index.into_values().collect();
-    // A vehicle is published when the next one's first axle completes it,
-    // and again, corrected, at the pass end: the last result counts.
+    // A vehicle is published once its bogies are known complete, and again,
+    // corrected, at the pass end: the last result counts.
     let mut vehicles_by_index: std::collections::BTreeMap<u32, &ResultMessage> = Default::default();
     for r in run
         .results

@@ -287,13 +287,27 @@ pub fn replay(
     let detector = spawn_stage("pass-detector", &cfg, &counters, stop.clone())?;
     let acquisition = spawn_stage("acquisition", &cfg, &counters, stop.clone())?;
 
+    // The detector stays after the end of the stream until storage and the
+    // uplink have left its health service (they take its last snapshot), so
+    // it is joined after them; an error of its own ends the replay at once.
+    let mut detector = Some(detector);
+    fn detector_failed(detector: &mut Option<JoinHandle<StageResult>>) -> anyhow::Result<()> {
+        match detector.take_if(|h| h.is_finished()) {
+            Some(h) => join("pass-detector", h).map(|_| ()),
+            None => Ok(()),
+        }
+    }
     let result = (|| -> anyhow::Result<AcquisitionStats> {
         let acq = join("acquisition", acquisition)?.unwrap_or_default();
-        join("pass-detector", detector)?;
+        while !analyzers.is_finished() {
+            detector_failed(&mut detector)?;
+            std::thread::sleep(Duration::from_millis(10));
+        }
         join("analyzers", analyzers)?;
         // Storage raises `drained` once the end-of-stream marker is stored.
         let deadline = Instant::now() + Duration::from_secs(120);
         while !counters.drained.load(Ordering::SeqCst) {
+            detector_failed(&mut detector)?;
             if storage.is_finished() {
                 bail!("storage stopped before every result was stored");
             }
@@ -311,6 +325,9 @@ pub fn replay(
             tail_stop.store(true, Ordering::SeqCst);
             let stored = join("storage", storage);
             let _ = uplink.join();
+            if let Some(h) = detector {
+                let _ = h.join();
+            }
             // Say why storage stopped too, if it did for a cause of its own
             // (a bad namespace stops every stage for the same one).
             return Err(match stored {
@@ -336,6 +353,9 @@ pub fn replay(
     tail_stop.store(true, Ordering::SeqCst);
     join("storage", storage)?;
     join("uplink", uplink)?;
+    if let Some(h) = detector {
+        join("pass-detector", h)?;
+    }
     Ok(ReplayOutcome {
         acquisition: acq,
         passes_stored: counters.storage.passes.load(Ordering::Relaxed),

@@ -65,16 +65,30 @@ fn a_vehicle_imbalance_is_alarmed_before_the_next_vehicle_has_passed() {
     let runs = evaluate_library(&site, &repo().join("scenarios")).expect("library");
     let mut checked = 0;
     for (_, run, _) in &runs {
-        let Some(t) = run.truth.trains.first().filter(|t| !t.reverses) else {
+        // The run's passes in order, each the truth's train of that rank.
+        let mut passes: Vec<[u8; 16]> = Vec::new();
+        for r in &run.results {
+            if r.result_kind() == Some(ResultKind::Pass) && !passes.contains(&r.pass_id) {
+                passes.push(r.pass_id);
+            }
+        }
+        if passes.len() != run.truth.trains.len() {
             continue;
-        };
+        }
         for (i, r) in run.results.iter().enumerate() {
             if r.result_kind() != Some(ResultKind::Alarm)
                 || r.alarm.code != alarm_codes::VEHICLE_IMBALANCE
-                || r.vehicle_index as usize >= t.vehicles.len()
             {
                 continue;
             }
+            let Some(t) = passes
+                .iter()
+                .position(|p| *p == r.pass_id)
+                .map(|k| &run.truth.trains[k])
+                .filter(|t| !t.reverses && (r.vehicle_index as usize) < t.vehicles.len())
+            else {
+                continue;
+            };
             // The next vehicle's first axle, as first published.
             let next = t.vehicles[r.vehicle_index as usize].first_axle;
             let at = run.results.iter().position(|a| {

@@ -62,7 +62,7 @@ fn check_loads(run: &Run, tol: f64) {
         pass.mass_t,
         truth.mass_t
     );
-    // Each vehicle is published twice: when the next one completes it,
+    // Each vehicle is published twice: once its bogies are complete,
     // and corrected at the pass end.
     let vehicles = run
         .results

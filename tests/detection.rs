@@ -814,7 +814,7 @@ fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
                 problems.push(format!("{case}: {} passes", passes.len()));
                 continue;
             };
-            // Each vehicle is published twice: when the next one completes it,
+            // Each vehicle is published twice: once its bogies are complete,
             // and corrected at the pass end.
             let vehicles = run
                 .results

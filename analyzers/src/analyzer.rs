@@ -498,10 +498,11 @@ impl Analyzer {
             }
             Some(DetectorEventKind::Vehicle) => {
                 // Judged at once, from its axles as first published (the
-                // detector announces a vehicle when the next one's first
-                // axle shows its bogies complete, so that a shifted load is
-                // reported before a long train has left), and summed again
-                // at the pass end from the corrected axles.
+                // detector announces a vehicle once its bogies are known
+                // complete: the next vehicle's first axle, or the train's
+                // run-on past it; so a shifted load is reported before a
+                // long train has left), and summed again at the pass end
+                // from the corrected axles.
                 let th = self.th.imbalance_percent;
                 if let Some(p) = self.pass.as_mut().filter(|p| p.id == ev.pass_id) {
                     let vr = vehicle_result(ev, &p.axles);

@@ -912,7 +912,8 @@ impl Detector {
             // that one's bogie: a vehicle whose two bogies are now complete
             // goes out before the axle, so that the analysers judge it as
             // soon as its own axles are in.
-            if spacing.is_some_and(|s| s > self.bogie_max_m) {
+            // (As stored: the spacing the bogies are formed from.)
+            if spacing.is_some() && ev.spacing_m as f64 > self.bogie_max_m {
                 announce_vehicles(pass, self.bogie_max_m, false, out);
             }
             pass.axles.push(AxleInfo {

@@ -107,10 +107,26 @@ pub fn run(
             det.push(block, &mut out);
         }
         let sent = !out.is_empty();
-        for ev in out.drain(..) {
-            if ev.event_kind() == Some(wayside_types::DetectorEventKind::PassEnd) {
-                pass_ended = true;
+        pass_ended |= out
+            .iter()
+            .any(|ev| ev.event_kind() == Some(wayside_types::DetectorEventKind::PassEnd));
+        // Bridge health every 10 s of source time and at every pass end,
+        // sent before the pass end itself: storage, which may stop once the
+        // stream's end has come through the analysers, has the snapshot by
+        // then.
+        let now = det.time_ns();
+        if now != i64::MIN && (now.saturating_sub(last_health) >= HEALTH_EVERY_NS || pass_ended) {
+            let h = det.health();
+            last_health = now;
+            // Storage may have subscribed since the last snapshot (a busy
+            // replay never idles, where connections are otherwise updated).
+            let _ = health.update_connections();
+            if let Ok(s) = health.loan_uninit() {
+                let _ = s.write_payload(h).send();
             }
+        }
+        pass_ended = false;
+        for ev in out.drain(..) {
             match ev.event_kind() {
                 Some(wayside_types::DetectorEventKind::OrphanBeacon) => tracing::warn!(
                     train = ev.train.train_number_text().unwrap_or_default(),
@@ -153,16 +169,6 @@ pub fn run(
             report.health.dropped = drops.dropped.load(Ordering::Relaxed);
         }
         report.publish_if_due();
-        // Bridge health every 10 s of source time and at every pass end.
-        let now = det.time_ns();
-        if now != i64::MIN && (now.saturating_sub(last_health) >= HEALTH_EVERY_NS || pass_ended) {
-            let h = det.health();
-            last_health = now;
-            if let Ok(s) = health.loan_uninit() {
-                let _ = s.write_payload(h).send();
-            }
-        }
-        pass_ended = false;
         if ended && options.exit_on_end_of_stream {
             break;
         }
@@ -174,6 +180,9 @@ pub fn run(
             shutdown.idle_on(&node, &bell, services::BELL_IDLE);
         }
     }
+    if ended && options.exit_on_end_of_stream {
+        linger_for_health_subscribers(&node, &health_svc, &health);
+    }
     let stats = det.stats().clone();
     tracing::info!(
         passes = stats.passes,
@@ -184,4 +193,31 @@ pub fn run(
         "pass detector stopped"
     );
     Ok(stats)
+}
+
+/// Keeps the health publisher until its subscribers have left, at most
+/// [`services::DRAIN_LIMIT`].
+///
+/// A subscriber connects to a publisher only when it next receives; one
+/// that slept through the publisher's whole life (storage idles up to
+/// 100 ms between turns, and a short replay is over sooner) never gets its
+/// snapshots once the publisher is gone. Storage and the uplink leave the
+/// service when they end, after they have taken what is there.
+fn linger_for_health_subscribers(
+    node: &iceoryx2::node::Node<services::Svc>,
+    service: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        services::Svc,
+        ChannelHealth,
+        (),
+    >,
+    health: &services::HealthPublisher,
+) {
+    use iceoryx2::port::update_connections::UpdateConnections as _;
+    let until = std::time::Instant::now() + services::DRAIN_LIMIT;
+    while services::subscriber_count(service) > 0 && std::time::Instant::now() < until {
+        let _ = health.update_connections();
+        if !services::wait(node, Duration::from_millis(10)) {
+            break;
+        }
+    }
 }

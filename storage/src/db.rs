@@ -437,7 +437,8 @@ fn open_connection(path: &Path, read_only: bool) -> Result<Connection, StorageEr
             });
         }
         // FULL: every commit is on disk before we report it stored. Commits
-        // are few (one per turn of storage's loop that wrote), and a trackside PC loses power.
+        // are few (storage's loop writes a turn's results in one; see
+        // Store::begin_batch), and a trackside PC loses power.
         conn.pragma_update(None, "synchronous", "FULL")
             .map_err(sq)?;
         // The WAL file is cut back to this after a checkpoint instead of
@@ -494,6 +495,9 @@ impl Store {
     /// its alarms at once, and a sync each cost 0.5–1 ms and about a tenth
     /// of the stage's CPU.
     pub fn begin_batch(&mut self) -> Result<(), StorageError> {
+        // A batch whose rollback failed is still open: drop it first, or
+        // no batch could begin again.
+        self.rollback_batch();
         self.conn
             .execute_batch("BEGIN IMMEDIATE")
             .map_err(self.sq())

@@ -1080,6 +1080,17 @@ pub fn run(
     })();
     sampler_stop.store(true, Ordering::Relaxed);
     let _ = sampler_thread.join();
+    // Health snapshots and acknowledgements that came with the stream's end.
+    while let Ok(Some(h)) = health.receive() {
+        let snapshot = *h.payload();
+        drop(h);
+        w.store_health_snapshot(&snapshot);
+    }
+    while let Ok(Some(a)) = acks.receive() {
+        if w.acks.len() < MAX_QUEUED_ACKS {
+            w.acks.push_back(uuid_text(&a.payload().message_id));
+        }
+    }
     // A bounded drain: what is held is written if the database lets us.
     let deadline = Instant::now() + STOP_DRAIN;
     while (!w.queue.is_empty() || !w.later.is_empty() || !w.acks.is_empty())

@@ -184,7 +184,10 @@ pub enum DetectorEventKind {
     PassStart = 1,
     /// An axle has passed every station.
     Axle = 2,
-    /// A vehicle of the finished pass (sent after its last axle, before PassEnd).
+    /// A vehicle whose two bogies are complete: sent after its last axle,
+    /// once the next vehicle's first axle has crossed or the train has run on
+    /// past it (the last at the latest before PassEnd). A vehicle formed
+    /// otherwise at the pass end is sent again under the same index.
     Vehicle = 3,
     /// The train has left (or the stream ended).
     PassEnd = 4,
@@ -419,7 +422,8 @@ impl ResultKind {
 }
 
 /// Analyser output: one axle, one vehicle or one pass summary. They travel on
-/// one service so that their order (axles, vehicles, then the summary) holds.
+/// one service so that their order (a vehicle after its axles, corrected
+/// axles and vehicles, then the summary) holds.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("wayside::ResultMessage.v5")]
 #[repr(C)]
