@@ -50,6 +50,8 @@ pub struct Counters {
     pub storage: Arc<StorageStats>,
     pub uplink: Arc<UplinkStats>,
     pub drained: Arc<AtomicBool>,
+    /// Raised by the analysers once they have sent the end-of-stream marker.
+    pub analysed: Arc<AtomicBool>,
 }
 
 type StageResult = anyhow::Result<Option<AcquisitionStats>>;
@@ -124,6 +126,7 @@ pub fn run_stage(
                 namespace: ns,
                 exit_on_end_of_stream: cfg.exit_on_end_of_stream,
                 wait_for_consumers: wait,
+                ended: Some(counters.analysed.clone()),
             };
             wayside_analyzers::run(site, &opts, stop)?;
             Ok(None)
@@ -287,27 +290,43 @@ pub fn replay(
     let detector = spawn_stage("pass-detector", &cfg, &counters, stop.clone())?;
     let acquisition = spawn_stage("acquisition", &cfg, &counters, stop.clone())?;
 
-    // The detector stays after the end of the stream until storage and the
-    // uplink have left its health service (they take its last snapshot), so
-    // it is joined after them; an error of its own ends the replay at once.
-    let mut detector = Some(detector);
-    fn detector_failed(detector: &mut Option<JoinHandle<StageResult>>) -> anyhow::Result<()> {
-        match detector.take_if(|h| h.is_finished()) {
-            Some(h) => join("pass-detector", h).map(|_| ()),
-            None => Ok(()),
+    // Acquisition, the detector and the analysers stay after the end of
+    // the stream until their consumers have left (the last of whom, storage
+    // and the uplink, leave at the end; see
+    // services::linger_for_consumers), so they are joined after them; a
+    // stage that fails meanwhile ends the replay at once.
+    let mut upstream = [
+        ("acquisition", Some(acquisition)),
+        ("pass-detector", Some(detector)),
+        ("analyzers", Some(analyzers)),
+    ];
+    let mut acq = AcquisitionStats::default();
+    fn join_finished(
+        upstream: &mut [(&str, Option<JoinHandle<StageResult>>)],
+        acq: &mut AcquisitionStats,
+    ) -> anyhow::Result<()> {
+        for (name, h) in upstream.iter_mut() {
+            if let Some(h) = h.take_if(|h| h.is_finished())
+                && let Some(stats) = join(name, h)?
+            {
+                *acq = stats;
+            }
         }
+        Ok(())
     }
-    let result = (|| -> anyhow::Result<AcquisitionStats> {
-        let acq = join("acquisition", acquisition)?.unwrap_or_default();
-        while !analyzers.is_finished() {
-            detector_failed(&mut detector)?;
+    let result = (|| -> anyhow::Result<()> {
+        // The analysers raise `analysed` once they have sent the
+        // end-of-stream marker; storage raises `drained` once it is stored.
+        while !counters.analysed.load(Ordering::SeqCst) {
+            join_finished(&mut upstream, &mut acq)?;
+            if upstream[2].1.is_none() {
+                bail!("the analysers stopped before the end of the stream");
+            }
             std::thread::sleep(Duration::from_millis(10));
         }
-        join("analyzers", analyzers)?;
-        // Storage raises `drained` once the end-of-stream marker is stored.
         let deadline = Instant::now() + Duration::from_secs(120);
         while !counters.drained.load(Ordering::SeqCst) {
-            detector_failed(&mut detector)?;
+            join_finished(&mut upstream, &mut acq)?;
             if storage.is_finished() {
                 bail!("storage stopped before every result was stored");
             }
@@ -316,28 +335,27 @@ pub fn replay(
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        Ok(acq)
+        Ok(())
     })();
-    let acq = match result {
-        Ok(a) => a,
-        Err(e) => {
-            stop.store(true, Ordering::SeqCst);
-            tail_stop.store(true, Ordering::SeqCst);
-            let stored = join("storage", storage);
-            let _ = uplink.join();
-            if let Some(h) = detector {
+    if let Err(e) = result {
+        stop.store(true, Ordering::SeqCst);
+        tail_stop.store(true, Ordering::SeqCst);
+        let stored = join("storage", storage);
+        let _ = uplink.join();
+        for (_, h) in upstream.iter_mut() {
+            if let Some(h) = h.take() {
                 let _ = h.join();
             }
-            // Say why storage stopped too, if it did for a cause of its own
-            // (a bad namespace stops every stage for the same one).
-            return Err(match stored {
-                Err(cause) if cause.root_cause().to_string() != e.root_cause().to_string() => {
-                    anyhow!("{e:#}; and {cause:#}")
-                }
-                _ => e,
-            });
         }
-    };
+        // Say why storage stopped too, if it did for a cause of its own
+        // (a bad namespace stops every stage for the same one).
+        return Err(match stored {
+            Err(cause) if cause.root_cause().to_string() != e.root_cause().to_string() => {
+                anyhow!("{e:#}; and {cause:#}")
+            }
+            _ => e,
+        });
+    }
     let db = site.site.storage.database_path();
     let reader = Reader::open(&db)?;
     let deadline = Instant::now() + ack_timeout;
@@ -353,8 +371,12 @@ pub fn replay(
     tail_stop.store(true, Ordering::SeqCst);
     join("storage", storage)?;
     join("uplink", uplink)?;
-    if let Some(h) = detector {
-        join("pass-detector", h)?;
+    for (name, h) in upstream.iter_mut() {
+        if let Some(h) = h.take()
+            && let Some(stats) = join(name, h)?
+        {
+            acq = stats;
+        }
     }
     Ok(ReplayOutcome {
         acquisition: acq,

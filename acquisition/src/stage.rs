@@ -162,6 +162,8 @@ pub fn run(
     // turns a second: the clock is read every few dozen frames, or after a
     // turn that found nothing (a live source between its frames).
     let mut unchecked_turns = 0u32;
+    // The source came to its end (a log), rather than the stage being stopped.
+    let mut source_ended = false;
     loop {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Acquisition);
         unchecked_turns += 1;
@@ -215,6 +217,7 @@ pub fn run(
             last_health = Some(h);
         }
         if !more {
+            source_ended = true;
             break;
         }
     }
@@ -249,6 +252,17 @@ pub fn run(
                 faults = %wayside_types::payload::bus_faults::names(h.faults[i]),
                 "CAN bus health at stop"
             );
+        }
+    }
+    if source_ended {
+        // Until the detector, the analysers and storage's sampler have taken
+        // the last blocks.
+        let left = services::linger_for_consumers(&node, || {
+            services::subscriber_count(&sample_service)
+                + services::subscriber_count(&beacon_service)
+        });
+        if !left {
+            tracing::debug!("ended with consumers still subscribed after the drain limit");
         }
     }
     Ok(stats)

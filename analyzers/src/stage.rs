@@ -21,6 +21,10 @@ pub struct StageOptions {
     pub exit_on_end_of_stream: bool,
     /// Wait this long for storage to subscribe before publishing.
     pub wait_for_consumers: Duration,
+    /// Raised once the end-of-stream marker has been forwarded (with
+    /// `exit_on_end_of_stream`, before the stage waits for storage to take
+    /// it; see [`services::linger_for_consumers`]).
+    pub ended: Option<Arc<AtomicBool>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -156,6 +160,17 @@ pub fn run(
             } else {
                 shutdown.idle_on(&node, &events_bell, idle);
             }
+        }
+    }
+    if ended && options.exit_on_end_of_stream {
+        if let Some(flag) = &options.ended {
+            flag.store(true, Ordering::SeqCst);
+        }
+        // Until storage has taken the last results.
+        let left =
+            services::linger_for_consumers(&node, || services::subscriber_count(&results_svc));
+        if !left {
+            tracing::debug!("ended with consumers still subscribed after the drain limit");
         }
     }
     let stats = an.stats().clone();

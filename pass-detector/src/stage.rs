@@ -181,7 +181,15 @@ pub fn run(
         }
     }
     if ended && options.exit_on_end_of_stream {
-        linger_for_health_subscribers(&node, &health_svc, &health);
+        // Until the analysers, storage and the uplink have taken the last
+        // events and health snapshot.
+        let left = services::linger_for_consumers(&node, || {
+            let _ = health.update_connections();
+            services::subscriber_count(&events_svc) + services::subscriber_count(&health_svc)
+        });
+        if !left {
+            tracing::debug!("ended with consumers still subscribed after the drain limit");
+        }
     }
     let stats = det.stats().clone();
     tracing::info!(
@@ -193,31 +201,4 @@ pub fn run(
         "pass detector stopped"
     );
     Ok(stats)
-}
-
-/// Keeps the health publisher until its subscribers have left, at most
-/// [`services::DRAIN_LIMIT`].
-///
-/// A subscriber connects to a publisher only when it next receives; one
-/// that slept through the publisher's whole life (storage idles up to
-/// 100 ms between turns, and a short replay is over sooner) never gets its
-/// snapshots once the publisher is gone. Storage and the uplink leave the
-/// service when they end, after they have taken what is there.
-fn linger_for_health_subscribers(
-    node: &iceoryx2::node::Node<services::Svc>,
-    service: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-        services::Svc,
-        ChannelHealth,
-        (),
-    >,
-    health: &services::HealthPublisher,
-) {
-    use iceoryx2::port::update_connections::UpdateConnections as _;
-    let until = std::time::Instant::now() + services::DRAIN_LIMIT;
-    while services::subscriber_count(service) > 0 && std::time::Instant::now() < until {
-        let _ = health.update_connections();
-        if !services::wait(node, Duration::from_millis(10)) {
-            break;
-        }
-    }
 }

@@ -574,6 +574,31 @@ pub fn wait_for_subscribers<T: Debug + ZeroCopySend>(
     }
 }
 
+/// Keeps a stage that has ended with its stream until the consumers of its
+/// outputs have left the services (`subscribers` counts them, and may
+/// update the publishers' connections), at most [`DRAIN_LIMIT`] or until a
+/// termination signal.
+///
+/// iceoryx2 connects a subscriber to a publisher when the subscriber next
+/// receives (or updates its connections): one that slept through the whole
+/// life of a publisher never learns of it, and what was sent to it goes
+/// with the publisher. A short replay's stage can start, send everything
+/// and end within one idle wait of its consumer (storage sleeps up to
+/// 100 ms between turns). Once connected, a consumer keeps what it was sent
+/// after the publisher has gone. Returns whether they left (rather than
+/// the limit or a signal ending the wait).
+pub fn linger_for_consumers(node: &Node<Svc>, mut subscribers: impl FnMut() -> usize) -> bool {
+    let until = Instant::now() + DRAIN_LIMIT;
+    loop {
+        if subscribers() == 0 {
+            return true;
+        }
+        if Instant::now() >= until || !wait(node, Duration::from_millis(2)) {
+            return false;
+        }
+    }
+}
+
 /// The number of subscribers currently attached to a service.
 pub fn subscriber_count<T: Debug + ZeroCopySend>(service: &PortFactory<Svc, T, ()>) -> usize {
     service.dynamic_config().number_of_subscribers()
@@ -779,6 +804,89 @@ pub fn bell_listener(node: &Node<Svc>, bell: &Bell) -> Result<BellListener, Port
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const TEST_EDGE: Edge = Edge {
+        name: "wayside/test-linger/v1",
+        subscriber_buffer: 16,
+        history: 0,
+        max_publishers: 2,
+        max_subscribers: 2,
+        when_full: WhenFull::Block {
+            give_up_after_ms: None,
+        },
+    };
+
+    /// A namespace of this test process's own.
+    fn namespace(tag: &str) -> String {
+        format!("u{}-{tag}", std::process::id())
+    }
+
+    /// A publisher that sends `n` values on a service a subscriber has
+    /// joined but not yet received from, then lingers or not, and ends.
+    fn publish_and_end(
+        ns: &str,
+        n: u64,
+        linger: bool,
+        sent: std::sync::mpsc::Sender<()>,
+    ) -> std::thread::JoinHandle<bool> {
+        let ns = ns.to_string();
+        std::thread::spawn(move || {
+            let node = create_node(&ns, "producer").expect("node");
+            let svc = open_edge::<u64>(&node, &TEST_EDGE).expect("service");
+            let stop = Arc::new(AtomicBool::new(false));
+            let p = publisher(&svc, &TEST_EDGE, stop, Arc::default()).expect("publisher");
+            for v in 0..n {
+                p.send_copy(v).expect("send");
+            }
+            let _ = sent.send(());
+            linger && linger_for_consumers(&node, || subscriber_count(&svc))
+        })
+    }
+
+    fn received(sub: &Subscriber<Svc, u64, ()>) -> Vec<u64> {
+        let mut got = Vec::new();
+        while let Some(s) = sub.receive().expect("receive") {
+            got.push(*s.payload());
+        }
+        got
+    }
+
+    #[test]
+    fn a_subscriber_that_slept_through_a_publishers_life_gets_nothing_from_it() {
+        // Why stages ending with their stream linger: iceoryx2 connects a
+        // subscriber to a publisher when the subscriber next receives.
+        let ns = namespace("gone");
+        let node = create_node(&ns, "consumer").expect("node");
+        let svc = open_edge::<u64>(&node, &TEST_EDGE).expect("service");
+        let sub = subscriber(&svc, &TEST_EDGE).expect("subscriber");
+        let (tx, _rx) = std::sync::mpsc::channel();
+        assert!(!publish_and_end(&ns, 3, false, tx).join().expect("producer"));
+        assert_eq!(received(&sub), Vec::<u64>::new());
+    }
+
+    #[test]
+    fn a_lingering_publisher_ends_once_its_consumer_has_taken_everything_and_left() {
+        let ns = namespace("linger");
+        let node = create_node(&ns, "consumer").expect("node");
+        let svc = open_edge::<u64>(&node, &TEST_EDGE).expect("service");
+        let sub = subscriber(&svc, &TEST_EDGE).expect("subscriber");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let producer = publish_and_end(&ns, 3, true, tx);
+        // The consumer sleeps through the sends, as storage between turns.
+        rx.recv_timeout(Duration::from_secs(10))
+            .expect("the producer sent");
+        std::thread::sleep(Duration::from_millis(50));
+        assert_eq!(received(&sub), vec![0, 1, 2]);
+        assert!(
+            !producer.is_finished(),
+            "the publisher waits for its consumer"
+        );
+        drop(sub);
+        assert!(
+            producer.join().expect("producer"),
+            "it saw the consumer leave"
+        );
+    }
 
     #[test]
     fn sample_poll_sleeps_the_live_span_unless_blocks_came_in_a_rush() {
