@@ -314,6 +314,7 @@ fn run_scenario(
         namespace: ns.to_string(),
         wait_for_consumers: Duration::from_secs(30),
         expected_consumers: 3,
+        linger_at_end: false,
     };
     let before = inbox.lock().map(|m| m.len()).unwrap_or(0);
     wayside_acquisition::run(site.wire.clone(), &mut src, &opts, stop.clone())?;

@@ -107,6 +107,7 @@ pub fn run_stage(
                 wait_for_consumers: wait,
                 // The pass detector, the analysers and storage's sampler.
                 expected_consumers: 3,
+                linger_at_end: cfg.exit_on_end_of_stream,
             };
             let stats =
                 wayside_acquisition::run(cfg.site.wire.clone(), source.as_mut(), &opts, stop)?;

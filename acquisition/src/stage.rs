@@ -37,6 +37,11 @@ pub struct AcquisitionOptions {
     pub wait_for_consumers: Duration,
     /// Sample-service subscribers to wait for.
     pub expected_consumers: usize,
+    /// At the end of a log, stay until the consumers have left (a replay,
+    /// whose stages all end with the stream; see
+    /// [`services::linger_for_consumers`]). Consumers that run on have long
+    /// been connected.
+    pub linger_at_end: bool,
 }
 
 /// Why the stage stopped with an error.
@@ -254,7 +259,7 @@ pub fn run(
             );
         }
     }
-    if source_ended {
+    if source_ended && options.linger_at_end {
         // Until the detector, the analysers and storage's sampler have taken
         // the last blocks.
         let left = services::linger_for_consumers(&node, || {

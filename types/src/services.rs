@@ -593,7 +593,7 @@ pub fn linger_for_consumers(node: &Node<Svc>, mut subscribers: impl FnMut() -> u
         if subscribers() == 0 {
             return true;
         }
-        if Instant::now() >= until || !wait(node, Duration::from_millis(2)) {
+        if Instant::now() >= until || !wait(node, Duration::from_millis(5)) {
             return false;
         }
     }
