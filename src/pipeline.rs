@@ -320,7 +320,8 @@ pub fn replay(
         // end-of-stream marker; storage raises `drained` once it is stored.
         while !counters.analysed.load(Ordering::SeqCst) {
             join_finished(&mut upstream, &mut acq)?;
-            if upstream[2].1.is_none() {
+            // (Raised just before they ended, after the loop's test.)
+            if upstream[2].1.is_none() && !counters.analysed.load(Ordering::SeqCst) {
                 bail!("the analysers stopped before the end of the stream");
             }
             std::thread::sleep(Duration::from_millis(10));
