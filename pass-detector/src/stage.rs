@@ -78,7 +78,6 @@ pub fn run(
     let mut det = Detector::new(site, DetectorOptions::default(), Box::new(uuid_v7_pass_id));
     let mut out = Vec::new();
     let mut ended = false;
-    let mut pass_ended = false;
     tracing::info!("pass detector started");
     let mut shutdown = services::Shutdown::new(stop.clone());
     // After a stop, the end of the stream closes the pass on the site.
@@ -107,7 +106,7 @@ pub fn run(
             det.push(block, &mut out);
         }
         let sent = !out.is_empty();
-        pass_ended |= out
+        let pass_ended = out
             .iter()
             .any(|ev| ev.event_kind() == Some(wayside_types::DetectorEventKind::PassEnd));
         // Bridge health every 10 s of source time and at every pass end,
@@ -118,14 +117,10 @@ pub fn run(
         if now != i64::MIN && (now.saturating_sub(last_health) >= HEALTH_EVERY_NS || pass_ended) {
             let h = det.health();
             last_health = now;
-            // Storage may have subscribed since the last snapshot (a busy
-            // replay never idles, where connections are otherwise updated).
-            let _ = health.update_connections();
             if let Ok(s) = health.loan_uninit() {
                 let _ = s.write_payload(h).send();
             }
         }
-        pass_ended = false;
         for ev in out.drain(..) {
             match ev.event_kind() {
                 Some(wayside_types::DetectorEventKind::OrphanBeacon) => tracing::warn!(

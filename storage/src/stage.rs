@@ -25,8 +25,8 @@ use wayside_types::payload::{
     ChannelHealth, OutboxAck, ResultKind, ResultMessage, SampleBlock, StorageHealth, storage_state,
 };
 use wayside_types::services::{
-    self, DropCounter, HEALTH, OUTBOX_ACKS, PortError, RESULTS, SAMPLES, STORAGE_HEALTH,
-    StorageHealthPublisher,
+    self, AckSubscriber, DropCounter, HEALTH, HealthSubscriber, OUTBOX_ACKS, PortError, RESULTS,
+    SAMPLES, STORAGE_HEALTH, StorageHealthPublisher,
 };
 
 use crate::db::{HealthEvent, StorageError, Store, free_bytes, uuid_text};
@@ -756,6 +756,39 @@ impl Writer<'_> {
         }
     }
 
+    /// Queues the acknowledgements the uplink has sent; whether there were any.
+    fn take_acks(&mut self, acks: &AckSubscriber) -> Result<bool, StorageStageError> {
+        let mut any = false;
+        while let Some(a) = acks.receive().map_err(|e| StorageStageError::Transport {
+            service: OUTBOX_ACKS.name,
+            detail: format!("{e:?}"),
+        })? {
+            any = true;
+            if self.acks.len() < MAX_QUEUED_ACKS {
+                self.acks.push_back(uuid_text(&a.payload().message_id));
+            } else {
+                self.stats.acks_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        Ok(any)
+    }
+
+    /// Stores the bridge-health snapshots the detector has sent; whether
+    /// there were any.
+    fn take_health(&mut self, health: &HealthSubscriber) -> Result<bool, StorageStageError> {
+        let mut any = false;
+        while let Some(h) = health.receive().map_err(|e| StorageStageError::Transport {
+            service: HEALTH.name,
+            detail: format!("{e:?}"),
+        })? {
+            any = true;
+            let snapshot = *h.payload();
+            drop(h);
+            self.store_health_snapshot(&snapshot);
+        }
+        Ok(any)
+    }
+
     fn store_health_snapshot(&mut self, h: &ChannelHealth) {
         if self.refusal.is_some() {
             self.stats.health_dropped.fetch_add(1, Ordering::Relaxed);
@@ -1021,26 +1054,8 @@ pub fn run(
                 report.health.received += 1;
                 w.accept(r);
             }
-            while let Some(a) = acks
-                .receive()
-                .map_err(|e| transport(OUTBOX_ACKS.name)(format!("{e:?}")))?
-            {
-                busy = true;
-                if w.acks.len() < MAX_QUEUED_ACKS {
-                    w.acks.push_back(uuid_text(&a.payload().message_id));
-                } else {
-                    w.stats.acks_dropped.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-            while let Some(h) = health
-                .receive()
-                .map_err(|e| transport(HEALTH.name)(format!("{e:?}")))?
-            {
-                busy = true;
-                let snapshot = *h.payload();
-                drop(h);
-                w.store_health_snapshot(&snapshot);
-            }
+            busy |= w.take_acks(&acks)?;
+            busy |= w.take_health(&health)?;
             w.capture();
             let before = w.queue.len();
             w.write();
@@ -1081,16 +1096,8 @@ pub fn run(
     sampler_stop.store(true, Ordering::Relaxed);
     let _ = sampler_thread.join();
     // Health snapshots and acknowledgements that came with the stream's end.
-    while let Ok(Some(h)) = health.receive() {
-        let snapshot = *h.payload();
-        drop(h);
-        w.store_health_snapshot(&snapshot);
-    }
-    while let Ok(Some(a)) = acks.receive() {
-        if w.acks.len() < MAX_QUEUED_ACKS {
-            w.acks.push_back(uuid_text(&a.payload().message_id));
-        }
-    }
+    let _ = w.take_health(&health);
+    let _ = w.take_acks(&acks);
     // A bounded drain: what is held is written if the database lets us.
     let deadline = Instant::now() + STOP_DRAIN;
     while (!w.queue.is_empty() || !w.later.is_empty() || !w.acks.is_empty())

@@ -843,6 +843,14 @@ mod tests {
         })
     }
 
+    /// A consumer's node and its subscriber, joined before any publisher.
+    fn consumer(ns: &str) -> (Node<Svc>, Subscriber<Svc, u64, ()>) {
+        let node = create_node(ns, "consumer").expect("node");
+        let svc = open_edge::<u64>(&node, &TEST_EDGE).expect("service");
+        let sub = subscriber(&svc, &TEST_EDGE).expect("subscriber");
+        (node, sub)
+    }
+
     fn received(sub: &Subscriber<Svc, u64, ()>) -> Vec<u64> {
         let mut got = Vec::new();
         while let Some(s) = sub.receive().expect("receive") {
@@ -856,9 +864,7 @@ mod tests {
         // Why stages ending with their stream linger: iceoryx2 connects a
         // subscriber to a publisher when the subscriber next receives.
         let ns = namespace("gone");
-        let node = create_node(&ns, "consumer").expect("node");
-        let svc = open_edge::<u64>(&node, &TEST_EDGE).expect("service");
-        let sub = subscriber(&svc, &TEST_EDGE).expect("subscriber");
+        let (_node, sub) = consumer(&ns);
         let (tx, _rx) = std::sync::mpsc::channel();
         assert!(!publish_and_end(&ns, 3, false, tx).join().expect("producer"));
         assert_eq!(received(&sub), Vec::<u64>::new());
@@ -867,9 +873,7 @@ mod tests {
     #[test]
     fn a_lingering_publisher_ends_once_its_consumer_has_taken_everything_and_left() {
         let ns = namespace("linger");
-        let node = create_node(&ns, "consumer").expect("node");
-        let svc = open_edge::<u64>(&node, &TEST_EDGE).expect("service");
-        let sub = subscriber(&svc, &TEST_EDGE).expect("subscriber");
+        let (_node, sub) = consumer(&ns);
         let (tx, rx) = std::sync::mpsc::channel();
         let producer = publish_and_end(&ns, 3, true, tx);
         // The consumer sleeps through the sends, as storage between turns.
