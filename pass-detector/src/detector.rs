@@ -875,6 +875,34 @@ impl Detector {
             let mut ev = self.axle_event(k, &times);
             ev.flags |= extra_flags;
             let Some(pass) = &mut self.pass else { return };
+            // Timed at one station only (frames lost at the others): the
+            // axle runs at the speed and in the direction of the one before
+            // it, and reached the first station when that speed says.
+            if let (Some(prev), [(s, t)]) = (
+                pass.axles.last(),
+                times
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(s, t)| t.map(|t| (s, t)))
+                    .collect::<Vec<_>>()
+                    .as_slice(),
+            ) && prev.speed_mps > 0.0
+                && prev.direction != 0
+            {
+                let entry = if prev.direction > 0 {
+                    self.stations_x[0]
+                } else {
+                    self.stations_x[self.stations_x.len() - 1]
+                };
+                let run_s = (self.stations_x[*s] - entry).abs() / prev.speed_mps;
+                ev.t_ns = t - (run_s * 1e9) as i64;
+                ev.speed_mps = prev.speed_mps as f32;
+                ev.direction = prev.direction;
+                ev.flags &= !result_flags::DIRECTION_UNKNOWN;
+                if prev.speed_mps >= self.min_valid_mps {
+                    ev.flags &= !result_flags::LOW_SPEED;
+                }
+            }
             // Spacing: the distance covered between the two axles' times over
             // the same stations, at their mean speed (the trapezoid rule, so
             // acceleration between them is accounted for).
@@ -1492,6 +1520,62 @@ mod tests {
                 h.noise_kn[i]
             );
         }
+    }
+
+    #[test]
+    fn an_axle_timed_at_one_station_only_runs_at_the_speed_of_the_one_before() {
+        let site = site();
+        let x: Vec<f64> = site
+            .channels
+            .iter()
+            .map(|c| c.position_m.unwrap_or(0.0))
+            .collect();
+        let station = |ch: usize| {
+            site.stations
+                .iter()
+                .position(|s| s.channels.iter().any(|c| c.as_usize() == ch))
+        };
+        // Four axles at 20 m/s, the first reaching position 0 at 1 s; the
+        // third one's samples are lost while it is in every crib but those
+        // of the third station.
+        let v = 20.0;
+        let offsets = [0.0, 2.5, 14.0, 16.5];
+        let mut det = Detector::new(&site, DetectorOptions::default(), Box::new(|_| [2; 16]));
+        let out = feed(&mut det, &site, 8.0, |ch, t| {
+            let mut load = 0.0;
+            for (k, off) in offsets.iter().enumerate() {
+                let u = v * (t - 1.0) - off - x[ch];
+                if u.abs() < 0.15 {
+                    if k == 2 && station(ch) != Some(2) && u.abs() < 0.05 {
+                        return f64::NAN;
+                    }
+                    load += 60.0;
+                }
+            }
+            load
+        });
+        let axles: Vec<&DetectorEvent> = out
+            .iter()
+            .filter(|e| e.event_kind() == Some(DetectorEventKind::Axle))
+            .collect();
+        assert_eq!(axles.len(), 4);
+        let third = axles[2];
+        let timed = (0..third.n_stations as usize)
+            .filter(|&s| third.station_t_ns[s] != DetectorEvent::NO_TIME)
+            .count();
+        assert_eq!(timed, 1, "{:?}", third.station_t_ns);
+        assert!((third.speed_mps - 20.0).abs() < 0.2, "{}", third.speed_mps);
+        assert_eq!(third.direction, 1);
+        assert_eq!(third.flags & result_flags::DIRECTION_UNKNOWN, 0);
+        assert_ne!(third.flags & result_flags::INCOMPLETE_STATIONS, 0);
+        // At the first station (0.3 m) when the speed says.
+        let first_t = 1.0 + (14.0 + site.stations[0].position_m) / v;
+        assert!(
+            (third.t_ns as f64 * 1e-9 - first_t).abs() < 1e-3,
+            "{} against {first_t}",
+            third.t_ns as f64 * 1e-9
+        );
+        assert!((third.spacing_m - 11.5).abs() < 0.05, "{}", third.spacing_m);
     }
 
     #[test]
