@@ -29,22 +29,27 @@ use wayside_sim_rig::{LogSink, Scenario, SiteModel, Truth, generate_into};
 use wayside_types::TravelDirection;
 
 /// Scenarios that raise alarms (wheel flats, hot boxes and wheels, Q/P in a
-/// curve, imbalance), plus a plain commuter train for the report.
-const SCENARIOS: [&str; 7] = [
-    "commuter-4car-80kmh",
-    "flat-50mm-60kmh",
-    "flat-worn-30mm-120kmh",
-    "hot-wheel-brake",
-    "hot-box-decreasing",
-    "curve-400m-lateral",
-    "freight-40-uneven",
+/// curve, imbalance), plus a plain commuter train for the report; and
+/// whether the train starts far enough out for the site's approach axle
+/// counters to be trusted when it arrives (see [`counter_lead_in`]).
+const SCENARIOS: [(&str, bool); 8] = [
+    ("commuter-4car-80kmh", false),
+    ("flat-50mm-60kmh", false),
+    ("flat-worn-30mm-120kmh", false),
+    ("hot-wheel-brake", false),
+    ("hot-box-decreasing", false),
+    ("curve-400m-lateral", false),
+    ("curve-400m-lateral", true),
+    ("freight-40-uneven", false),
 ];
 
 /// The bench site's roster (`[[formation]]`): the bookings of the library
 /// trains above whose beacon sends no consist telegram, so that their
 /// reports need not wait for the quiet rule. Train 1905K
 /// (curve-400m-lateral) is left out: it shows what a train that is neither
-/// announced nor booked waits.
+/// announced nor booked waits, for the quiet rule (with the library's
+/// 4 s of lead-in, the approach counters are not trusted yet) and for the
+/// approach counters (with a lead-in long enough for them).
 const ROSTER: &str = r#"
 [[formation]]
 operator = 9
@@ -78,13 +83,15 @@ axles = 18
 enum EndKnownBy {
     Telegram,
     Roster,
+    Counters,
     QuietRule,
 }
 
 impl EndKnownBy {
-    const ALL: [EndKnownBy; 3] = [
+    const ALL: [EndKnownBy; 4] = [
         EndKnownBy::Telegram,
         EndKnownBy::Roster,
+        EndKnownBy::Counters,
         EndKnownBy::QuietRule,
     ];
 
@@ -92,7 +99,36 @@ impl EndKnownBy {
         match self {
             EndKnownBy::Telegram => "with a consist telegram",
             EndKnownBy::Roster => "booked in the roster, no telegram",
-            EndKnownBy::QuietRule => "neither (the quiet rule)",
+            EndKnownBy::Counters => "neither, approach axle counters trusted",
+            EndKnownBy::QuietRule => "neither, counters not yet trusted (the quiet rule)",
+        }
+    }
+}
+
+/// Lengthens a scenario's lead-in (and moves its phases with it) so that
+/// the site's approach axle counters have been still long enough to be
+/// trusted when the train reaches the first of them: the time from the
+/// farthest counter to the site at the lowest valid speed, plus the quiet
+/// time, as the detector requires.
+fn counter_lead_in(site: &LoadedSite, sc: &mut Scenario) {
+    let d = &site.site.detection;
+    let (lo, hi) = match (site.site.stations.first(), site.site.stations.last()) {
+        (Some(a), Some(b)) => (a.position_m, b.position_m),
+        _ => return,
+    };
+    let farthest = site
+        .site
+        .channels_of(wayside_types::config::ChannelKind::AxleCounter)
+        .filter_map(|c| c.position_m)
+        .map(|x| (lo - x).max(x - hi))
+        .fold(0.0, f64::max);
+    let sync_s = farthest / (d.min_valid_speed_kmh / 3.6) + d.pass_end_quiet_ms as f64 * 1e-3;
+    let extra = sync_s + (farthest + 5.0) / (sc.speed_kmh / 3.6) + 1.0 - sc.lead_in_s;
+    if extra > 0.0 {
+        sc.lead_in_s += extra;
+        sc.max_duration_s += extra;
+        for p in &mut sc.phases {
+            p.at_s += extra;
         }
     }
 }
@@ -394,9 +430,12 @@ fn main() -> anyhow::Result<()> {
         "{:<24} {:>6} {:>13} {:>13} {:>20}",
         "scenario", "alarms", "axle p50 ms", "axle max ms", "report ms (after end)"
     );
-    for (k, name) in SCENARIOS.iter().enumerate() {
-        let sc = Scenario::from_file(&repo.join("scenarios").join(format!("{name}.toml")))?;
-        let log = tmp.path().join(format!("{name}.log"));
+    for (k, &(name, counted)) in SCENARIOS.iter().enumerate() {
+        let mut sc = Scenario::from_file(&repo.join("scenarios").join(format!("{name}.toml")))?;
+        if counted {
+            counter_lead_in(&site, &mut sc);
+        }
+        let log = tmp.path().join(format!("{k}-{name}.log"));
         let mut sink = LogSink {
             out: BufWriter::new(std::fs::File::create(&log)?),
         };
@@ -414,12 +453,13 @@ fn main() -> anyhow::Result<()> {
             {
                 EndKnownBy::Roster
             }
+            _ if counted => EndKnownBy::Counters,
             _ => EndKnownBy::QuietRule,
         };
         drop(sink);
         let mut s = site.clone();
         s.site
-            .override_data_dir(tmp.path().join(format!("data-{name}")));
+            .override_data_dir(tmp.path().join(format!("data-{k}-{name}")));
         s.site
             .override_broker(&broker.url())
             .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -428,7 +468,11 @@ fn main() -> anyhow::Result<()> {
         let mut sorted: Vec<f64> = a.iter().filter(|x| x.0).map(|x| x.1).collect();
         println!(
             "{:<24} {:>6} {:>13.1} {:>13.1} {:>20}",
-            name,
+            if counted {
+                format!("{name} (counted)")
+            } else {
+                name.to_string()
+            },
             a.len(),
             percentile(&mut sorted, 50.0),
             sorted.iter().copied().fold(f64::NAN, f64::max),

@@ -29,6 +29,8 @@ pub struct CoreRun {
     pub bad_lines: u64,
     pub unknown_ids: u64,
     pub lost_frames: u64,
+    /// The detector's counters at the end of the log.
+    pub detector_stats: wayside_pass_detector::DetectorStats,
 }
 
 /// What the cores made of one candump log.
@@ -42,6 +44,8 @@ pub struct LogRun {
     pub bad_lines: u64,
     pub unknown_ids: u64,
     pub lost_frames: u64,
+    /// The detector's counters at the end of the log.
+    pub detector_stats: wayside_pass_detector::DetectorStats,
 }
 
 /// Generates a scenario and runs it through the cores.
@@ -63,6 +67,7 @@ pub fn run_cores(
         bad_lines: r.bad_lines,
         unknown_ids: r.unknown_ids,
         lost_frames: r.lost_frames,
+        detector_stats: r.detector_stats,
     })
 }
 
@@ -174,6 +179,7 @@ pub fn run_log_edited(
         bad_lines,
         unknown_ids: asm.stats().unknown_id_frames,
         lost_frames: asm.stats().lost_frames,
+        detector_stats: det.stats().clone(),
     }
 }
 

@@ -346,6 +346,15 @@ fn booking(suffix: u8, vehicles: u8, axles: u16) -> wayside_types::config::Forma
     }
 }
 
+/// When each axle of a run reached the site.
+fn axle_times(run: &wayside::accuracy::CoreRun) -> Vec<i64> {
+    run.events
+        .iter()
+        .filter(|e| e.event_kind() == Some(DetectorEventKind::Axle))
+        .map(|e| e.t_ns)
+        .collect()
+}
+
 fn pass_ends(run: &wayside::accuracy::CoreRun) -> Vec<&wayside_types::payload::DetectorEvent> {
     run.events
         .iter()
@@ -395,13 +404,6 @@ fn a_pass_ends_once_its_booked_formation_has_crossed() {
         let ends = pass_ends(&run);
         assert_eq!(ends[0].axle_count, 16, "{name}");
         assert_eq!(ends[0].flags & CONSIST_MISMATCH, 0, "{name}");
-        let axle_times = |r: &wayside::accuracy::CoreRun| -> Vec<i64> {
-            r.events
-                .iter()
-                .filter(|e| e.event_kind() == Some(DetectorEventKind::Axle))
-                .map(|e| e.t_ns)
-                .collect()
-        };
         assert_eq!(axle_times(&run), axle_times(&quiet_run), "{name}");
     }
 
@@ -444,6 +446,127 @@ fn a_pass_ends_once_its_booked_formation_has_crossed() {
     site.site.detection.close_on_consist = false;
     let run = wayside::accuracy::run_cores(&site, &model, &commuter, "off").expect("run");
     assert!(close_delays(&run)[0] >= quiet_s);
+}
+
+#[test]
+fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() {
+    let counted = LoadedSite::reference().expect("site");
+    let counters = counted
+        .site
+        .channels_of(wayside_types::config::ChannelKind::AxleCounter)
+        .count();
+    assert_eq!(counters, 2, "the reference site has a counter on each side");
+    let plain = crate::common::reference_without_counters();
+    let model = wayside_sim_rig::SiteModel::build(&counted.site).expect("model");
+    let quiet_s = counted.site.detection.pass_end_quiet_ms as f64 * 1e-3;
+    let load = |name: &str| {
+        wayside_sim_rig::Scenario::from_file(&repo().join(format!("scenarios/{name}.toml")))
+            .expect("scenario")
+    };
+    // A counter is trusted once it has been still long enough for anything
+    // in its section to have reached the site: the time from the counter
+    // to the cribs at the lowest valid speed, plus the quiet time (32 s at
+    // the reference site). The trains below start far enough out for that.
+    let sync_s = 40.3 / (counted.site.detection.min_valid_speed_kmh / 3.6) + quiet_s;
+    let lead_in = |sc: &mut wayside_sim_rig::Scenario| {
+        let extra = sync_s + 45.0 / (sc.speed_kmh / 3.6) + 1.0 - sc.lead_in_s;
+        sc.lead_in_s += extra;
+        sc.max_duration_s += extra;
+        for p in &mut sc.phases {
+            p.at_s += extra;
+        }
+    };
+    // A train the beacon names but does not announce, in either direction,
+    // slow and fast, and a 166-axle freight train (whose count wraps past
+    // 32767 at the counter): closed within the settling time after its last
+    // axle instead of the quiet time, with the same axles at the same times.
+    let mut commuter = load("commuter-4car-80kmh");
+    if let Some(b) = commuter.beacon.as_mut() {
+        b.consist = false;
+    }
+    lead_in(&mut commuter);
+    let mut decreasing = commuter.clone();
+    decreasing.direction = "decreasing".into();
+    let mut slow = commuter.clone();
+    slow.speed_kmh = 20.0;
+    lead_in(&mut slow);
+    let mut freight = load("freight-40-uneven");
+    freight.beacon = None;
+    lead_in(&mut freight);
+    for (name, sc, axles) in [
+        ("increasing", &commuter, 16),
+        ("decreasing", &decreasing, 16),
+        ("20 km/h", &slow, 16),
+        ("freight", &freight, 166),
+    ] {
+        let run = wayside::accuracy::run_cores(&counted, &model, sc, name).expect("run");
+        let d = close_delays(&run);
+        assert_eq!(d.len(), 1, "{name}: {d:?}");
+        assert!(
+            (0.2..0.35).contains(&d[0]),
+            "{name}: closed {:.3} s after the last axle",
+            d[0]
+        );
+        let ends = pass_ends(&run);
+        assert_eq!(ends[0].axle_count, axles, "{name}");
+        assert_eq!(run.detector_stats.counter_closes, 1, "{name}");
+        let without = wayside::accuracy::run_cores(&plain, &model, sc, name).expect("run");
+        let d = close_delays(&without);
+        assert!(d[0] >= quiet_s, "{name} without counters: {:.3} s", d[0]);
+        assert_eq!(axle_times(&run), axle_times(&without), "{name}");
+    }
+
+    // With the library's usual lead-in (4 s), the counter has not been
+    // still long enough to be trusted (at 20 km/h, the train is even across
+    // it when the log starts, and its count is short): the quiet rule.
+    let mut unseen = slow.clone();
+    unseen.lead_in_s = 4.0;
+    let run = wayside::accuracy::run_cores(&counted, &model, &unseen, "unseen").expect("run");
+    let d = close_delays(&run);
+    assert_eq!(d.len(), 1, "{d:?}");
+    assert!(d[0] >= quiet_s, "closed {:.3} s after the last axle", d[0]);
+    assert_eq!(pass_ends(&run)[0].axle_count, 16);
+    assert_eq!(run.detector_stats.counter_closes, 0);
+
+    // An evaluator whose count froze (it reports, but counts nothing): the
+    // train reaches the site uncounted, waits for the quiet rule, and the
+    // section is not trusted again until it is next found empty.
+    let mut frozen = commuter.clone();
+    frozen
+        .sensors
+        .stuck_channels
+        .push(wayside_sim_rig::StuckChannel {
+            id: "CNT-LO".into(),
+            value: 1234.0,
+        });
+    let run = wayside::accuracy::run_cores(&counted, &model, &frozen, "frozen").expect("run");
+    let d = close_delays(&run);
+    assert!(d[0] >= quiet_s, "closed {:.3} s after the last axle", d[0]);
+    assert_eq!(pass_ends(&run)[0].axle_count, 16);
+    assert_eq!(run.detector_stats.counter_closes, 0);
+    assert_eq!(run.detector_stats.counter_resets, 1);
+
+    // A train that stops on the site and goes back out the way it came is
+    // never closed early.
+    let mut reverse = load("stop-and-reverse");
+    lead_in(&mut reverse);
+    let run = wayside::accuracy::run_cores(&counted, &model, &reverse, "rev").expect("run");
+    assert_eq!(run.detector_stats.counter_closes, 0);
+    assert_eq!(pass_ends(&run).len(), 1);
+
+    // Two trains one after the other: each is a pass of its own with all
+    // its axles, closed on the count.
+    let mut two = load("two-trains-quick-succession");
+    lead_in(&mut two);
+    let run = wayside::accuracy::run_cores(&counted, &model, &two, "two").expect("run");
+    let ends = pass_ends(&run);
+    let without = wayside::accuracy::run_cores(&plain, &model, &two, "two").expect("run");
+    let counts = |e: &[&wayside_types::payload::DetectorEvent]| -> Vec<u32> {
+        e.iter().map(|e| e.axle_count).collect()
+    };
+    assert_eq!(counts(&ends), counts(&pass_ends(&without)));
+    assert_eq!(ends.len(), 2, "{:?}", counts(&ends));
+    assert_eq!(run.detector_stats.counter_closes, 2);
 }
 
 /// Scenario logs one after the other on one clock, `gap_s` apart (no frames

@@ -161,6 +161,64 @@ struct ChannelState {
     latest_t: i64,
 }
 
+/// An approach axle counter, and the axles it has counted in that have not
+/// reached the cribs yet.
+///
+/// The section between the counter and the site is counted like a signal
+/// box's axle-counter section: axles the counter sees heading for the site
+/// enter it, those it sees heading away leave it, and a pass takes out (or,
+/// on the far side, puts in) the net axles that crossed the site's station
+/// nearest the counter. When every axle counted in has reached the site,
+/// the next axle is beyond the counter, farther behind than
+/// `max_axle_gap_m` (the configuration keeps counters that far out): the
+/// train has ended.
+///
+/// What was in the section when counting began is not known, so the count
+/// is trusted only once the section has been still long enough to be empty
+/// (`sync_ns`, see [`Detector::new`]); and again after any sign that it
+/// went wrong (more axles reached the site than were counted in, the rails
+/// of a station disagreeing on the net count).
+#[derive(Debug, Clone)]
+struct CounterState {
+    /// Below the first station (a train travelling towards increasing
+    /// position reaches it before the site), else above the last.
+    low_side: bool,
+    /// The last count read (16-bit, wrapping).
+    last_raw: Option<i64>,
+    /// Axles between the counter and the site, not counting the open pass.
+    section: i64,
+    /// `section` can be trusted.
+    synced: bool,
+    /// No axle counted in could still be on its way after this long: the
+    /// time a train at the lowest valid speed takes from the counter to the
+    /// site, plus the quiet time.
+    sync_ns: i64,
+    latest_t: i64,
+    /// The last change of the count (or the first sample).
+    last_change_t: i64,
+}
+
+impl CounterState {
+    fn sample(&mut self, t: i64, v: f64) {
+        if !v.is_finite() {
+            return;
+        }
+        self.latest_t = t;
+        let raw = v.round() as i64;
+        if self.last_raw.is_none() {
+            self.last_change_t = t;
+        }
+        if let Some(prev) = self.last_raw.replace(raw) {
+            let delta = (raw - prev + 32_768).rem_euclid(65_536) - 32_768;
+            if delta != 0 {
+                // The count is signed along increasing position.
+                self.section += if self.low_side { delta } else { -delta };
+                self.last_change_t = t;
+            }
+        }
+    }
+}
+
 /// A completed pulse whose direction is not known yet (a wheel that stood in a crib).
 #[derive(Debug, Clone, Copy)]
 struct PendingPulse {
@@ -224,6 +282,12 @@ pub struct DetectorStats {
     /// Passes that formed no axle (pulses on too few bridges: noise, or
     /// bridges back from an outage in the middle of a train).
     pub passes_without_axles: u64,
+    /// Passes closed as soon as the approach axle counter's axles had all
+    /// reached the site.
+    pub counter_closes: u64,
+    /// Times an axle counter's section was found not to add up (axles
+    /// reached the site uncounted, or counted axles never came).
+    pub counter_resets: u64,
 }
 
 /// Generates pass IDs. Production uses UUID v7 (time-ordered); tests may
@@ -236,6 +300,9 @@ pub struct Detector {
     channels: Vec<ChannelState>,
     /// Site channel index → position in `channels`.
     lookup: Vec<Option<usize>>,
+    counters: Vec<CounterState>,
+    /// Site channel index → position in `counters`.
+    counter_lookup: Vec<Option<usize>>,
     on_kn: f64,
     off_kn: f64,
     quiet_ns: i64,
@@ -259,6 +326,8 @@ pub struct Detector {
     pass: Option<OpenPass>,
     new_id: PassIdGen,
     stats: DetectorStats,
+    /// When the last pass ended.
+    last_close_t: i64,
 }
 
 impl std::fmt::Debug for Detector {
@@ -307,11 +376,37 @@ impl Detector {
                 }
             }
         }
+        let mut counters = Vec::new();
+        let mut counter_lookup = vec![None; site.channels.len()];
         let d = &site.detection;
+        let first_station = site.stations.first().map_or(0.0, |s| s.position_m);
+        let last_station = site.stations.last().map_or(0.0, |s| s.position_m);
+        for c in site.channels_of(ChannelKind::AxleCounter) {
+            let Some(x) = c.position_m else { continue };
+            let low_side = x < first_station;
+            let distance = if low_side {
+                first_station - x
+            } else {
+                x - last_station
+            };
+            let approach_s = distance / kmh_to_mps(d.min_valid_speed_kmh).max(0.1);
+            counter_lookup[c.index.as_usize()] = Some(counters.len());
+            counters.push(CounterState {
+                low_side,
+                last_raw: None,
+                section: 0,
+                synced: false,
+                sync_ns: (approach_s * 1e9) as i64 + d.pass_end_quiet_ms as i64 * 1_000_000,
+                latest_t: i64::MIN,
+                last_change_t: i64::MIN,
+            });
+        }
         Detector {
             stations_x: site.stations.iter().map(|s| s.position_m).collect(),
             channels,
             lookup,
+            counters,
+            counter_lookup,
             on_kn: d.wheel_on_kn,
             off_kn: d.wheel_off_kn,
             quiet_ns: d.pass_end_quiet_ms as i64 * 1_000_000,
@@ -332,6 +427,7 @@ impl Detector {
             pass: None,
             new_id,
             stats: DetectorStats::default(),
+            last_close_t: i64::MIN,
         }
     }
 
@@ -478,7 +574,37 @@ impl Detector {
                     .map(|ci| (col, ci))
             })
             .collect();
-        let touched = !cols.is_empty();
+        let mut touched = !cols.is_empty();
+        for col in 0..block.n_channels as usize {
+            let Some(k) = self
+                .counter_lookup
+                .get(block.channels[col] as usize)
+                .copied()
+                .flatten()
+            else {
+                continue;
+            };
+            touched = true;
+            let c = &mut self.counters[k];
+            for i in 0..block.n_samples as usize {
+                c.sample(block.time_of(i), block.samples[col][i] as f64);
+            }
+            // Still for so long, with no train on the site, that whatever
+            // was counted in has arrived: the section is empty. Axles
+            // counted in that never came (a miscount, a train that went
+            // back) are given up.
+            if (!c.synced || c.section != 0)
+                && self.pass.is_none()
+                && c.latest_t.saturating_sub(c.last_change_t) >= c.sync_ns
+                && c.latest_t.saturating_sub(self.last_close_t) >= c.sync_ns
+            {
+                if c.synced {
+                    self.stats.counter_resets += 1;
+                }
+                c.section = 0;
+                c.synced = true;
+            }
+        }
         // Sample by sample across the block's channels, so that pulses end
         // in time order (the order of crossings carries the direction).
         for i in 0..block.n_samples as usize {
@@ -1160,6 +1286,15 @@ impl Detector {
                     || (p.emitted_axles == announced
                         && vehicle_count(&p.axles, self.bogie_max_m) == announced_vehicles)
             });
+        // No telegram or booking: the approach counters on the side the
+        // train came from tell when its last axle has reached the site.
+        let counted_in = !complete
+            && !braking
+            && balanced
+            && !pending
+            && quiet >= CONSIST_CLOSE_QUIET_NS
+            && self.counted_in_axles_arrived(&live, last_off);
+        let complete = complete || counted_in;
         // Counts that do not balance (a wheel may stand between cribs) or
         // pulses still held wait as long as a train may stand on the site;
         // then the pass ends. A train that stopped and reversed out can
@@ -1172,7 +1307,9 @@ impl Detector {
             || quiet >= MAX_QUIET_NS.max(wait)
         {
             self.settle_held();
-            if complete {
+            if counted_in {
+                self.stats.counter_closes += 1;
+            } else if complete {
                 if expected.is_some_and(|e| e.booked) {
                     self.stats.formation_closes += 1;
                 } else {
@@ -1181,6 +1318,48 @@ impl Detector {
             }
             self.close_pass(now, 0, out);
         }
+    }
+
+    /// Whether every axle the approach counters on the open pass's entry side
+    /// counted in has crossed every working crib (`live`), with at least
+    /// one such counter trusted and reporting up to `last_off`, when the
+    /// last wheel left the cribs (an axle following within the counter's
+    /// distance would have been counted before the last one reached the
+    /// site).
+    fn counted_in_axles_arrived(&self, live: &[usize], last_off: i64) -> bool {
+        let Some(p) = self.pass.as_ref() else {
+            return false;
+        };
+        if p.reversals != 0 || p.initial_direction == 0 || live.is_empty() {
+            return false;
+        }
+        let n = self.channels[live[0]].pulses.len();
+        if n == 0 || live.iter().any(|&i| self.channels[i].pulses.len() != n) {
+            return false;
+        }
+        let low_side = p.initial_direction > 0;
+        let mut reporting = self
+            .counters
+            .iter()
+            .filter(|c| c.low_side == low_side && c.synced && c.latest_t >= last_off)
+            .peekable();
+        reporting.peek().is_some() && reporting.all(|c| c.section == n as i64)
+    }
+
+    /// The net axles that crossed the end station on one side of the site
+    /// in the pass's initial direction, if its working cribs agree.
+    fn station_net(&self, live: &[usize], low_side: bool) -> Option<i64> {
+        let station = if low_side {
+            0
+        } else {
+            self.stations_x.len().saturating_sub(1)
+        };
+        let mut net = live
+            .iter()
+            .filter(|&&i| self.channels[i].station == station)
+            .map(|&i| self.channels[i].pos);
+        let first = net.next()?;
+        net.all(|x| x == first).then_some(first)
     }
 
     /// The axles and vehicles a train should have: those its consist
@@ -1293,6 +1472,33 @@ impl Detector {
                 pass.flags |= result_flags::CONSIST_MISMATCH;
             }
         }
+        // The approach counters' sections: the pass's net axles came out of
+        // the one on its entry side and went into the other (a train that
+        // reversed out took back what it brought). Where the cribs of the
+        // station next to a counter disagree, or more axles came out of a
+        // section than went in, its count is not trusted until it is next
+        // still long enough to be empty.
+        let forward = pass.initial_direction > 0;
+        for k in 0..self.counters.len() {
+            let low_side = self.counters[k].low_side;
+            let net = self.station_net(&live, low_side);
+            let c = &mut self.counters[k];
+            if !c.synced {
+                continue;
+            }
+            match net {
+                _ if pass.initial_direction == 0 => {}
+                Some(net) => {
+                    c.section += if low_side == forward { -net } else { net };
+                }
+                None => c.synced = false,
+            }
+            if c.section < 0 {
+                c.synced = false;
+                self.stats.counter_resets += 1;
+            }
+        }
+        self.last_close_t = end_t;
         let mut ev = DetectorEvent::new(DetectorEventKind::PassEnd, pass.id, end_t);
         ev.axle_count = n_axles as u32;
         ev.train = pass.train;

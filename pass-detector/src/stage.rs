@@ -193,6 +193,7 @@ pub fn run(
         beacons = stats.beacons,
         consist_closes = stats.consist_closes,
         formation_closes = stats.formation_closes,
+        counter_closes = stats.counter_closes,
         "pass detector stopped"
     );
     Ok(stats)

@@ -20,12 +20,12 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 use wayside_acquisition::{CanId, FrameRecord, WireFormat};
-use wayside_types::config::{ChannelKind, SiteConfig, TravelDirection};
+use wayside_types::config::{Channel, ChannelKind, SiteConfig, TravelDirection};
 use wayside_types::units::{Rail, STANDARD_GRAVITY, Side, kmh_to_mps, kn_to_tonnes};
 
 use crate::contact::{self, ContactParams, Flat, FlatShape};
 use crate::motion::Motion;
-use crate::scenario::{ResolvedVehicle, Scenario, ScenarioError};
+use crate::scenario::{ResolvedVehicle, Scenario, ScenarioError, Sensors};
 use crate::track::{InfluenceLine, RailSection, TrackModel, TrackParams};
 
 /// Lateral bridge output per kN (rail-foot bridge, nominal).
@@ -528,6 +528,9 @@ fn impact_pattern(
 // Instruments
 // ---------------------------------------------------------------------------
 
+/// An axle counter's count when a simulation starts.
+const COUNTER_START: i64 = 32_700;
+
 #[derive(Debug, Clone)]
 enum ChannelModel {
     /// Crib bridge (vertical or lateral): influence line, µV/V per N.
@@ -547,6 +550,12 @@ enum ChannelModel {
     },
     Scanner,
     Ambient,
+    /// Approach axle counter: the net count of axles past it towards
+    /// increasing position, from the counter's value before this run
+    /// (`World::counter_base`, by slot).
+    Counter {
+        slot: usize,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -556,6 +565,33 @@ struct ChannelSim {
     model: ChannelModel,
     dead: bool,
     stuck: Option<f64>,
+}
+
+impl ChannelSim {
+    /// Channel `c` as `model`, dead or stuck where the scenario says.
+    fn new(c: &Channel, s: &Sensors, model: ChannelModel) -> ChannelSim {
+        ChannelSim {
+            x: c.position_m.unwrap_or(0.0),
+            rail: c.rail.unwrap_or(Rail::A),
+            model,
+            dead: s.dead_channels.contains(&c.id),
+            stuck: s
+                .stuck_channels
+                .iter()
+                .find(|k| k.id == c.id)
+                .map(|k| k.value),
+        }
+    }
+}
+
+/// Where the site's instruments are (its extent, and the centre of its
+/// track model): the approach axle counters stand out on the approaches.
+fn instrument_positions(site: &SiteConfig) -> Vec<f64> {
+    site.channels
+        .iter()
+        .filter(|c| c.kind != ChannelKind::AxleCounter)
+        .filter_map(|c| c.position_m)
+        .collect()
 }
 
 /// Bridge excitation, amplifier and converter: µV/V in, µV/V out, quantised
@@ -590,11 +626,27 @@ struct World<'a> {
     t_start: f64,
     t_span: f64,
     track_mass_kg: f64,
+    /// Per axle counter: its count less the axles of this run's train above
+    /// it (a train coming from below counts up from the value the last run
+    /// left, one coming from above counts down to it as if it had arrived
+    /// from beyond the counter).
+    counter_base: Vec<i64>,
 }
 
 impl World<'_> {
     fn axle_x(&self, a: &SimAxle, s: f64) -> f64 {
         self.x0 + self.dir * (s - a.offset_m)
+    }
+
+    /// This run's axles at a position above `x` after the train has run `s`.
+    fn axles_above(&self, x: f64, s: f64) -> usize {
+        // x_a = x0 + dir (s − off) > x  ⇔  dir·off < dir·s − (x − x0)
+        let reach = s - self.dir * (x - self.x0);
+        if self.dir > 0.0 {
+            self.axles.partition_point(|a| a.offset_m < reach)
+        } else {
+            self.axles.len() - self.axles.partition_point(|a| a.offset_m <= reach)
+        }
     }
 
     /// Axles within `reach` of position `x` (offsets sorted ascending).
@@ -712,6 +764,11 @@ impl World<'_> {
                 temp + 0.2 * gauss(rng)
             }
             ChannelModel::Ambient => self.ambient_c + 0.02 * gauss(rng),
+            ChannelModel::Counter { slot } => {
+                let count = self.counter_base[*slot] + self.axles_above(ch.x, s) as i64;
+                // The evaluator's 16-bit signed count wraps.
+                ((count + 32_768).rem_euclid(65_536) - 32_768) as f64
+            }
         }
     }
 }
@@ -729,7 +786,7 @@ fn track_model(site: &SiteConfig, lateral: bool) -> Result<TrackModel, GenerateE
         (t.pad_stiffness_mn_m * 1e6, t.ballast_stiffness_mn_m * 1e6)
     };
     let sleepers = 70;
-    let positions: Vec<f64> = site.channels.iter().filter_map(|c| c.position_m).collect();
+    let positions = instrument_positions(site);
     let mid = positions.iter().sum::<f64>() / positions.len().max(1) as f64;
     let first = t.sleeper_origin_m
         + ((mid - t.sleeper_origin_m) / t.sleeper_spacing_m).round() * t.sleeper_spacing_m
@@ -899,7 +956,7 @@ pub fn generate_into(
     if stations.is_empty() {
         return Err(GenerateError::NoStations);
     }
-    let positions: Vec<f64> = site.channels.iter().filter_map(|c| c.position_m).collect();
+    let positions = instrument_positions(site);
     let site_min = positions.iter().copied().fold(f64::INFINITY, f64::min) - 1.0;
     let site_max = positions.iter().copied().fold(f64::NEG_INFINITY, f64::max) + 1.0;
     let site_centre = 0.5 * (stations[0] + stations[stations.len() - 1]);
@@ -918,8 +975,24 @@ pub fn generate_into(
     }
     let gf_scale = s.gauge_factor / 2.0;
     let mut channels: HashMap<usize, ChannelSim> = HashMap::new();
+    // Axle counters by slot: position, and the count before the next run
+    // (an evaluator that has counted for years, close to its wrap).
+    let mut counter_x: Vec<f64> = Vec::new();
+    let mut counter_value: Vec<i64> = Vec::new();
+    let mut counters = 0usize;
     for c in &site.channels {
         let x = c.position_m.unwrap_or(0.0);
+        if c.kind == ChannelKind::AxleCounter {
+            // A digital count: no gain, noise or mains pickup (and no draw
+            // from the noise generator, whose sequence the other
+            // instruments keep).
+            let model = ChannelModel::Counter { slot: counters };
+            channels.insert(c.index.as_usize(), ChannelSim::new(c, s, model));
+            counters += 1;
+            counter_x.push(x);
+            counter_value.push(COUNTER_START);
+            continue;
+        }
         let gain = 1.0 + s.gain_error_percent / 100.0 * rng.sample::<f64, _>(StandardNormal);
         let phase = rng.random::<f64>() * std::f64::consts::TAU;
         let model_ch = match c.kind {
@@ -959,22 +1032,9 @@ pub fn generate_into(
             }
             ChannelKind::AxleboxScanner => ChannelModel::Scanner,
             ChannelKind::AmbientTemperature => ChannelModel::Ambient,
-            ChannelKind::Beacon => continue,
+            ChannelKind::AxleCounter | ChannelKind::Beacon => continue,
         };
-        channels.insert(
-            c.index.as_usize(),
-            ChannelSim {
-                x,
-                rail: c.rail.unwrap_or(Rail::A),
-                model: model_ch,
-                dead: s.dead_channels.contains(&c.id),
-                stuck: s
-                    .stuck_channels
-                    .iter()
-                    .find(|k| k.id == c.id)
-                    .map(|k| k.value),
-            },
-        );
+        channels.insert(c.index.as_usize(), ChannelSim::new(c, s, model_ch));
     }
     // The bridges see forces through their amplifiers' anti-aliasing filters,
     // a quarter of the sample rate (500 Hz at the reference site's 2 kHz).
@@ -1004,6 +1064,7 @@ pub fn generate_into(
             bandwidth_hz,
         )?;
         let train_len = axles.last().map(|a| a.offset_m).unwrap_or(0.0);
+        let n_axles = axles.len();
         // The run ends lead_out after every axle has left the site for good.
         let outside = |s: f64| {
             let head = x0 + dir * s;
@@ -1039,6 +1100,10 @@ pub fn generate_into(
             t_start: t_run,
             t_span: (t_end - t_run).max(1.0),
             track_mass_kg: ContactParams::default().track_mass_kg,
+            counter_base: counter_value
+                .iter()
+                .map(|&c| if dir > 0.0 { c } else { c - n_axles as i64 })
+                .collect(),
         };
         // Beacon telegrams, before the train reaches the site.
         let world_axle_count = world.axles.len();
@@ -1088,6 +1153,10 @@ pub fn generate_into(
             sink,
             &mut rng,
         )?;
+        let s_end = motion.distance(t_end);
+        for (slot, value) in counter_value.iter_mut().enumerate() {
+            *value = world.counter_base[slot] + world.axles_above(counter_x[slot], s_end) as i64;
+        }
         trains.push(train_truth(
             &world,
             &vehicles,

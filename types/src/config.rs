@@ -697,17 +697,24 @@ pub enum ChannelKind {
     AxleboxScanner,
     /// Ambient air temperature (°C).
     AmbientTemperature,
+    /// Direction-sensing wheel sensor and its evaluator, outside the site:
+    /// the net count of axles that have crossed it towards increasing
+    /// position (a wrapping 16-bit count). Placed farther from the cribs
+    /// than the longest axle gap in a train, it tells the detector when a
+    /// train's last axle has reached the site.
+    AxleCounter,
     /// Train beacon reader (events, not samples).
     Beacon,
 }
 
 impl ChannelKind {
-    pub const ALL: [ChannelKind; 6] = [
+    pub const ALL: [ChannelKind; 7] = [
         ChannelKind::VerticalBridge,
         ChannelKind::LateralBridge,
         ChannelKind::RailAccelerometer,
         ChannelKind::AxleboxScanner,
         ChannelKind::AmbientTemperature,
+        ChannelKind::AxleCounter,
         ChannelKind::Beacon,
     ];
 
@@ -718,6 +725,7 @@ impl ChannelKind {
             ChannelKind::RailAccelerometer => "rail_accelerometer",
             ChannelKind::AxleboxScanner => "axlebox_scanner",
             ChannelKind::AmbientTemperature => "ambient_temperature",
+            ChannelKind::AxleCounter => "axle_counter",
             ChannelKind::Beacon => "beacon",
         }
     }
@@ -732,6 +740,7 @@ impl ChannelKind {
             ChannelKind::VerticalBridge | ChannelKind::LateralBridge => "kN",
             ChannelKind::RailAccelerometer => "m/s^2",
             ChannelKind::AxleboxScanner | ChannelKind::AmbientTemperature => "degC",
+            ChannelKind::AxleCounter => "axles",
             ChannelKind::Beacon => "",
         }
     }
@@ -743,6 +752,7 @@ impl ChannelKind {
                 | ChannelKind::LateralBridge
                 | ChannelKind::RailAccelerometer
                 | ChannelKind::AxleboxScanner
+                | ChannelKind::AxleCounter
         )
     }
 }
@@ -1789,6 +1799,39 @@ impl RawSiteConfig {
             );
         }
 
+        // Approach axle counters: a train's end is known from one only if no
+        // axle of the same train can be between it and the cribs when the
+        // last axle has reached them.
+        if let (Some(lo), Some(hi)) = (stations.first(), stations.last()) {
+            let gap = self.detection.max_axle_gap_m;
+            for c in channels
+                .iter()
+                .filter(|c| c.kind == ChannelKind::AxleCounter)
+            {
+                let Some(x) = c.position_m else { continue };
+                let key = format!("channel[{}].position_m", c.index.as_usize());
+                if x > lo.position_m && x < hi.position_m {
+                    p.push(
+                        key,
+                        format!(
+                            "an axle counter at {x} m lies between the cribs ({} to {} m); it belongs outside the site",
+                            lo.position_m, hi.position_m
+                        ),
+                    );
+                } else {
+                    let distance = (x - lo.position_m).abs().min((x - hi.position_m).abs());
+                    if distance <= gap {
+                        p.push(
+                            key,
+                            format!(
+                                "an axle counter {distance:.1} m from the nearest crib cannot tell a train's end: it must be farther than detection.max_axle_gap_m ({gap} m)"
+                            ),
+                        );
+                    }
+                }
+            }
+        }
+
         // detection
         let d = &self.detection;
         p.positive("detection.wheel_on_kn", d.wheel_on_kn);
@@ -2250,6 +2293,37 @@ mod tests {
             "formation_close_gap_m = 40.0",
         ));
         assert_eq!(gap[0].key, "detection.formation_close_gap_m");
+    }
+
+    #[test]
+    fn axle_counters_must_stand_farther_out_than_the_longest_axle_gap() {
+        let s = parse(REFERENCE_SITE_TOML).expect("valid");
+        let counters: Vec<_> = s.channels_of(ChannelKind::AxleCounter).collect();
+        assert_eq!(counters.len(), 2);
+        assert_eq!(counters[0].position_m, Some(-40.0));
+        assert_eq!(counters[0].kind.unit(), "axles");
+        // 29.8 m from the first crib (0.3 m): within the 30 m gap is refused.
+        let near =
+            problems(&REFERENCE_SITE_TOML.replace("position_m = -40.0", "position_m = -29.5"));
+        assert_eq!(near.len(), 1, "{near:?}");
+        assert!(near[0].key.ends_with("].position_m"), "{near:?}");
+        assert!(
+            near[0].problem.contains("29.8 m from the nearest crib")
+                && near[0].problem.contains("detection.max_axle_gap_m (30 m)"),
+            "{near:?}"
+        );
+        let between =
+            problems(&REFERENCE_SITE_TOML.replace("position_m = 42.4", "position_m = 1.2"));
+        assert_eq!(between.len(), 1, "{between:?}");
+        assert!(
+            between[0].problem.contains("between the cribs"),
+            "{between:?}"
+        );
+        // A longer gap moves the limit out.
+        let longer = problems(
+            &REFERENCE_SITE_TOML.replace("max_axle_gap_m = 30.0", "max_axle_gap_m = 41.0"),
+        );
+        assert_eq!(longer.len(), 2, "{longer:?}");
     }
 
     #[test]
