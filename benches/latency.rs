@@ -256,7 +256,14 @@ fn subscribe(port: u16) -> Inbox {
 /// last instrument in its direction of travel.
 fn leave_times(site: &LoadedSite, truth: &Truth) -> Vec<f64> {
     let s = &site.site;
-    let xs: Vec<f64> = s.channels.iter().filter_map(|c| c.position_m).collect();
+    // The site ends at its last instrument (the approach counters stand
+    // out on the approaches).
+    let xs: Vec<f64> = s
+        .channels
+        .iter()
+        .filter(|c| c.kind != wayside_types::config::ChannelKind::AxleCounter)
+        .filter_map(|c| c.position_m)
+        .collect();
     let (x_min, x_max) = xs
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {

@@ -95,7 +95,7 @@ def main():
             part = os.path.join(tmp, sc + ".log")
             subprocess.run(
                 [SIMRIG, "generate", "--scenario", os.path.join(REPO, "scenarios", sc + ".toml"),
-                 "--out", part, "--truth", part + ".json"],
+                 "--site", SITE, "--out", part, "--truth", part + ".json"],
                 check=True, stdout=subprocess.DEVNULL)
             with open(part) as p:
                 out.write(p.read())

@@ -209,8 +209,14 @@ pub struct WindowSpec {
     pub last_axle: u32,
 }
 
+/// An instrument whose samples show the wheels on the site (what raw
+/// windows keep and the site's extent is made of): not the beacon, the air
+/// temperature, or the approach axle counters out on the approaches.
 fn sampled(kind: ChannelKind) -> bool {
-    !matches!(kind, ChannelKind::Beacon | ChannelKind::AmbientTemperature)
+    !matches!(
+        kind,
+        ChannelKind::Beacon | ChannelKind::AmbientTemperature | ChannelKind::AxleCounter
+    )
 }
 
 /// Time the axle that crossed the first station (in its direction of
@@ -434,6 +440,30 @@ mod tests {
         b.channels[0] = ch;
         b.samples[0][..values.len()].copy_from_slice(values);
         b
+    }
+
+    #[test]
+    fn an_alarms_window_spans_the_site_not_its_approach_counters() {
+        let site = SiteConfig::from_toml_str(
+            wayside_types::REFERENCE_SITE_TOML,
+            std::path::Path::new("."),
+        )
+        .expect("site");
+        let mut r = ResultMessage::new(wayside_types::payload::ResultKind::Alarm, [1; 16]);
+        r.t_ns = 10_000_000_000;
+        r.axle_index = 3;
+        r.direction = 1;
+        r.speed_mps = 20.0;
+        r.alarm.rail = 0;
+        let w = alarm_window(&site, &r, None);
+        let kinds: Vec<ChannelKind> = w.channels.iter().map(|&i| site.channels[i].kind).collect();
+        assert!(!kinds.contains(&ChannelKind::AxleCounter), "{kinds:?}");
+        assert!(kinds.contains(&ChannelKind::VerticalBridge));
+        // From 1 m before the first crib (0.3 m) to 1 m past the scanner
+        // (6.0 m) at 20 m/s, and 50 ms either side: 0.485 s (with the
+        // counters, 40 m out on either side, it would be 4.3 s).
+        let span_s = (w.to_ns - w.from_ns) as f64 * 1e-9;
+        assert!((span_s - 0.485).abs() < 0.002, "{span_s}");
     }
 
     #[test]
