@@ -180,6 +180,8 @@ struct ChannelState {
 /// of a station disagreeing on the net count).
 #[derive(Debug, Clone)]
 struct CounterState {
+    /// The channel's ID, for the log.
+    id: String,
     /// Below the first station (a train travelling towards increasing
     /// position reaches it before the site), else above the last.
     low_side: bool,
@@ -392,6 +394,7 @@ impl Detector {
             let approach_s = distance / kmh_to_mps(d.min_valid_speed_kmh).max(0.1);
             counter_lookup[c.index.as_usize()] = Some(counters.len());
             counters.push(CounterState {
+                id: c.id.clone(),
                 low_side,
                 last_raw: None,
                 section: 0,
@@ -600,6 +603,13 @@ impl Detector {
             {
                 if c.synced {
                     self.stats.counter_resets += 1;
+                    tracing::warn!(
+                        counter = %c.id,
+                        axles = c.section,
+                        "axles an approach counter counted in never reached the site; its section is taken as empty"
+                    );
+                } else {
+                    tracing::info!(counter = %c.id, "approach axle counter trusted: its section has been still long enough to be empty");
                 }
                 c.section = 0;
                 c.synced = true;
@@ -1491,11 +1501,22 @@ impl Detector {
                 Some(net) => {
                     c.section += if low_side == forward { -net } else { net };
                 }
-                None => c.synced = false,
+                None => {
+                    c.synced = false;
+                    tracing::warn!(
+                        counter = %c.id,
+                        "the cribs next to an approach counter disagree on the axles that crossed; the counter is not trusted until its section is next found empty"
+                    );
+                }
             }
             if c.section < 0 {
                 c.synced = false;
                 self.stats.counter_resets += 1;
+                tracing::warn!(
+                    counter = %c.id,
+                    uncounted = -c.section,
+                    "more axles reached the site than an approach counter counted in; it is not trusted until its section is next found empty"
+                );
             }
         }
         self.last_close_t = end_t;
