@@ -516,6 +516,41 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
         assert_eq!(axle_times(&run), axle_times(&without), "{name}");
     }
 
+    // A train that stops at a signal with its first cars in the section
+    // (head 10 m short of the cribs) and stands longer than it takes an
+    // untrusted counter to be trusted: the trusted count keeps the
+    // standing axles, and the train is one pass, closed on the count.
+    let mut standing = slow.clone();
+    let v = standing.speed_kmh / 3.6;
+    let brake = 0.5;
+    let stop_at_m = -10.0;
+    let x0 = -0.7 - v * standing.lead_in_s;
+    let brake_from_s = (stop_at_m - v * v / (2.0 * brake) - x0) / v;
+    standing.phases = vec![
+        wayside_sim_rig::Phase {
+            at_s: brake_from_s,
+            duration_s: v / brake,
+            accel_mps2: -brake,
+        },
+        wayside_sim_rig::Phase {
+            at_s: brake_from_s + v / brake + 40.0,
+            duration_s: v / brake,
+            accel_mps2: brake,
+        },
+    ];
+    standing.max_duration_s += 60.0;
+    let run = wayside::accuracy::run_cores(&counted, &model, &standing, "stand").expect("run");
+    let ends = pass_ends(&run);
+    assert_eq!(
+        ends.len(),
+        1,
+        "{:?}",
+        ends.iter().map(|e| e.axle_count).collect::<Vec<_>>()
+    );
+    assert_eq!(ends[0].axle_count, 16);
+    assert_eq!(run.detector_stats.counter_closes, 1);
+    assert_eq!(run.detector_stats.counter_resets, 0);
+
     // With the library's usual lead-in (4 s), the counter has not been
     // still long enough to be trusted (at 20 km/h, the train is even across
     // it when the log starts, and its count is short): the quiet rule.

@@ -287,8 +287,8 @@ pub struct DetectorStats {
     /// Passes closed as soon as the approach axle counter's axles had all
     /// reached the site.
     pub counter_closes: u64,
-    /// Times an axle counter's section was found not to add up (axles
-    /// reached the site uncounted, or counted axles never came).
+    /// Times an axle counter's section was found not to add up (more axles
+    /// reached the site than were counted in, or its count went back).
     pub counter_resets: u64,
 }
 
@@ -592,27 +592,30 @@ impl Detector {
             for i in 0..block.n_samples as usize {
                 c.sample(block.time_of(i), block.samples[col][i] as f64);
             }
-            // Still for so long, with no train on the site, that whatever
-            // was counted in has arrived: the section is empty. Axles
-            // counted in that never came (a miscount, a train that went
-            // back) are given up.
-            if (!c.synced || c.section != 0)
+            // An untrusted section still for so long, with no train on the
+            // site, that whatever was counted in has arrived: it is taken
+            // as empty. A trusted one keeps its count however long it is
+            // still: the axles in it may be a train standing at a signal.
+            if !c.synced
                 && self.pass.is_none()
                 && c.latest_t.saturating_sub(c.last_change_t) >= c.sync_ns
                 && c.latest_t.saturating_sub(self.last_close_t) >= c.sync_ns
             {
-                if c.synced {
-                    self.stats.counter_resets += 1;
-                    tracing::warn!(
-                        counter = %c.id,
-                        axles = c.section,
-                        "axles an approach counter counted in never reached the site; its section is taken as empty"
-                    );
-                } else {
-                    tracing::info!(counter = %c.id, "approach axle counter trusted: its section has been still long enough to be empty");
-                }
+                tracing::info!(counter = %c.id, "approach axle counter trusted: its section has been still long enough to be empty");
                 c.section = 0;
                 c.synced = true;
+            }
+            // With no train on the site, a section cannot hold fewer than
+            // no axles: the count went back (an evaluator restarted, or
+            // counted a wheel out that it never counted in).
+            if c.synced && self.pass.is_none() && c.section < 0 {
+                c.synced = false;
+                self.stats.counter_resets += 1;
+                tracing::warn!(
+                    counter = %c.id,
+                    axles = c.section,
+                    "an approach counter's section holds fewer than no axles; it is not trusted until it is next found empty"
+                );
             }
         }
         // Sample by sample across the block's channels, so that pulses end
@@ -1298,7 +1301,9 @@ impl Detector {
             });
         // No telegram or booking: the approach counters on the side the
         // train came from tell when its last axle has reached the site.
+        // A telegram or booking that still expects axles overrules it.
         let counted_in = !complete
+            && expected.is_none()
             && !braking
             && balanced
             && !pending
