@@ -111,18 +111,19 @@ impl EndKnownBy {
 /// farthest counter to the site at the lowest valid speed, plus the quiet
 /// time, as the detector requires.
 fn counter_lead_in(site: &LoadedSite, sc: &mut Scenario) {
-    let d = &site.site.detection;
-    let (lo, hi) = match (site.site.stations.first(), site.site.stations.last()) {
-        (Some(a), Some(b)) => (a.position_m, b.position_m),
-        _ => return,
-    };
-    let farthest = site
-        .site
+    let s = &site.site;
+    let counters: Vec<f64> = s
         .channels_of(wayside_types::config::ChannelKind::AxleCounter)
         .filter_map(|c| c.position_m)
-        .map(|x| (lo - x).max(x - hi))
+        .collect();
+    let farthest = counters
+        .iter()
+        .map(|&x| s.counter_distance_m(x))
         .fold(0.0, f64::max);
-    let sync_s = farthest / (d.min_valid_speed_kmh / 3.6) + d.pass_end_quiet_ms as f64 * 1e-3;
+    let sync_s = counters
+        .iter()
+        .map(|&x| s.counter_trust_s(x))
+        .fold(0.0, f64::max);
     let extra = sync_s + (farthest + 5.0) / (sc.speed_kmh / 3.6) + 1.0 - sc.lead_in_s;
     if extra > 0.0 {
         sc.lead_in_s += extra;

@@ -467,7 +467,11 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
     // in its section to have reached the site: the time from the counter
     // to the cribs at the lowest valid speed, plus the quiet time (32 s at
     // the reference site). The trains below start far enough out for that.
-    let sync_s = 40.3 / (counted.site.detection.min_valid_speed_kmh / 3.6) + quiet_s;
+    let sync_s = counted.site.counter_trust_s(-40.0);
+    assert!(
+        (sync_s - (40.3 / (5.0 / 3.6) + quiet_s)).abs() < 1e-9,
+        "{sync_s}"
+    );
     let lead_in = |sc: &mut wayside_sim_rig::Scenario| {
         let extra = sync_s + 45.0 / (sc.speed_kmh / 3.6) + 1.0 - sc.lead_in_s;
         sc.lead_in_s += extra;

@@ -382,24 +382,16 @@ impl Detector {
         let mut counter_lookup = vec![None; site.channels.len()];
         let d = &site.detection;
         let first_station = site.stations.first().map_or(0.0, |s| s.position_m);
-        let last_station = site.stations.last().map_or(0.0, |s| s.position_m);
         for c in site.channels_of(ChannelKind::AxleCounter) {
             let Some(x) = c.position_m else { continue };
-            let low_side = x < first_station;
-            let distance = if low_side {
-                first_station - x
-            } else {
-                x - last_station
-            };
-            let approach_s = distance / kmh_to_mps(d.min_valid_speed_kmh).max(0.1);
             counter_lookup[c.index.as_usize()] = Some(counters.len());
             counters.push(CounterState {
                 id: c.id.clone(),
-                low_side,
+                low_side: x < first_station,
                 last_raw: None,
                 section: 0,
                 synced: false,
-                sync_ns: (approach_s * 1e9) as i64 + d.pass_end_quiet_ms as i64 * 1_000_000,
+                sync_ns: (site.counter_trust_s(x) * 1e9) as i64,
                 latest_t: i64::MIN,
                 last_change_t: i64::MIN,
             });

@@ -979,16 +979,16 @@ pub fn generate_into(
     // (an evaluator that has counted for years, close to its wrap).
     let mut counter_x: Vec<f64> = Vec::new();
     let mut counter_value: Vec<i64> = Vec::new();
-    let mut counters = 0usize;
     for c in &site.channels {
         let x = c.position_m.unwrap_or(0.0);
         if c.kind == ChannelKind::AxleCounter {
             // A digital count: no gain, noise or mains pickup (and no draw
             // from the noise generator, whose sequence the other
             // instruments keep).
-            let model = ChannelModel::Counter { slot: counters };
+            let model = ChannelModel::Counter {
+                slot: counter_x.len(),
+            };
             channels.insert(c.index.as_usize(), ChannelSim::new(c, s, model));
-            counters += 1;
             counter_x.push(x);
             counter_value.push(COUNTER_START);
             continue;

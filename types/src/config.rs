@@ -1259,6 +1259,25 @@ impl SiteConfig {
         self.channels.iter().filter(move |c| c.kind == kind)
     }
 
+    /// How far an approach axle counter at `position_m` stands from the
+    /// nearest end station of the site, m.
+    pub fn counter_distance_m(&self, position_m: f64) -> f64 {
+        match (self.stations.first(), self.stations.last()) {
+            (Some(lo), Some(hi)) => (lo.position_m - position_m).max(position_m - hi.position_m),
+            _ => 0.0,
+        }
+    }
+
+    /// How long an approach axle counter's section must be still before
+    /// the detector trusts its count: the time a train at the lowest valid
+    /// speed takes from the counter to the site, plus the quiet time.
+    pub fn counter_trust_s(&self, position_m: f64) -> f64 {
+        let d = &self.detection;
+        self.counter_distance_m(position_m)
+            / crate::units::kmh_to_mps(d.min_valid_speed_kmh).max(0.1)
+            + d.pass_end_quiet_ms as f64 * 1e-3
+    }
+
     /// The beacon channel, if the site has a beacon reader.
     pub fn beacon(&self) -> Option<&Channel> {
         self.channels_of(ChannelKind::Beacon).next()
