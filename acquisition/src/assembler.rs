@@ -23,7 +23,7 @@ pub const MAX_BLOCK_SPAN_NS: i64 = 250_000_000;
 pub use wayside_types::services::LIVE_ROUND_NS;
 
 /// The block span for a live source (a bus, a device, a log at real-time
-/// pace), instead of a full block (64 ms at 2 kHz): a round makes two
+/// pace), instead of a full block (64 ms at 2 kHz): a round makes three
 /// blocks a group. Not longer: the clock that follows the receive times
 /// moves a block by at most a quarter period from its predecessor, so
 /// longer blocks would follow a late sender more slowly, and groups whose

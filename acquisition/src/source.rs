@@ -766,8 +766,11 @@ mod tests {
             SourceEvent::Frame(f) => assert_eq!(f.data[0], 3),
             other => panic!("{other:?}"),
         }
-        // At the round boundary after its time (202 ms: 220 ms).
-        assert!(t.elapsed() >= Duration::from_millis(220));
+        // At the round boundary after its time (202 ms: 210 ms with 30 ms
+        // rounds).
+        let due = Duration::from_millis(202);
+        let boundary = LIVE_ROUND * due.as_nanos().div_ceil(LIVE_ROUND.as_nanos()) as u32;
+        assert!(t.elapsed() >= boundary, "{:?} < {boundary:?}", t.elapsed());
         let _ = std::fs::remove_file(&path);
     }
 

@@ -696,13 +696,20 @@ pub struct Bell {
 /// rounds this long: the SocketCAN readers drain their sockets and the
 /// candump pacer releases what is due once a round. At the end of each
 /// round acquisition closes the blocks it filled and rings
-/// [`SAMPLES_BELL`] once, so the detector wakes about 50 times a second
+/// [`SAMPLES_BELL`] once, so the detector wakes about 33 times a second
 /// at live pace, and a sample reaches it at most a round (plus the work)
 /// after it was taken.
-pub const LIVE_ROUND_NS: i64 = 20_000_000;
+///
+/// 30 ms, not 20: each wake-up of a stage costs more than the work it
+/// wakes for at live pace (the caches are cold again), and with 20 ms
+/// rounds the five stages used 2.0–2.15 % of a core for the reference
+/// site, at the 2 % budget; 30 ms rounds took 11 % off that. The alarm
+/// latency pays for it: p99 40.7 ms against 32.0 ms, within its 50 ms
+/// budget (`BENCHMARKS.md`, session 15).
+pub const LIVE_ROUND_NS: i64 = 30_000_000;
 
 /// Acquisition → pass detector: a round of sample blocks (or beacon
-/// readings) was published. Acquisition rings once a live round (about 50
+/// readings) was published. Acquisition rings once a live round (about 33
 /// times a second), or every few dozen blocks in a replay.
 pub const SAMPLES_BELL: Bell = Bell {
     name: "wayside/samples-bell/v1",
