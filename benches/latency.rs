@@ -31,7 +31,9 @@ use wayside_types::TravelDirection;
 /// Scenarios that raise alarms (wheel flats, hot boxes and wheels, Q/P in a
 /// curve, imbalance), plus a plain commuter train for the report; and
 /// whether the train starts far enough out for the site's approach axle
-/// counters to be trusted when it arrives (see [`counter_lead_in`]).
+/// counters to be counting when it arrives (see [`counter_lead_in`]), and
+/// runs twice: the first run shows the count right, the second is closed
+/// on it.
 const SCENARIOS: [(&str, bool); 8] = [
     ("commuter-4car-80kmh", false),
     ("flat-50mm-60kmh", false),
@@ -48,8 +50,9 @@ const SCENARIOS: [(&str, bool); 8] = [
 /// reports need not wait for the quiet rule. Train 1905K
 /// (curve-400m-lateral) is left out: it shows what a train that is neither
 /// announced nor booked waits, for the quiet rule (with the library's
-/// 4 s of lead-in, the approach counters are not trusted yet) and for the
-/// approach counters (with a lead-in long enough for them).
+/// 4 s of lead-in, the approach counters are not counting yet; with a long
+/// lead-in, the first run, which shows them right) and for the approach
+/// counters (the second run).
 const ROSTER: &str = r#"
 [[formation]]
 operator = 9
@@ -107,7 +110,7 @@ impl EndKnownBy {
 
 /// Lengthens a scenario's lead-in (and moves its phases with it) so that
 /// the site's approach axle counters have been still long enough to be
-/// trusted when the train reaches the first of them: the time from the
+/// counting when the train reaches the first of them: the time from the
 /// farthest counter to the site at the lowest valid speed, plus the quiet
 /// time, as the detector requires.
 fn counter_lead_in(site: &LoadedSite, sc: &mut Scenario) {
@@ -253,9 +256,9 @@ fn subscribe(port: u16) -> Inbox {
     inbox
 }
 
-/// Source time (s) at which each axle of the first train passes the site's
-/// last instrument in its direction of travel.
-fn leave_times(site: &LoadedSite, truth: &Truth) -> Vec<f64> {
+/// Source time (s) at which each axle of train `k` passes the site's last
+/// instrument in its direction of travel.
+fn leave_times(site: &LoadedSite, truth: &Truth, k: usize) -> Vec<f64> {
     let s = &site.site;
     // The site ends at its last instrument (the approach counters stand
     // out on the approaches).
@@ -270,7 +273,7 @@ fn leave_times(site: &LoadedSite, truth: &Truth) -> Vec<f64> {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
             (a.min(x), b.max(x))
         });
-    let t = &truth.trains[0];
+    let t = &truth.trains[k];
     let n = s.stations.len();
     t.axles
         .iter()
@@ -299,7 +302,7 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 }
 
 /// (whether the alarm names an axle, ms) per alarm; (from the last axle,
-/// from the pass end, ms) per train report.
+/// from the pass end, ms) per train report, in the order of the trains.
 type Latencies = (Vec<(bool, f64)>, Vec<(f64, f64)>);
 
 fn run_scenario(
@@ -362,14 +365,19 @@ fn run_scenario(
     };
     let before = inbox.lock().map(|m| m.len()).unwrap_or(0);
     wayside_acquisition::run(site.wire.clone(), &mut src, &opts, stop.clone())?;
-    // The report follows the pass end (quiet time); wait for it.
+    // The last report follows its pass end (quiet time); wait for it.
     let deadline = Instant::now() + Duration::from_secs(15);
     while Instant::now() < deadline {
-        let got_pass = inbox
+        let reports = inbox
             .lock()
-            .map(|m| m[before..].iter().any(|(_, t, _)| t.ends_with("/pass")))
-            .unwrap_or(false);
-        if got_pass {
+            .map(|m| {
+                m[before..]
+                    .iter()
+                    .filter(|(_, t, _)| t.ends_with("/pass"))
+                    .count()
+            })
+            .unwrap_or(0);
+        if reports >= truth.trains.len() {
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -380,20 +388,30 @@ fn run_scenario(
         let _ = h.join();
     }
     let _ = watcher.join();
-    let pass_end = pass_ends.lock().ok().and_then(|v| v.first().copied());
+    let pass_ends = pass_ends.lock().map(|v| v.clone()).unwrap_or_default();
     let &(t0, first_ns) = anchor
         .get()
         .ok_or_else(|| anyhow::anyhow!("no frame was read"))?;
     let at =
         |source_s: f64| t0 + Duration::from_secs_f64((source_s - first_ns as f64 * 1e-9).max(0.0));
-    let leave = leave_times(site, truth);
-    let t = &truth.trains[0];
     let (mut alarms, mut reports) = (Vec::new(), Vec::new());
     let msgs = inbox
         .lock()
         .map(|m| m[before..].to_vec())
         .unwrap_or_default();
+    // The trains come far apart (each run has its lead-in): their passes
+    // show up in the order of the trains.
+    let mut passes: Vec<String> = Vec::new();
     for (rx, topic, v) in &msgs {
+        let pass = v["pass_id"].as_str().unwrap_or_default().to_string();
+        let k = passes.iter().position(|p| *p == pass).unwrap_or_else(|| {
+            passes.push(pass);
+            passes.len() - 1
+        });
+        let Some(t) = truth.trains.get(k) else {
+            continue;
+        };
+        let leave = leave_times(site, truth, k);
         if topic.ends_with("/alarm") {
             let axle = v["axle_index"].as_u64().or_else(|| {
                 let veh = v["vehicle_index"].as_u64()?;
@@ -409,8 +427,8 @@ fn run_scenario(
         } else if let Some(&l) = leave.last() {
             reports.push((
                 rx.saturating_duration_since(at(l)).as_secs_f64() * 1e3,
-                pass_end.map_or(f64::NAN, |e| {
-                    rx.saturating_duration_since(e).as_secs_f64() * 1e3
+                pass_ends.get(k).map_or(f64::NAN, |e| {
+                    rx.saturating_duration_since(*e).as_secs_f64() * 1e3
                 }),
             ));
         }
@@ -441,7 +459,11 @@ fn main() -> anyhow::Result<()> {
     for (k, &(name, counted)) in SCENARIOS.iter().enumerate() {
         let mut sc = Scenario::from_file(&repo.join("scenarios").join(format!("{name}.toml")))?;
         if counted {
+            // The first run shows the counter's count right (and waits
+            // for the quiet rule); the second is closed on the count.
             counter_lead_in(&site, &mut sc);
+            sc.runs = 2;
+            sc.run_gap_s = 0.0;
         }
         let log = tmp.path().join(format!("{k}-{name}.log"));
         let mut sink = LogSink {
@@ -492,7 +514,13 @@ fn main() -> anyhow::Result<()> {
         all_alarms.extend(a.iter().filter(|x| x.0).map(|x| x.1));
         vehicle_alarms.extend(a.iter().filter(|x| !x.0).map(|x| x.1));
         all_reports.extend(r.iter().map(|x| x.0));
-        reports_by.extend(r.iter().map(|x| (known_by, x.0)));
+        reports_by.extend(r.iter().enumerate().map(|(j, x)| {
+            if known_by == EndKnownBy::Counters && j == 0 {
+                (EndKnownBy::QuietRule, x.0)
+            } else {
+                (known_by, x.0)
+            }
+        }));
         all_after_end.extend(r.iter().map(|x| x.1).filter(|x| x.is_finite()));
     }
     let na = all_alarms.len();

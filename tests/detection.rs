@@ -463,10 +463,13 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
         wayside_sim_rig::Scenario::from_file(&repo().join(format!("scenarios/{name}.toml")))
             .expect("scenario")
     };
-    // A counter is trusted once it has been still long enough for anything
+    // A counter counts once it has been still long enough for anything
     // in its section to have reached the site: the time from the counter
     // to the cribs at the lowest valid speed, plus the quiet time (32 s at
     // the reference site). The trains below start far enough out for that.
+    // Its count ends passes once a train from its side has shown it right
+    // (ended, by the quiet rule, with the section empty by the count): so
+    // each case runs its train twice, and the second is closed on the count.
     let sync_s = counted.site.counter_trust_s(-40.0);
     assert!(
         (sync_s - (40.3 / (5.0 / 3.6) + quiet_s)).abs() < 1e-9,
@@ -480,10 +483,18 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
             p.at_s += extra;
         }
     };
+    let twice = |sc: &wayside_sim_rig::Scenario| {
+        let mut sc = sc.clone();
+        sc.runs = 2;
+        sc.run_gap_s = 0.0;
+        sc
+    };
     // A train the beacon names but does not announce, in either direction,
     // slow and fast, and a 166-axle freight train (whose count wraps past
-    // 32767 at the counter): closed within the settling time after its last
-    // axle instead of the quiet time, with the same axles at the same times.
+    // 32767 at the counter): the first run waits for the quiet rule and
+    // shows the count right; the second is closed within the settling time
+    // after its last axle instead of the quiet time, with the same axles at
+    // the same times.
     let mut commuter = load("commuter-4car-80kmh");
     if let Some(b) = commuter.beacon.as_mut() {
         b.consist = false;
@@ -503,57 +514,88 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
         ("20 km/h", &slow, 16),
         ("freight", &freight, 166),
     ] {
+        let sc = &twice(sc);
         let run = wayside::accuracy::run_cores(&counted, &model, sc, name).expect("run");
         let d = close_delays(&run);
-        assert_eq!(d.len(), 1, "{name}: {d:?}");
+        assert_eq!(d.len(), 2, "{name}: {d:?}");
+        assert!(d[0] >= quiet_s, "{name}, first run: {:.3} s", d[0]);
         assert!(
-            (0.2..0.35).contains(&d[0]),
+            (0.2..0.35).contains(&d[1]),
             "{name}: closed {:.3} s after the last axle",
-            d[0]
+            d[1]
         );
         let ends = pass_ends(&run);
-        assert_eq!(ends[0].axle_count, axles, "{name}");
+        assert!(ends.iter().all(|e| e.axle_count == axles), "{name}");
+        assert_eq!(run.detector_stats.counter_trusts, 1, "{name}");
         assert_eq!(run.detector_stats.counter_closes, 1, "{name}");
+        assert_eq!(run.detector_stats.counter_resets, 0, "{name}");
         let without = wayside::accuracy::run_cores(&plain, &model, sc, name).expect("run");
         let d = close_delays(&without);
-        assert!(d[0] >= quiet_s, "{name} without counters: {:.3} s", d[0]);
+        assert!(
+            d.iter().all(|&d| d >= quiet_s),
+            "{name} without counters: {d:?} s"
+        );
         assert_eq!(axle_times(&run), axle_times(&without), "{name}");
     }
 
     // A train that stops at a signal with its first cars in the section
-    // (head 10 m short of the cribs) and stands longer than it takes an
-    // untrusted counter to be trusted: the trusted count keeps the
-    // standing axles, and the train is one pass, closed on the count.
-    let mut standing = slow.clone();
-    let v = standing.speed_kmh / 3.6;
-    let brake = 0.5;
+    // (head 10 m short of the cribs) and stands longer than it takes a
+    // counter to start counting, run twice: the first time shows the count
+    // right (the quiet rule), the second time the trusted count keeps the
+    // standing axles however long they stand, and the train is one pass,
+    // closed on the count.
+    let stand = |sc: &mut wayside_sim_rig::Scenario, brake: f64, from_s: f64| {
+        let v = sc.speed_kmh / 3.6;
+        sc.phases = vec![
+            wayside_sim_rig::Phase {
+                at_s: from_s,
+                duration_s: v / brake,
+                accel_mps2: -brake,
+            },
+            wayside_sim_rig::Phase {
+                at_s: from_s + v / brake + 40.0,
+                duration_s: v / brake,
+                accel_mps2: brake,
+            },
+        ];
+        sc.max_duration_s += 60.0;
+    };
     let stop_at_m = -10.0;
+    let mut standing = twice(&slow);
+    let v = standing.speed_kmh / 3.6;
     let x0 = -0.7 - v * standing.lead_in_s;
-    let brake_from_s = (stop_at_m - v * v / (2.0 * brake) - x0) / v;
-    standing.phases = vec![
-        wayside_sim_rig::Phase {
-            at_s: brake_from_s,
-            duration_s: v / brake,
-            accel_mps2: -brake,
-        },
-        wayside_sim_rig::Phase {
-            at_s: brake_from_s + v / brake + 40.0,
-            duration_s: v / brake,
-            accel_mps2: brake,
-        },
-    ];
-    standing.max_duration_s += 60.0;
+    stand(
+        &mut standing,
+        0.5,
+        (stop_at_m - v * v / (2.0 * 0.5) - x0) / v,
+    );
     let run = wayside::accuracy::run_cores(&counted, &model, &standing, "stand").expect("run");
     let ends = pass_ends(&run);
     assert_eq!(
-        ends.len(),
-        1,
-        "{:?}",
-        ends.iter().map(|e| e.axle_count).collect::<Vec<_>>()
+        ends.iter().map(|e| e.axle_count).collect::<Vec<_>>(),
+        [16, 16]
     );
-    assert_eq!(ends[0].axle_count, 16);
+    assert!(close_delays(&run)[0] >= quiet_s);
+    assert_eq!(run.detector_stats.counter_trusts, 1);
     assert_eq!(run.detector_stats.counter_closes, 1);
     assert_eq!(run.detector_stats.counter_resets, 0);
+
+    // The same train already standing there when the detector starts: the
+    // still section is taken as empty, though it holds the train's first
+    // axles. Closed on that count, the pass would end that many axles
+    // early and the rest would make a second pass; it waits for the quiet
+    // rule instead, and the count is found short.
+    let mut at_start = slow.clone();
+    let brake = 1.0;
+    at_start.lead_in_s = (-0.7 - (stop_at_m - v * v / (2.0 * brake))) / v;
+    stand(&mut at_start, brake, 0.0);
+    let run = wayside::accuracy::run_cores(&counted, &model, &at_start, "at start").expect("run");
+    let ends = pass_ends(&run);
+    assert_eq!(ends.iter().map(|e| e.axle_count).collect::<Vec<_>>(), [16]);
+    assert!(close_delays(&run)[0] >= quiet_s);
+    assert_eq!(run.detector_stats.counter_trusts, 0);
+    assert_eq!(run.detector_stats.counter_closes, 0);
+    assert_eq!(run.detector_stats.counter_resets, 1);
 
     // With the library's usual lead-in (4 s), the counter has not been
     // still long enough to be trusted (at 20 km/h, the train is even across
@@ -593,9 +635,10 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
     assert_eq!(run.detector_stats.counter_closes, 0);
     assert_eq!(pass_ends(&run).len(), 1);
 
-    // Two trains one after the other: each is a pass of its own with all
-    // its axles, closed on the count.
+    // Trains one after the other: each is a pass of its own with all its
+    // axles; the first shows the count right, the others are closed on it.
     let mut two = load("two-trains-quick-succession");
+    two.runs = 3;
     lead_in(&mut two);
     let run = wayside::accuracy::run_cores(&counted, &model, &two, "two").expect("run");
     let ends = pass_ends(&run);
@@ -604,7 +647,8 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
         e.iter().map(|e| e.axle_count).collect()
     };
     assert_eq!(counts(&ends), counts(&pass_ends(&without)));
-    assert_eq!(ends.len(), 2, "{:?}", counts(&ends));
+    assert_eq!(ends.len(), 3, "{:?}", counts(&ends));
+    assert_eq!(run.detector_stats.counter_trusts, 1);
     assert_eq!(run.detector_stats.counter_closes, 2);
 }
 

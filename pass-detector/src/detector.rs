@@ -173,11 +173,14 @@ struct ChannelState {
 /// `max_axle_gap_m` (the configuration keeps counters that far out): the
 /// train has ended.
 ///
-/// What was in the section when counting began is not known, so the count
-/// is trusted only once the section has been still long enough to be empty
-/// (`sync_ns`, see [`Detector::new`]); and again after any sign that it
+/// What was in the section when counting began is not known, so counting
+/// starts once the section has been still long enough to be empty
+/// (`sync_ns`, see [`Detector::new`]), and again after any sign that it
 /// went wrong (more axles reached the site than were counted in, the rails
-/// of a station disagreeing on the net count).
+/// of a station disagreeing on the net count). A still section may still
+/// hold a train standing at a signal, so the count closes no pass until a
+/// train from its side has shown it right: its pass ended (by the quiet
+/// rule) with every axle counted in accounted for, and none more.
 #[derive(Debug, Clone)]
 struct CounterState {
     /// The channel's ID, for the log.
@@ -189,8 +192,7 @@ struct CounterState {
     last_raw: Option<i64>,
     /// Axles between the counter and the site, not counting the open pass.
     section: i64,
-    /// `section` can be trusted.
-    synced: bool,
+    trust: CounterTrust,
     /// No axle counted in could still be on its way after this long: the
     /// time a train at the lowest valid speed takes from the counter to the
     /// site, plus the quiet time.
@@ -200,7 +202,24 @@ struct CounterState {
     last_change_t: i64,
 }
 
+/// How far an approach counter's section count is trusted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CounterTrust {
+    /// Not known: what is in the section is not known.
+    Unknown,
+    /// Taken as empty after it was still long enough, and counted since;
+    /// not yet shown right by a train.
+    Counting,
+    /// A train from the counter's side ended with the section empty by its
+    /// count: the count closes passes.
+    Trusted,
+}
+
 impl CounterState {
+    fn counting(&self) -> bool {
+        self.trust != CounterTrust::Unknown
+    }
+
     fn sample(&mut self, t: i64, v: f64) {
         if !v.is_finite() {
             return;
@@ -290,6 +309,9 @@ pub struct DetectorStats {
     /// Times an axle counter's section was found not to add up (more axles
     /// reached the site than were counted in, or its count went back).
     pub counter_resets: u64,
+    /// Times an axle counter came to be trusted: a train from its side
+    /// ended with its section empty by the count.
+    pub counter_trusts: u64,
 }
 
 /// Generates pass IDs. Production uses UUID v7 (time-ordered); tests may
@@ -390,7 +412,7 @@ impl Detector {
                 low_side: x < first_station,
                 last_raw: None,
                 section: 0,
-                synced: false,
+                trust: CounterTrust::Unknown,
                 sync_ns: (site.counter_trust_s(x) * 1e9) as i64,
                 latest_t: i64::MIN,
                 last_change_t: i64::MIN,
@@ -584,29 +606,30 @@ impl Detector {
             for i in 0..block.n_samples as usize {
                 c.sample(block.time_of(i), block.samples[col][i] as f64);
             }
-            // An untrusted section still for so long, with no train on the
+            // A section not counted, still for so long, with no train on the
             // site, that whatever was counted in has arrived: it is taken
-            // as empty. A trusted one keeps its count however long it is
-            // still: the axles in it may be a train standing at a signal.
-            if !c.synced
+            // as empty, and counted from now on. A counted one keeps its
+            // count however long it is still: the axles in it may be a
+            // train standing at a signal.
+            if !c.counting()
                 && self.pass.is_none()
                 && c.latest_t.saturating_sub(c.last_change_t) >= c.sync_ns
                 && c.latest_t.saturating_sub(self.last_close_t) >= c.sync_ns
             {
-                tracing::info!(counter = %c.id, "approach axle counter trusted: its section has been still long enough to be empty");
+                tracing::info!(counter = %c.id, "approach axle counter counting: its section has been still long enough to be taken as empty; its count ends passes once a train from its side has shown it right");
                 c.section = 0;
-                c.synced = true;
+                c.trust = CounterTrust::Counting;
             }
             // With no train on the site, a section cannot hold fewer than
             // no axles: the count went back (an evaluator restarted, or
             // counted a wheel out that it never counted in).
-            if c.synced && self.pass.is_none() && c.section < 0 {
-                c.synced = false;
+            if c.counting() && self.pass.is_none() && c.section < 0 {
+                c.trust = CounterTrust::Unknown;
                 self.stats.counter_resets += 1;
                 tracing::warn!(
                     counter = %c.id,
                     axles = c.section,
-                    "an approach counter's section holds fewer than no axles; it is not trusted until it is next found empty"
+                    "an approach counter's section holds fewer than no axles; it is not trusted until it is next found empty and a train has shown its count right"
                 );
             }
         }
@@ -1348,7 +1371,9 @@ impl Detector {
         let mut reporting = self
             .counters
             .iter()
-            .filter(|c| c.low_side == low_side && c.synced && c.latest_t >= last_off)
+            .filter(|c| {
+                c.low_side == low_side && c.trust == CounterTrust::Trusted && c.latest_t >= last_off
+            })
             .peekable();
         reporting.peek().is_some() && reporting.all(|c| c.section == n as i64)
     }
@@ -1483,36 +1508,52 @@ impl Detector {
         // the one on its entry side and went into the other (a train that
         // reversed out took back what it brought). Where the cribs of the
         // station next to a counter disagree, or more axles came out of a
-        // section than went in, its count is not trusted until it is next
-        // still long enough to be empty.
+        // section than went in, it is not counted until it is next still
+        // long enough to be empty. A train that ran through from a
+        // counter's side and left its section empty shows its count right.
         let forward = pass.initial_direction > 0;
         for k in 0..self.counters.len() {
             let low_side = self.counters[k].low_side;
             let net = self.station_net(&live, low_side);
             let c = &mut self.counters[k];
-            if !c.synced {
+            if !c.counting() {
                 continue;
             }
+            let entry = low_side == forward;
             match net {
                 _ if pass.initial_direction == 0 => {}
                 Some(net) => {
-                    c.section += if low_side == forward { -net } else { net };
+                    c.section += if entry { -net } else { net };
+                    if entry
+                        && net > 0
+                        && pass.reversals == 0
+                        && c.section == 0
+                        && c.trust == CounterTrust::Counting
+                    {
+                        c.trust = CounterTrust::Trusted;
+                        self.stats.counter_trusts += 1;
+                        tracing::info!(
+                            counter = %c.id,
+                            axles = net,
+                            "approach axle counter trusted: a train from its side counted in exactly the axles that reached the site"
+                        );
+                    }
                 }
                 None => {
-                    c.synced = false;
+                    c.trust = CounterTrust::Unknown;
                     tracing::warn!(
                         counter = %c.id,
-                        "the cribs next to an approach counter disagree on the axles that crossed; the counter is not trusted until its section is next found empty"
+                        "the cribs next to an approach counter disagree on the axles that crossed; the counter is not trusted until its section is next found empty and a train has shown its count right"
                     );
                 }
             }
             if c.section < 0 {
-                c.synced = false;
+                c.trust = CounterTrust::Unknown;
                 self.stats.counter_resets += 1;
                 tracing::warn!(
                     counter = %c.id,
                     uncounted = -c.section,
-                    "more axles reached the site than an approach counter counted in; it is not trusted until its section is next found empty"
+                    "more axles reached the site than an approach counter counted in; it is not trusted until its section is next found empty and a train has shown its count right"
                 );
             }
         }

@@ -194,6 +194,8 @@ pub fn run(
         consist_closes = stats.consist_closes,
         formation_closes = stats.formation_closes,
         counter_closes = stats.counter_closes,
+        counter_trusts = stats.counter_trusts,
+        counter_resets = stats.counter_resets,
         "pass detector stopped"
     );
     Ok(stats)

@@ -1269,7 +1269,8 @@ impl SiteConfig {
     }
 
     /// How long an approach axle counter's section must be still before
-    /// the detector trusts its count: the time a train at the lowest valid
+    /// the detector counts it (taken as empty; it is trusted once a train
+    /// has shown the count right): the time a train at the lowest valid
     /// speed takes from the counter to the site, plus the quiet time.
     pub fn counter_trust_s(&self, position_m: f64) -> f64 {
         let d = &self.detection;
