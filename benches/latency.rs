@@ -422,6 +422,13 @@ fn run_scenario(
                 && let Some(&l) = leave.get(a as usize - 1)
             {
                 let ms = rx.saturating_duration_since(at(l)).as_secs_f64() * 1e3;
+                if v["axle_index"].is_u64() && ms > 50.0 {
+                    println!(
+                        "  (train {}, axle {a}, {}: {ms:.1} ms, over the 50 ms budget)",
+                        k + 1,
+                        v["kind"].as_str().unwrap_or("?")
+                    );
+                }
                 alarms.push((v["axle_index"].is_u64(), ms));
             }
         } else if let Some(&l) = leave.last() {

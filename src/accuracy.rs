@@ -31,6 +31,8 @@ pub struct CoreRun {
     pub lost_frames: u64,
     /// The detector's counters at the end of the log.
     pub detector_stats: wayside_pass_detector::DetectorStats,
+    /// The detector's health snapshot at the end of the log.
+    pub detector_health: Option<wayside_types::payload::ChannelHealth>,
 }
 
 /// What the cores made of one candump log.
@@ -46,6 +48,8 @@ pub struct LogRun {
     pub lost_frames: u64,
     /// The detector's counters at the end of the log.
     pub detector_stats: wayside_pass_detector::DetectorStats,
+    /// The detector's health snapshot at the end of the log.
+    pub detector_health: Option<wayside_types::payload::ChannelHealth>,
 }
 
 /// Generates a scenario and runs it through the cores.
@@ -68,6 +72,7 @@ pub fn run_cores(
         unknown_ids: r.unknown_ids,
         lost_frames: r.lost_frames,
         detector_stats: r.detector_stats,
+        detector_health: r.detector_health,
     })
 }
 
@@ -180,6 +185,7 @@ pub fn run_log_edited(
         unknown_ids: asm.stats().unknown_id_frames,
         lost_frames: asm.stats().lost_frames,
         detector_stats: det.stats().clone(),
+        detector_health: Some(det.health()),
     }
 }
 

@@ -11,14 +11,16 @@ use rusqlite::{Connection, OpenFlags, OptionalExtension as _};
 use wayside_acquisition::LoadedSite;
 use wayside_types::ChannelKind;
 use wayside_types::payload::{
-    BusHealth, ChannelHealth, StageHealth, StorageHealth, bus_faults, bus_state, storage_state,
+    BusHealth, ChannelHealth, StageHealth, StorageHealth, bus_faults, bus_state, counter_trust,
+    storage_state,
 };
 use wayside_types::services::{self, BUS_HEALTH, HEALTH, STAGE_HEALTH, STORAGE_HEALTH, Svc};
 
 /// A bridge whose noise is below this is not measuring (kN).
 const FLAT_NOISE_KN: f64 = 1e-3;
 
-/// What one bridge is doing.
+/// What one channel is doing (stuck and dead are told for the vertical
+/// bridges, whose noise the detector tracks).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ChannelState {
     Ok,
@@ -52,6 +54,9 @@ pub struct ChannelStatus {
     pub noise_kn: Option<f64>,
     /// Seconds since the channel's newest sample, at the snapshot's time.
     pub silent_s: Option<f64>,
+    /// An approach axle counter: how far its count is trusted
+    /// ([`counter_trust`]) and the axles in its section.
+    pub counter: Option<(u8, i32)>,
 }
 
 #[derive(Debug, Clone)]
@@ -112,7 +117,17 @@ fn classify(site: &LoadedSite, h: &ChannelHealth) -> Vec<ChannelStatus> {
             continue;
         };
         let bus = site.site.buses.get(ch.bus);
-        let limit_s = bus.map_or(1.0, |b| b.silence_fault_ms as f64 / 1e3);
+        // A slow channel's samples come in blocks of up to a quarter of a
+        // second (and four periods): no sooner than that.
+        let slow_s = 4.0 / ch.sample_rate_hz.max(1e-3)
+            + wayside_acquisition::MAX_BLOCK_SPAN_NS as f64 * 1e-9;
+        let limit_s = bus.map_or(1.0, |b| b.silence_fault_ms as f64 / 1e3).max(
+            if ch.kind == ChannelKind::VerticalBridge {
+                0.0
+            } else {
+                slow_s
+            },
+        );
         let f = |x: f32| x.is_finite().then_some(x as f64);
         let (zero, drift, noise) = (f(h.zero_kn[i]), f(h.drift_kn[i]), f(h.noise_kn[i]));
         let silent_s =
@@ -143,6 +158,8 @@ fn classify(site: &LoadedSite, h: &ChannelHealth) -> Vec<ChannelStatus> {
             drift_kn: drift,
             noise_kn: noise,
             silent_s,
+            counter: (h.counter_trust[i] != counter_trust::NONE)
+                .then(|| (h.counter_trust[i], h.section_axles[i])),
         });
     }
     out
@@ -175,7 +192,8 @@ fn health_from_db(conn: &Connection, site: &LoadedSite) -> rusqlite::Result<Opti
         .flatten();
     let Some(t) = t else { return Ok(None) };
     let mut st = conn.prepare(
-        "SELECT channel_id, zero_kn, drift_kn, noise_kn, latest_sample_ns FROM channel_health WHERE t_ns = ?1",
+        "SELECT channel_id, zero_kn, drift_kn, noise_kn, latest_sample_ns, counter_trust, section_axles
+         FROM channel_health WHERE t_ns = ?1",
     )?;
     let mut h = ChannelHealth::empty();
     h.t_ns = t;
@@ -186,11 +204,13 @@ fn health_from_db(conn: &Connection, site: &LoadedSite) -> rusqlite::Result<Opti
             r.get::<_, Option<f64>>(2)?,
             r.get::<_, Option<f64>>(3)?,
             r.get::<_, Option<i64>>(4)?,
+            r.get::<_, Option<String>>(5)?,
+            r.get::<_, Option<i32>>(6)?,
         ))
     })?;
     let mut n = 0;
     for row in rows {
-        let (id, zero, drift, noise, latest) = row?;
+        let (id, zero, drift, noise, latest, trust, section) = row?;
         let Some(idx) = site.site.channels.iter().position(|c| c.id == id) else {
             continue;
         };
@@ -202,6 +222,17 @@ fn health_from_db(conn: &Connection, site: &LoadedSite) -> rusqlite::Result<Opti
         h.drift_kn[n] = drift.map_or(f32::NAN, |x| x as f32);
         h.noise_kn[n] = noise.map_or(f32::NAN, |x| x as f32);
         h.latest_t_ns[n] = latest.unwrap_or(i64::MIN);
+        if let Some(trust) = trust {
+            h.counter_trust[n] = [
+                counter_trust::UNKNOWN,
+                counter_trust::COUNTING,
+                counter_trust::TRUSTED,
+            ]
+            .into_iter()
+            .find(|&v| counter_trust::name(v) == trust)
+            .unwrap_or(counter_trust::UNKNOWN);
+            h.section_axles[n] = section.unwrap_or(0);
+        }
         n += 1;
     }
     // Bridges the detector tracks but never heard from are not in the
@@ -403,7 +434,7 @@ pub fn render(st: &Status) -> String {
     for b in &st.buses {
         let _ = writeln!(
             s,
-            "  {:<6} {:<6} {:<8} {} of {} bridges reporting",
+            "  {:<6} {:<6} {:<8} {} of {} channels reporting",
             b.name,
             b.interface,
             if b.silent() { "SILENT" } else { "talking" },
@@ -442,6 +473,32 @@ pub fn render(st: &Status) -> String {
             opt(c.noise_kn, 3),
             opt(c.silent_s, 1)
         );
+    }
+    let counters: Vec<_> = st
+        .channels
+        .iter()
+        .filter_map(|c| c.counter.map(|k| (c, k)))
+        .collect();
+    if !counters.is_empty() {
+        let _ = writeln!(
+            s,
+            "approach axle counters:\n  {:<8} {:<17} {:<9} {:>13}",
+            "id", "state", "trust", "section axles"
+        );
+        for (c, (trust, section)) in counters {
+            let _ = writeln!(
+                s,
+                "  {:<8} {:<17} {:<9} {:>13}",
+                c.id,
+                c.state.as_str(),
+                counter_trust::name(trust),
+                if trust == counter_trust::UNKNOWN {
+                    "-".to_string()
+                } else {
+                    section.to_string()
+                }
+            );
+        }
     }
     match &st.storage {
         Some(h) => {
@@ -515,6 +572,31 @@ pub fn prometheus(st: &Status) -> String {
         ] {
             if let Some(v) = v {
                 let _ = writeln!(s, "wayside_channel_{name}{{channel=\"{}\"}} {v}", c.id);
+            }
+        }
+    }
+    let counters: Vec<_> = st
+        .channels
+        .iter()
+        .filter_map(|c| c.counter.map(|k| (c, k)))
+        .collect();
+    if !counters.is_empty() {
+        let _ = writeln!(s, "# TYPE wayside_counter_trusted gauge");
+        let _ = writeln!(s, "# TYPE wayside_counter_section_axles gauge");
+        for (c, (trust, section)) in counters {
+            let _ = writeln!(
+                s,
+                "wayside_counter_trusted{{channel=\"{}\",state=\"{}\"}} {}",
+                c.id,
+                counter_trust::name(trust),
+                u8::from(trust == counter_trust::TRUSTED)
+            );
+            if trust != counter_trust::UNKNOWN {
+                let _ = writeln!(
+                    s,
+                    "wayside_counter_section_axles{{channel=\"{}\"}} {section}",
+                    c.id
+                );
             }
         }
     }

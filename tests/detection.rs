@@ -529,6 +529,18 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
         assert_eq!(run.detector_stats.counter_trusts, 1, "{name}");
         assert_eq!(run.detector_stats.counter_closes, 1, "{name}");
         assert_eq!(run.detector_stats.counter_resets, 0, "{name}");
+        // The health snapshot shows the entry side's counter trusted, its
+        // section empty once the train has gone.
+        let entry = if sc.direction == "decreasing" {
+            "CNT-HI"
+        } else {
+            "CNT-LO"
+        };
+        assert_eq!(
+            counter_health(&counted, &run, entry),
+            ("trusted", 0),
+            "{name}"
+        );
         let without = wayside::accuracy::run_cores(&plain, &model, sc, name).expect("run");
         let d = close_delays(&without);
         assert!(
@@ -596,6 +608,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
     assert_eq!(run.detector_stats.counter_trusts, 0);
     assert_eq!(run.detector_stats.counter_closes, 0);
     assert_eq!(run.detector_stats.counter_resets, 1);
+    assert_eq!(counter_health(&counted, &run, "CNT-LO").0, "unknown");
 
     // With the library's usual lead-in (4 s), the counter has not been
     // still long enough to be trusted (at 20 km/h, the train is even across
@@ -650,6 +663,28 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
     assert_eq!(ends.len(), 3, "{:?}", counts(&ends));
     assert_eq!(run.detector_stats.counter_trusts, 1);
     assert_eq!(run.detector_stats.counter_closes, 2);
+}
+
+/// An approach counter's trust and section in a run's last health snapshot.
+fn counter_health(
+    site: &LoadedSite,
+    run: &wayside::accuracy::CoreRun,
+    id: &str,
+) -> (&'static str, i32) {
+    let h = run.detector_health.as_ref().expect("health");
+    let idx = site
+        .site
+        .channels
+        .iter()
+        .position(|c| c.id == id)
+        .expect("channel");
+    let i = (0..h.n_channels as usize)
+        .find(|&i| h.channel[i] as usize == idx)
+        .unwrap_or_else(|| panic!("{id} not in the health snapshot"));
+    (
+        wayside_types::payload::counter_trust::name(h.counter_trust[i]),
+        h.section_axles[i],
+    )
 }
 
 /// Scenario logs one after the other on one clock, `gap_s` apart (no frames

@@ -137,10 +137,23 @@ fn stages_as_processes_store_and_uplink_a_simulated_train() {
     assert_eq!(reader.outbox_len().expect("outbox"), 0);
 
     // The detector reported every bridge's zero (the simulator's 1.5 kN
-    // offset) and noise to storage.
+    // offset) and noise to storage, and every other sampled channel (all
+    // but the beacon reader) without them.
     let health = reader.latest_health().expect("health");
-    assert_eq!(health.len(), 8, "{health:?}");
-    for (id, zero, _, noise) in &health {
+    let is_bridge = |id: &str| {
+        site.site
+            .channels
+            .iter()
+            .any(|c| c.id == id && c.kind == wayside_types::config::ChannelKind::VerticalBridge)
+    };
+    assert_eq!(health.len(), site.site.channels.len() - 1, "{health:?}");
+    let (bridges, others): (Vec<_>, Vec<_>) = health.iter().partition(|h| is_bridge(&h.0));
+    assert_eq!(bridges.len(), 8, "{health:?}");
+    assert!(
+        others.iter().all(|h| h.1.is_none() && h.3.is_none()),
+        "{others:?}"
+    );
+    for (id, zero, _, noise) in bridges {
         let zero = zero.expect("zero");
         assert!((zero - 1.5).abs() < 0.3, "{id}: zero {zero}");
         assert!(

@@ -241,10 +241,38 @@ fn status_shows_a_silent_bus() {
     let text = status_after("silent-bus.toml", dir.path());
     assert!(row(&text, "can1").contains("SILENT"), "{text}");
     assert!(row(&text, "can0").contains("talking"), "{text}");
-    for id in ["B-V1", "B-V2", "B-V3", "B-V4"] {
+    // Every channel on the silent bus, not only its bridges.
+    for id in [
+        "B-V1", "B-V2", "B-V3", "B-V4", "B-L1", "B-L2", "B-ACC", "B-IR",
+    ] {
         assert!(row(&text, id).contains("SILENT"), "{id}: {text}");
     }
-    assert!(row(&text, "A-V1").contains(" ok "), "{text}");
+    for id in [
+        "A-V1", "A-L1", "A-ACC", "A-IR", "AMBIENT", "CNT-LO", "CNT-HI",
+    ] {
+        assert!(row(&text, id).contains(" ok "), "{id}: {text}");
+    }
+    // The approach counters, with their sections: the log is shorter than
+    // a counter's section takes to be known empty (32 s), so neither counts.
+    let counters: Vec<&str> = text
+        .lines()
+        .skip_while(|l| !l.starts_with("approach axle counters:"))
+        .skip(2)
+        .take_while(|l| l.starts_with("  "))
+        .collect();
+    let mut counters: Vec<Vec<&str>> = counters
+        .iter()
+        .map(|l| l.split_whitespace().collect())
+        .collect();
+    counters.sort();
+    assert_eq!(
+        counters,
+        [
+            ["CNT-HI", "ok", "unknown", "-"],
+            ["CNT-LO", "ok", "unknown", "-"]
+        ],
+        "{text}"
+    );
 }
 
 /// The stages whose own figures `wayside status` shows.
@@ -408,6 +436,14 @@ fn status_reads_live_health_and_serves_it_as_prometheus_text() {
     );
     assert!(
         body.contains("wayside_bus_silent{bus=\"can0\"} 0"),
+        "{body}"
+    );
+    assert!(
+        body.contains("wayside_channel_ok{channel=\"B-ACC\",state=\"silent\"} 0"),
+        "{body}"
+    );
+    assert!(
+        body.contains("wayside_counter_trusted{channel=\"CNT-LO\",state=\"unknown\"} 0"),
         "{body}"
     );
     assert!(

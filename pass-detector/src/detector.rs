@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 use wayside_types::config::{self, ChannelKind, Formation, SiteConfig};
 use wayside_types::payload::{
     BeaconEvent, ChannelHealth, DetectorEvent, DetectorEventKind, MAX_HEALTH_CHANNELS,
-    MAX_STATIONS, SampleBlock, TrainId, block_flags, result_flags,
+    MAX_STATIONS, SampleBlock, TrainId, block_flags, counter_trust, result_flags,
 };
 use wayside_types::units::kmh_to_mps;
 
@@ -327,6 +327,12 @@ pub struct Detector {
     counters: Vec<CounterState>,
     /// Site channel index → position in `counters`.
     counter_lookup: Vec<Option<usize>>,
+    /// Site channels reported in the health snapshot besides the vertical
+    /// bridges (every sampled channel: lateral bridges, accelerometers,
+    /// scanners, counters, ambient), with their newest sample's time.
+    others: Vec<(usize, i64)>,
+    /// Site channel index → position in `others`.
+    other_lookup: Vec<Option<usize>>,
     on_kn: f64,
     off_kn: f64,
     quiet_ns: i64,
@@ -418,10 +424,22 @@ impl Detector {
                 last_change_t: i64::MIN,
             });
         }
+        let mut others = Vec::new();
+        let mut other_lookup = vec![None; site.channels.len()];
+        for c in site
+            .channels
+            .iter()
+            .filter(|c| !matches!(c.kind, ChannelKind::VerticalBridge | ChannelKind::Beacon))
+        {
+            other_lookup[c.index.as_usize()] = Some(others.len());
+            others.push((c.index.as_usize(), i64::MIN));
+        }
         Detector {
             stations_x: site.stations.iter().map(|s| s.position_m).collect(),
             channels,
             lookup,
+            others,
+            other_lookup,
             counters,
             counter_lookup,
             on_kn: d.wheel_on_kn,
@@ -476,6 +494,31 @@ impl Detector {
                 h.noise_kn[i] = ch.noise_ms.max(0.0).sqrt() as f32;
             }
             h.latest_t_ns[i] = ch.latest_t;
+            h.n_channels = i as u32 + 1;
+        }
+        // The other sampled channels: whether they talk, and the counters'
+        // sections.
+        for &(site_index, latest_t) in &self.others {
+            let i = h.n_channels as usize;
+            if i >= MAX_HEALTH_CHANNELS {
+                break;
+            }
+            h.channel[i] = site_index as u16;
+            h.latest_t_ns[i] = latest_t;
+            if let Some(c) = self
+                .counter_lookup
+                .get(site_index)
+                .copied()
+                .flatten()
+                .map(|k| &self.counters[k])
+            {
+                h.counter_trust[i] = match c.trust {
+                    CounterTrust::Unknown => counter_trust::UNKNOWN,
+                    CounterTrust::Counting => counter_trust::COUNTING,
+                    CounterTrust::Trusted => counter_trust::TRUSTED,
+                };
+                h.section_axles[i] = c.section.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+            }
             h.n_channels = i as u32 + 1;
         }
         h
@@ -592,6 +635,20 @@ impl Detector {
             })
             .collect();
         let mut touched = !cols.is_empty();
+        if block.n_samples > 0 {
+            let newest = block.time_of(block.n_samples as usize - 1);
+            for col in 0..block.n_channels as usize {
+                if let Some(k) = self
+                    .other_lookup
+                    .get(block.channels[col] as usize)
+                    .copied()
+                    .flatten()
+                {
+                    let t = &mut self.others[k].1;
+                    *t = (*t).max(newest);
+                }
+            }
+        }
         for col in 0..block.n_channels as usize {
             let Some(k) = self
                 .counter_lookup
@@ -1775,8 +1832,28 @@ mod tests {
             2.0 + 3.0 * t / 60.0 + n
         });
         let h = det.health();
-        assert_eq!(h.n_channels, 8);
-        for i in 0..h.n_channels as usize {
+        // The eight vertical bridges come first; then every other sampled
+        // channel (all but the beacon reader), which this feed leaves
+        // without a sample, and whose zero is not tracked.
+        assert_eq!(h.n_channels as usize, site.channels.len() - 1);
+        for i in 8..h.n_channels as usize {
+            let ch = &site.channels[h.channel[i] as usize];
+            assert_ne!(ch.kind, ChannelKind::VerticalBridge, "{}", ch.id);
+            assert_eq!(h.latest_t_ns[i], i64::MIN, "{}", ch.id);
+            assert!(h.zero_kn[i].is_nan(), "{}", ch.id);
+            let counter = ch.kind == ChannelKind::AxleCounter;
+            assert_eq!(
+                h.counter_trust[i] == counter_trust::UNKNOWN,
+                counter,
+                "{}",
+                ch.id
+            );
+        }
+        for i in 0..8 {
+            assert_eq!(
+                site.channels[h.channel[i] as usize].kind,
+                ChannelKind::VerticalBridge
+            );
             assert!((h.zero_kn[i] - 5.0).abs() < 0.3, "zero {}", h.zero_kn[i]);
             assert!((h.drift_kn[i] - 3.0).abs() < 0.5, "drift {}", h.drift_kn[i]);
             assert!(

@@ -6,7 +6,7 @@ use rusqlite::{Connection, OpenFlags, OptionalExtension, params};
 use serde::Serialize;
 use wayside_types::config::{SiteConfig, TravelDirection};
 use wayside_types::outbox::PRIORITY_REPORT;
-use wayside_types::payload::{ResultMessage, result_flags, wheel_flags};
+use wayside_types::payload::{ResultMessage, counter_trust, result_flags, wheel_flags};
 use wayside_types::units::{Rail, Side, mps_to_kmh};
 
 use crate::report;
@@ -223,6 +223,13 @@ const MIGRATIONS: &[Migration] = &[
         value REAL
     );
     CREATE INDEX health_events_by_time ON health_events(t_ns);",
+    ),
+    // 10: every sampled channel in the health snapshots (not only the
+    // vertical bridges), and the approach axle counters' sections.
+    m(
+        10,
+        "ALTER TABLE channel_health ADD COLUMN counter_trust TEXT;
+    ALTER TABLE channel_health ADD COLUMN section_axles INTEGER;",
     ),
 ];
 
@@ -993,14 +1000,17 @@ impl Store {
             let Some(ch) = self.site.channels.get(h.channel[i] as usize) else {
                 continue;
             };
-            tx.prepare_cached("INSERT OR REPLACE INTO channel_health (t_ns, channel_id, zero_kn, drift_kn, noise_kn, latest_sample_ns)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6)").map_err(&sq)?.execute(params![
+            let counter = h.counter_trust[i] != counter_trust::NONE;
+            tx.prepare_cached("INSERT OR REPLACE INTO channel_health (t_ns, channel_id, zero_kn, drift_kn, noise_kn, latest_sample_ns, counter_trust, section_axles)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)").map_err(&sq)?.execute(params![
                     h.t_ns,
                     ch.id,
                     finite(h.zero_kn[i]),
                     finite(h.drift_kn[i]),
                     finite(h.noise_kn[i]),
-                    (h.latest_t_ns[i] != i64::MIN).then_some(h.latest_t_ns[i])
+                    (h.latest_t_ns[i] != i64::MIN).then_some(h.latest_t_ns[i]),
+                    counter.then(|| counter_trust::name(h.counter_trust[i])),
+                    counter.then_some(h.section_axles[i]),
                 ],
             )
             .map_err(&sq)?;

@@ -595,10 +595,12 @@ pub struct OutboxAck {
 /// Channels one [`ChannelHealth`] snapshot describes.
 pub const MAX_HEALTH_CHANNELS: usize = 64;
 
-/// The state of the site's bridges as the pass detector tracks them:
-/// published periodically and at every pass end.
+/// The state of the site's channels as the pass detector tracks them (the
+/// bridges' zero, drift and noise; every sampled channel's newest sample;
+/// the approach counters' sections): published periodically and at every
+/// pass end.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("wayside::ChannelHealth.v1")]
+#[type_name("wayside::ChannelHealth.v2")]
 #[repr(C)]
 pub struct ChannelHealth {
     /// Source time of the snapshot.
@@ -615,6 +617,34 @@ pub struct ChannelHealth {
     pub noise_kn: [f32; MAX_HEALTH_CHANNELS],
     /// Time of the channel's newest sample (`i64::MIN`: never).
     pub latest_t_ns: [i64; MAX_HEALTH_CHANNELS],
+    /// Approach axle counters: how far the detector trusts the section's
+    /// count ([`counter_trust`]); [`counter_trust::NONE`] for other channels.
+    pub counter_trust: [u8; MAX_HEALTH_CHANNELS],
+    /// Approach axle counters: the axles the detector counts between the
+    /// counter and the site (meaningful while counting or trusted).
+    pub section_axles: [i32; MAX_HEALTH_CHANNELS],
+}
+
+/// [`ChannelHealth::counter_trust`] values.
+pub mod counter_trust {
+    /// Not an axle counter.
+    pub const NONE: u8 = 0;
+    /// What is in the section is not known: its count is not used.
+    pub const UNKNOWN: u8 = 1;
+    /// Taken as empty after it was still long enough, and counted since;
+    /// no train has shown the count right yet.
+    pub const COUNTING: u8 = 2;
+    /// A train from its side showed the count right: it ends passes.
+    pub const TRUSTED: u8 = 3;
+
+    pub fn name(v: u8) -> &'static str {
+        match v {
+            UNKNOWN => "unknown",
+            COUNTING => "counting",
+            TRUSTED => "trusted",
+            _ => "-",
+        }
+    }
 }
 
 impl ChannelHealth {
@@ -628,6 +658,8 @@ impl ChannelHealth {
             drift_kn: [f32::NAN; MAX_HEALTH_CHANNELS],
             noise_kn: [f32::NAN; MAX_HEALTH_CHANNELS],
             latest_t_ns: [i64::MIN; MAX_HEALTH_CHANNELS],
+            counter_trust: [counter_trust::NONE; MAX_HEALTH_CHANNELS],
+            section_axles: [0; MAX_HEALTH_CHANNELS],
         }
     }
 }

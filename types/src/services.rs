@@ -117,7 +117,7 @@ pub const OUTBOX_ACKS: Edge = Edge {
 /// Pass detector → storage (and `wayside status`): bridge zeros, drift and
 /// noise. Periodic; a lost snapshot is replaced by the next one.
 pub const HEALTH: Edge = Edge {
-    name: "wayside/channel-health/v1",
+    name: "wayside/channel-health/v2",
     subscriber_buffer: 64,
     history: 1,
     max_publishers: 2,
