@@ -262,17 +262,9 @@ fn leave_times(site: &LoadedSite, truth: &Truth, k: usize) -> Vec<f64> {
     let s = &site.site;
     // The site ends at its last instrument (the approach counters stand
     // out on the approaches).
-    let xs: Vec<f64> = s
-        .channels
-        .iter()
-        .filter(|c| c.kind != wayside_types::config::ChannelKind::AxleCounter)
-        .filter_map(|c| c.position_m)
-        .collect();
-    let (x_min, x_max) = xs
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-            (a.min(x), b.max(x))
-        });
+    let (x_min, x_max) = s
+        .instrument_extent_m()
+        .unwrap_or((f64::INFINITY, f64::NEG_INFINITY));
     let t = &truth.trains[k];
     let n = s.stations.len();
     t.axles

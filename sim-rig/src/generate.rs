@@ -584,16 +584,6 @@ impl ChannelSim {
     }
 }
 
-/// Where the site's instruments are (its extent, and the centre of its
-/// track model): the approach axle counters stand out on the approaches.
-fn instrument_positions(site: &SiteConfig) -> Vec<f64> {
-    site.channels
-        .iter()
-        .filter(|c| c.kind != ChannelKind::AxleCounter)
-        .filter_map(|c| c.position_m)
-        .collect()
-}
-
 /// Bridge excitation, amplifier and converter: µV/V in, µV/V out, quantised
 /// to the converter's step and clipped at its range.
 #[derive(Debug, Clone, Copy)]
@@ -786,7 +776,9 @@ fn track_model(site: &SiteConfig, lateral: bool) -> Result<TrackModel, GenerateE
         (t.pad_stiffness_mn_m * 1e6, t.ballast_stiffness_mn_m * 1e6)
     };
     let sleepers = 70;
-    let positions = instrument_positions(site);
+    // The centre of the instruments on the site (the approach axle
+    // counters stand out on the approaches).
+    let positions: Vec<f64> = site.instrument_positions().collect();
     let mid = positions.iter().sum::<f64>() / positions.len().max(1) as f64;
     let first = t.sleeper_origin_m
         + ((mid - t.sleeper_origin_m) / t.sleeper_spacing_m).round() * t.sleeper_spacing_m
@@ -956,9 +948,11 @@ pub fn generate_into(
     if stations.is_empty() {
         return Err(GenerateError::NoStations);
     }
-    let positions = instrument_positions(site);
-    let site_min = positions.iter().copied().fold(f64::INFINITY, f64::min) - 1.0;
-    let site_max = positions.iter().copied().fold(f64::NEG_INFINITY, f64::max) + 1.0;
+    let (site_min, site_max) = site
+        .instrument_extent_m()
+        .map_or((f64::INFINITY, f64::NEG_INFINITY), |(a, b)| {
+            (a - 1.0, b + 1.0)
+        });
     let site_centre = 0.5 * (stations[0] + stations[stations.len() - 1]);
     let mut rng = StdRng::seed_from_u64(scenario.seed);
 

@@ -209,16 +209,6 @@ pub struct WindowSpec {
     pub last_axle: u32,
 }
 
-/// An instrument whose samples show the wheels on the site (what raw
-/// windows keep and the site's extent is made of): not the beacon, the air
-/// temperature, or the approach axle counters out on the approaches.
-fn sampled(kind: ChannelKind) -> bool {
-    !matches!(
-        kind,
-        ChannelKind::Beacon | ChannelKind::AmbientTemperature | ChannelKind::AxleCounter
-    )
-}
-
 /// Time the axle that crossed the first station (in its direction of
 /// travel) at `t_first_ns` is at position `x`.
 fn time_at(site: &SiteConfig, t_first_ns: i64, speed_mps: f64, direction: i8, x: f64) -> i64 {
@@ -230,19 +220,6 @@ fn time_at(site: &SiteConfig, t_first_ns: i64, speed_mps: f64, direction: i8, x:
     .map(|s| s.position_m)
     .unwrap_or(0.0);
     t_first_ns + ((x - first) * direction as f64 / speed_mps * 1e9) as i64
-}
-
-/// Extent of the instrumented track, m.
-fn site_extent(site: &SiteConfig) -> Option<(f64, f64)> {
-    let xs = site
-        .channels
-        .iter()
-        .filter(|c| sampled(c.kind))
-        .filter_map(|c| c.position_m);
-    xs.fold(None, |acc, x| match acc {
-        None => Some((x, x)),
-        Some((a, b)) => Some((f64::min(a, x), f64::max(b, x))),
-    })
 }
 
 /// Beyond the outermost instrument the window reaches this far along the
@@ -271,7 +248,7 @@ pub fn alarm_window(
         .channels
         .iter()
         .enumerate()
-        .filter(|(_, c)| sampled(c.kind) && (rail.is_none() || c.rail == rail))
+        .filter(|(_, c)| c.kind.on_site() && (rail.is_none() || c.rail == rail))
         .map(|(i, _)| i)
         .collect();
     let vehicle = r.vehicle_index > 0 && r.alarm.rail == 255 && r.axle_count > 1;
@@ -289,7 +266,7 @@ pub fn alarm_window(
     };
     let max_ns = (site.storage.raw_window_max_s * 1e9) as i64;
     let v = r.speed_mps as f64;
-    let (from, to) = match site_extent(site) {
+    let (from, to) = match site.instrument_extent_m() {
         Some((x0, x1)) if v >= MIN_PREDICT_MPS && r.direction != 0 => {
             let (entry_x, exit_x) = if r.direction > 0 {
                 (x0 - WINDOW_MARGIN_M, x1 + WINDOW_MARGIN_M)

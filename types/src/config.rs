@@ -708,6 +708,17 @@ pub enum ChannelKind {
 }
 
 impl ChannelKind {
+    /// An instrument whose samples show the wheels on the site (what an
+    /// alarm's raw window keeps, and what the site's extent is made of):
+    /// not the beacon reader, the air temperature, or the approach axle
+    /// counters out on the approaches.
+    pub fn on_site(self) -> bool {
+        !matches!(
+            self,
+            ChannelKind::Beacon | ChannelKind::AmbientTemperature | ChannelKind::AxleCounter
+        )
+    }
+
     pub const ALL: [ChannelKind; 7] = [
         ChannelKind::VerticalBridge,
         ChannelKind::LateralBridge,
@@ -1257,6 +1268,23 @@ impl SiteConfig {
     /// Channels of one kind.
     pub fn channels_of(&self, kind: ChannelKind) -> impl Iterator<Item = &Channel> {
         self.channels.iter().filter(move |c| c.kind == kind)
+    }
+
+    /// Where the instruments on the site are ([`ChannelKind::on_site`]), m.
+    pub fn instrument_positions(&self) -> impl Iterator<Item = f64> + '_ {
+        self.channels
+            .iter()
+            .filter(|c| c.kind.on_site())
+            .filter_map(|c| c.position_m)
+    }
+
+    /// The extent of the instrumented track (first and last instrument on
+    /// the site), m.
+    pub fn instrument_extent_m(&self) -> Option<(f64, f64)> {
+        self.instrument_positions().fold(None, |acc, x| match acc {
+            None => Some((x, x)),
+            Some((a, b)) => Some((a.min(x), b.max(x))),
+        })
     }
 
     /// How far an approach axle counter at `position_m` stands from the
