@@ -393,6 +393,9 @@ fn run_scenario(
         .unwrap_or_default();
     // The trains come far apart (each run has its lead-in): their passes
     // show up in the order of the trains.
+    let leaves: Vec<Vec<f64>> = (0..truth.trains.len())
+        .map(|k| leave_times(site, truth, k))
+        .collect();
     let mut passes: Vec<String> = Vec::new();
     for (rx, topic, v) in &msgs {
         let pass = v["pass_id"].as_str().unwrap_or_default().to_string();
@@ -400,10 +403,9 @@ fn run_scenario(
             passes.push(pass);
             passes.len() - 1
         });
-        let Some(t) = truth.trains.get(k) else {
+        let (Some(t), Some(leave)) = (truth.trains.get(k), leaves.get(k)) else {
             continue;
         };
-        let leave = leave_times(site, truth, k);
         if topic.ends_with("/alarm") {
             let axle = v["axle_index"].as_u64().or_else(|| {
                 let veh = v["vehicle_index"].as_u64()?;

@@ -91,6 +91,15 @@ pub struct Status {
     pub passes: Option<i64>,
 }
 
+impl Status {
+    /// The approach axle counters, with their trust and section axles.
+    pub fn counters(&self) -> impl Iterator<Item = (&ChannelStatus, (u8, i32))> {
+        self.channels
+            .iter()
+            .filter_map(|c| c.counter.map(|k| (c, k)))
+    }
+}
+
 fn full_scale(site: &LoadedSite, channel: usize) -> Option<(f64, f64)> {
     let ch = site.site.channels.get(channel)?;
     let (group, col) = site.wire.column_of(ch.index)?;
@@ -118,16 +127,16 @@ fn classify(site: &LoadedSite, h: &ChannelHealth) -> Vec<ChannelStatus> {
         };
         let bus = site.site.buses.get(ch.bus);
         // A slow channel's samples come in blocks of up to a quarter of a
-        // second (and four periods): no sooner than that.
-        let slow_s = 4.0 / ch.sample_rate_hz.max(1e-3)
-            + wayside_acquisition::MAX_BLOCK_SPAN_NS as f64 * 1e-9;
-        let limit_s = bus.map_or(1.0, |b| b.silence_fault_ms as f64 / 1e3).max(
-            if ch.kind == ChannelKind::VerticalBridge {
-                0.0
-            } else {
-                slow_s
-            },
-        );
+        // second (and four periods): it is not silent sooner than that.
+        let bus_s = bus.map_or(1.0, |b| b.silence_fault_ms as f64 / 1e3);
+        let limit_s = if ch.kind == ChannelKind::VerticalBridge {
+            bus_s
+        } else {
+            bus_s.max(
+                4.0 / ch.sample_rate_hz.max(1e-3)
+                    + wayside_acquisition::MAX_BLOCK_SPAN_NS as f64 * 1e-9,
+            )
+        };
         let f = |x: f32| x.is_finite().then_some(x as f64);
         let (zero, drift, noise) = (f(h.zero_kn[i]), f(h.drift_kn[i]), f(h.noise_kn[i]));
         let silent_s =
@@ -223,14 +232,7 @@ fn health_from_db(conn: &Connection, site: &LoadedSite) -> rusqlite::Result<Opti
         h.noise_kn[n] = noise.map_or(f32::NAN, |x| x as f32);
         h.latest_t_ns[n] = latest.unwrap_or(i64::MIN);
         if let Some(trust) = trust {
-            h.counter_trust[n] = [
-                counter_trust::UNKNOWN,
-                counter_trust::COUNTING,
-                counter_trust::TRUSTED,
-            ]
-            .into_iter()
-            .find(|&v| counter_trust::name(v) == trust)
-            .unwrap_or(counter_trust::UNKNOWN);
+            h.counter_trust[n] = counter_trust::from_name(&trust);
             h.section_axles[n] = section.unwrap_or(0);
         }
         n += 1;
@@ -474,11 +476,7 @@ pub fn render(st: &Status) -> String {
             opt(c.silent_s, 1)
         );
     }
-    let counters: Vec<_> = st
-        .channels
-        .iter()
-        .filter_map(|c| c.counter.map(|k| (c, k)))
-        .collect();
+    let counters: Vec<_> = st.counters().collect();
     if !counters.is_empty() {
         let _ = writeln!(
             s,
@@ -575,11 +573,7 @@ pub fn prometheus(st: &Status) -> String {
             }
         }
     }
-    let counters: Vec<_> = st
-        .channels
-        .iter()
-        .filter_map(|c| c.counter.map(|k| (c, k)))
-        .collect();
+    let counters: Vec<_> = st.counters().collect();
     if !counters.is_empty() {
         let _ = writeln!(s, "# TYPE wayside_counter_trusted gauge");
         let _ = writeln!(s, "# TYPE wayside_counter_section_axles gauge");

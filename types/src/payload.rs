@@ -645,6 +645,16 @@ pub mod counter_trust {
             _ => "-",
         }
     }
+
+    /// The value [`name`] names (as the database keeps it); an unknown
+    /// name reads as [`UNKNOWN`].
+    pub fn from_name(s: &str) -> u8 {
+        match s {
+            "counting" => COUNTING,
+            "trusted" => TRUSTED,
+            _ => UNKNOWN,
+        }
+    }
 }
 
 impl ChannelHealth {

@@ -115,7 +115,8 @@ pub const OUTBOX_ACKS: Edge = Edge {
 };
 
 /// Pass detector → storage (and `wayside status`): bridge zeros, drift and
-/// noise. Periodic; a lost snapshot is replaced by the next one.
+/// noise, every sampled channel's newest sample, the approach counters'
+/// sections. Periodic; a lost snapshot is replaced by the next one.
 pub const HEALTH: Edge = Edge {
     name: "wayside/channel-health/v2",
     subscriber_buffer: 64,
@@ -704,7 +705,7 @@ pub struct Bell {
 /// wakes for at live pace (the caches are cold again), and with 20 ms
 /// rounds the five stages used 2.0–2.15 % of a core for the reference
 /// site, at the 2 % budget; 30 ms rounds took 11 % off that. The alarm
-/// latency pays for it: p99 40.7 ms against 32.0 ms, within its 50 ms
+/// latency pays for it: p99 39.8 ms against 32.0 ms, within its 50 ms
 /// budget (`BENCHMARKS.md`, session 15).
 pub const LIVE_ROUND_NS: i64 = 30_000_000;
 
