@@ -19,12 +19,12 @@ use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
-use wayside::broker::EmbeddedBroker;
-use wayside::pipeline::{self, Counters, Input, PipelineConfig};
+use wayside::pipeline::{self, Counters, Input, PipelineConfig, Stage};
 use wayside_acquisition::{
     AcquisitionOptions, CandumpSource, FrameSource, LoadedSite, Pace, SourceError, SourceEvent,
     SourceStats,
 };
+use wayside_lab::EmbeddedBroker;
 use wayside_sim_rig::{LogSink, Scenario, SiteModel, Truth, generate_into};
 use wayside_types::TravelDirection;
 
@@ -316,8 +316,13 @@ fn run_scenario(
     let stop = Arc::new(AtomicBool::new(false));
     let counters = Counters::default();
     let mut handles = Vec::new();
-    for name in ["storage", "uplink", "analyzers", "pass-detector"] {
-        handles.push(pipeline::spawn_stage(name, &cfg, &counters, stop.clone())?);
+    for stage in [
+        Stage::Storage,
+        Stage::Uplink,
+        Stage::Analyzers,
+        Stage::PassDetector,
+    ] {
+        handles.push(pipeline::spawn_stage(stage, &cfg, &counters, stop.clone())?);
     }
     // The moment the detector decides the pass has ended (its own rule:
     // no wheel for the configured quiet time).

@@ -12,10 +12,10 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use wayside::broker::EmbeddedBroker;
 use wayside::pipeline;
 use wayside_acquisition::SourceEvent;
 use wayside_acquisition::{Assembler, CandumpSource, FrameSource, LoadedSite, Output, Pace};
+use wayside_lab::EmbeddedBroker;
 use wayside_sim_rig::{LogSink, Scenario, SiteModel, generate_into};
 
 fn repo() -> PathBuf {

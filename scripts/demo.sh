@@ -4,11 +4,11 @@
 # as root, or it names the packages to install), then runs the demo: the
 # simulator rig feeding the whole pipeline, results in demo-data/wayside.db
 # and on an embedded MQTT broker, a summary printed. Arguments are passed to
-# `wayside demo` (default: --data-dir demo-data).
+# `wayside-lab demo` (default: --data-dir demo-data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/install-build-deps.sh
 if [ $# -eq 0 ]; then
     set -- --data-dir demo-data
 fi
-exec cargo run --locked -- demo "$@"
+exec cargo run --locked -p wayside-lab -- demo "$@"

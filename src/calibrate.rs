@@ -28,7 +28,7 @@ use wayside_acquisition::LoadedSite;
 use wayside_types::payload::{ResultKind, wheel_flags};
 use wayside_types::units::Rail;
 
-use crate::accuracy::run_log;
+use crate::cores::run_log;
 
 /// Fewest wheels per rail a fit accepts.
 pub const MIN_WHEELS: usize = 6;

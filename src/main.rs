@@ -5,15 +5,12 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use wayside::broker::EmbeddedBroker;
 use wayside::export::{WheelFormat, export_wheels, parse_time};
-use wayside::pipeline::{self, Input, PipelineConfig, STAGES};
+use wayside::pipeline::{self, Input, PipelineConfig, Stage};
 use wayside::service;
-use wayside::summary::train_summary;
 use wayside_acquisition::{LoadedSite, Pace, SiteLoadError};
-use wayside_sim_rig::{LogSink, Scenario, SiteModel, generate_into};
 use wayside_storage::{PassFilter, Reader};
 use wayside_types::REFERENCE_SITE_TOML;
 
@@ -56,9 +53,9 @@ enum Command {
     Run {
         #[arg(long)]
         config: PathBuf,
-        /// Run only this stage (acquisition, pass-detector, analyzers, storage, uplink).
-        #[arg(long)]
-        stage: Option<String>,
+        /// Run only this stage.
+        #[arg(long, value_enum)]
+        stage: Option<Stage>,
         /// Read frames from a candump log instead of the site's CAN interfaces.
         #[arg(long)]
         log: Option<PathBuf>,
@@ -127,26 +124,6 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// The embedded default: simulated trains through the whole pipeline into
-    /// SQLite and an embedded MQTT broker, with a summary of each train.
-    Demo {
-        /// Use this broker instead of starting an embedded one.
-        #[arg(long)]
-        broker: Option<String>,
-        #[arg(long, default_value = "demo-data")]
-        data_dir: PathBuf,
-        #[arg(long)]
-        namespace: Option<String>,
-    },
-    /// Run the scenario library through the pipeline's cores and print the
-    /// errors against the simulator's ground truth.
-    Accuracy {
-        #[arg(long, default_value = "scenarios")]
-        scenarios: PathBuf,
-        /// Print the scores as JSON instead of a table.
-        #[arg(long)]
-        json: bool,
-    },
     /// Fit the vertical/lateral cross-talk of each rail's bridges from a
     /// calibration run (a candump log of a calibration vehicle and its
     /// instrumented wheelsets' reference loads); print the fit, and with
@@ -213,65 +190,6 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
-    /// The depot consumer: subscribe to every site, de-duplicate by message
-    /// ID and store into a database of its own (`depot report` summarises it).
-    Depot(DepotArgs),
-    /// A local MQTT broker (the embedded rumqttd) on 127.0.0.1, for demos and
-    /// tests, until killed.
-    Broker {
-        /// Port to listen on (0: a free one, printed).
-        #[arg(long, default_value_t = 1883)]
-        port: u16,
-    },
-}
-
-#[derive(Args)]
-#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
-struct DepotArgs {
-    #[command(subcommand)]
-    command: Option<DepotCommand>,
-    /// The broker (mqtt://HOST:PORT or mqtts://HOST:PORT).
-    #[arg(long, required = true)]
-    broker: Option<String>,
-    /// The depot's SQLite database (created if missing).
-    #[arg(long, required = true)]
-    db: Option<PathBuf>,
-    /// Client ID of the depot's persistent session.
-    #[arg(long, default_value = "wayside-depot")]
-    client_id: String,
-    /// Topic filter.
-    #[arg(long, default_value = "wayside/+/#")]
-    topic: String,
-    /// Larger messages are rejected (and counted).
-    #[arg(long, default_value_t = wayside::depot::DEFAULT_MAX_MESSAGE_BYTES)]
-    max_message_bytes: usize,
-    /// File with username = "..." and password = "...".
-    #[arg(long)]
-    credentials: Option<PathBuf>,
-    /// CA certificates (PEM) of an mqtts:// broker.
-    #[arg(long)]
-    ca_file: Option<PathBuf>,
-    /// Client certificate (PEM), with --key.
-    #[arg(long, requires = "key")]
-    cert: Option<PathBuf>,
-    /// Private key (PEM) of --cert.
-    #[arg(long, requires = "cert")]
-    key: Option<PathBuf>,
-}
-
-#[derive(Subcommand)]
-enum DepotCommand {
-    /// Per-site pass counts, alarms, status and the latest trains.
-    Report {
-        #[arg(long)]
-        db: PathBuf,
-        /// Trains listed per site.
-        #[arg(long, default_value_t = 5)]
-        latest: usize,
-        /// Print JSON instead of text.
-        #[arg(long)]
-        json: bool,
-    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -309,13 +227,9 @@ enum PaceArg {
 
 /// Readiness and watchdog notifications for systemd, fed by the stages'
 /// main loops (nothing happens without NOTIFY_SOCKET).
-fn start_watchdog(stages: &[&str]) -> service::Watchdog {
-    let ids = stages
-        .iter()
-        .filter_map(|s| wayside_types::liveness::Stage::from_name(s))
-        .collect();
+fn start_watchdog(stages: &[Stage]) -> service::Watchdog {
     service::Watchdog::start(
-        ids,
+        stages.to_vec(),
         std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
     )
 }
@@ -356,43 +270,21 @@ fn init_logs(default: &str) {
     wayside_types::services::quiet_iceoryx_logs();
 }
 
-/// The error and its causes, each cause shown once (our error messages
-/// already quote the cause they wrap).
-fn error_chain(e: &anyhow::Error) -> String {
-    let mut out = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if out.contains(&text) {
-            continue;
-        }
-        if !out.is_empty() {
-            out.push_str(": ");
-        }
-        out.push_str(&text);
-    }
-    out
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let default_logs = match cli.command {
-        Command::Demo { .. }
-        | Command::Passes { .. }
+        Command::Passes { .. }
         | Command::Plot { .. }
         | Command::Config(_)
-        | Command::Accuracy { .. }
-        | Command::Depot(DepotArgs {
-            command: Some(_), ..
-        })
         | Command::Status { .. }
-        | Command::Install { .. } => "warn,rumqttd=off",
-        _ => "info,rumqttd=warn",
+        | Command::Install { .. } => "warn",
+        _ => "info",
     };
     init_logs(default_logs);
     match run(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("wayside: {}", error_chain(&e));
+            eprintln!("wayside: {e:#}");
             let config_error = e
                 .chain()
                 .any(|c| c.downcast_ref::<SiteLoadError>().is_some());
@@ -431,31 +323,7 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             out!("{REFERENCE_SITE_TOML}");
             Ok(0)
         }
-        Command::Config(ConfigCommand::Check { file }) => match LoadedSite::from_file(&file) {
-            Ok(site) => {
-                outln!(
-                    "{}: valid: site {}, {} channels, {} stations",
-                    file.display(),
-                    site.site.site.id,
-                    site.site.channels.len(),
-                    site.site.stations.len()
-                );
-                for l in site.wire.bus_loads(&site.site) {
-                    outln!(
-                        "  bus {}: {:.0} frames/s, worst-case load {:.1} % (limit {:.0} %)",
-                        l.name,
-                        l.frames_per_s,
-                        l.load_fraction * 100.0,
-                        l.max_load_fraction * 100.0
-                    );
-                }
-                Ok(0)
-            }
-            Err(e) => {
-                eprintln!("{e}");
-                Ok(EXIT_CONFIG)
-            }
-        },
+        Command::Config(ConfigCommand::Check { file }) => Ok(config_check(&file)),
         Command::Run {
             config,
             stage,
@@ -464,45 +332,7 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             shutdown_limit_s,
             common,
         } => {
-            let site = load(Some(&config), &common)?;
-            let cfg = PipelineConfig {
-                namespace: namespace(&common, &site),
-                site,
-                input: match log {
-                    Some(path) => Input::Log {
-                        path,
-                        pace: match pace {
-                            PaceArg::Realtime => Pace::RealTime,
-                            PaceArg::Fast => Pace::AsFastAsPossible,
-                        },
-                    },
-                    None => Input::Live,
-                },
-                exit_on_end_of_stream: false,
-            };
-            match stage {
-                Some(name) => {
-                    if !STAGES.contains(&name.as_str()) {
-                        bail!(
-                            "unknown stage {name:?}; the stages are {}",
-                            STAGES.join(", ")
-                        );
-                    }
-                    pipeline::clean_dead_nodes(&cfg.namespace);
-                    let watchdog = start_watchdog(&[name.as_str()]);
-                    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-                    let r = pipeline::run_stage(&name, &cfg, &pipeline::Counters::default(), stop);
-                    watchdog.finish();
-                    r?;
-                }
-                None => {
-                    pipeline::clean_dead_nodes(&cfg.namespace);
-                    let watchdog = start_watchdog(&STAGES);
-                    let r = pipeline::run_all_within(&cfg, Duration::from_secs(shutdown_limit_s));
-                    watchdog.finish();
-                    r?;
-                }
-            }
+            run_stages(&config, stage, log, pace, shutdown_limit_s, &common)?;
             Ok(0)
         }
         Command::Status {
@@ -510,24 +340,7 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             watch_s,
             metrics,
             common,
-        } => {
-            let site = load(config.as_deref(), &common)?;
-            let ns = namespace(&common, &site);
-            if let Some(addr) = &metrics {
-                let local = wayside::status::serve_metrics(addr, &site, &ns)
-                    .with_context(|| format!("cannot serve metrics on {addr}"))?;
-                eprintln!("metrics on http://{local}/metrics");
-            }
-            loop {
-                let st = wayside::status::collect(&site, &ns, Duration::from_millis(500));
-                out!("{}", wayside::status::render(&st));
-                if watch_s == 0 && metrics.is_none() {
-                    return Ok(0);
-                }
-                std::thread::sleep(Duration::from_secs(watch_s.max(1)));
-                outln!();
-            }
-        }
+        } => status(config.as_deref(), watch_s, metrics.as_deref(), &common),
         Command::Install {
             config,
             root,
@@ -537,8 +350,6 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             watchdog_s,
             stop_timeout_s,
         } => {
-            // Refuse a configuration that would not start.
-            LoadedSite::from_file(&config)?;
             let plan = service::InstallPlan {
                 root,
                 config,
@@ -547,23 +358,7 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
                 watchdog_s,
                 stop_timeout_s,
             };
-            let files = service::plan_files(&plan)?;
-            if dry_run {
-                for f in &files {
-                    outln!(
-                        "would write {} ({} bytes)",
-                        service::under_root(&plan.root, &f.path).display(),
-                        f.contents.len()
-                    );
-                }
-                if plan.root == Path::new("/") {
-                    outln!("would create system user {} if missing", plan.user);
-                }
-                return Ok(0);
-            }
-            for line in service::install(&plan, &files)? {
-                outln!("{line}");
-            }
+            install(&plan, dry_run)?;
             Ok(0)
         }
         Command::Replay {
@@ -571,88 +366,14 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             log,
             ack_timeout,
             common,
-        } => {
-            let site = load(config.as_deref(), &common)?;
-            let ns = common
-                .namespace
-                .clone()
-                .unwrap_or_else(|| format!("replay-{}", std::process::id()));
-            let out = pipeline::replay(&site, &log, &ns, Duration::from_secs(ack_timeout))?;
-            let a = &out.acquisition;
-            outln!(
-                "replayed {}: {} frames ({} bad lines, {} unknown IDs, {} lost frames) in {:.2} s",
-                log.display(),
-                a.frames,
-                a.bad_lines,
-                a.unknown_id_frames,
-                a.lost_frames,
-                out.elapsed.as_secs_f64()
-            );
-            outln!(
-                "{} passes stored in {}; {} messages published, {} acknowledged",
-                out.passes_stored,
-                out.database.display(),
-                out.published,
-                out.acknowledged
-            );
-            if out.pending > 0 {
-                eprintln!(
-                    "wayside: the broker did not acknowledge {} result(s) within {ack_timeout} s; they stay in the outbox of {}",
-                    out.pending,
-                    out.database.display()
-                );
-                return Ok(EXIT_PENDING);
-            }
-            Ok(0)
-        }
-        Command::Demo {
-            broker,
-            data_dir,
-            namespace,
-        } => demo(broker, data_dir, namespace),
-        Command::Accuracy { scenarios, json } => {
-            let site = LoadedSite::reference()?;
-            let runs = wayside::accuracy::evaluate_library(&site, &scenarios)?;
-            let alarms = wayside::accuracy::compare_alarms(
-                &runs,
-                &site.site.thresholds,
-                wayside::accuracy::FAULT_SCENARIOS,
-            );
-            let scores: Vec<_> = runs.into_iter().flat_map(|(_, _, s)| s).collect();
-            if json {
-                outln!("{}", serde_json::to_string_pretty(&scores)?);
-            } else {
-                out!("{}", wayside::accuracy::table(&scores));
-                outln!(
-                    "\nalarms against the truth (scenarios with instruments broken on purpose left out: {}):",
-                    wayside::accuracy::FAULT_SCENARIOS.join(", ")
-                );
-                out!("{}", wayside::accuracy::alarm_table(&alarms));
-            }
-            Ok(0)
-        }
+        } => replay(config.as_deref(), &log, ack_timeout, &common),
         Command::Calibrate {
             log,
             reference,
             config,
             write,
         } => {
-            let site = LoadedSite::from_file_or_reference(config.as_deref())?;
-            let text = std::fs::read_to_string(&log)
-                .with_context(|| format!("cannot read {}", log.display()))?;
-            let refs = wayside::calibrate::read_reference(&reference)?;
-            let fits = wayside::calibrate::calibrate(&site, &text, &refs)
-                .with_context(|| format!("calibration from {}", log.display()))?;
-            out!("{}", wayside::calibrate::report(&fits));
-            if write && let Some(path) = &config {
-                let note = format!(
-                    "{} against {}",
-                    log.file_name().unwrap_or_default().to_string_lossy(),
-                    reference.file_name().unwrap_or_default().to_string_lossy()
-                );
-                wayside::calibrate::write_crosstalk(path, &fits, &note)?;
-                outln!("written to [crosstalk] of {}", path.display());
-            }
+            calibrate(&log, &reference, config.as_deref(), write)?;
             Ok(0)
         }
         Command::Passes {
@@ -667,8 +388,6 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             export,
             out,
         } => {
-            let site = LoadedSite::from_file_or_reference(config.as_deref())?;
-            let reader = Reader::open(&db)?;
             let filter = PassFilter {
                 since_ns: since
                     .as_deref()
@@ -684,69 +403,9 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
                 alarms_only,
                 pass_id: pass,
             };
-            if let Some(format) = export {
-                let format = match format {
-                    ExportFormat::Csv => WheelFormat::Csv,
-                    ExportFormat::Json => WheelFormat::Json,
-                };
-                return match out {
-                    Some(path) => {
-                        let mut f = BufWriter::new(
-                            std::fs::File::create(&path)
-                                .with_context(|| format!("cannot create {}", path.display()))?,
-                        );
-                        let n = export_wheels(&reader, &filter, format, &mut f)
-                            .with_context(|| format!("{}", path.display()))?;
-                        eprintln!("wrote {n} wheel results to {}", path.display());
-                        Ok(0)
-                    }
-                    None => {
-                        let mut stdout = std::io::stdout().lock();
-                        export_wheels(&reader, &filter, format, &mut stdout)?;
-                        Ok(0)
-                    }
-                };
-            }
-            let passes = reader.passes_filtered(&filter)?;
-            if json {
-                let mut reports = Vec::new();
-                for p in &passes {
-                    reports.push(reader.report(&site.site, &p.pass_id)?);
-                }
-                outln!("{}", serde_json::to_string_pretty(&reports)?);
-            } else {
-                outln!(
-                    "{:<36}  {:<27}  {:<8}  {:>5}  {:>7}  {:>9}  {:<10} {:>6}  uplink",
-                    "pass",
-                    "start",
-                    "train",
-                    "axles",
-                    "km/h",
-                    "mass t",
-                    "direction",
-                    "alarms"
-                );
-                for p in &passes {
-                    outln!(
-                        "{:<36}  {:<27}  {:<8}  {:>5}  {:>7.1}  {:>9.2}  {:<10} {:>6}  {}",
-                        p.pass_id,
-                        p.start.as_deref().unwrap_or("?"),
-                        p.train_number.as_deref().unwrap_or("-"),
-                        p.axle_count.unwrap_or(0),
-                        p.speed_kmh.unwrap_or(f64::NAN),
-                        p.mass_t.unwrap_or(f64::NAN),
-                        p.direction.as_deref().unwrap_or("?"),
-                        p.alarm_count,
-                        if p.status != "complete" {
-                            "incomplete"
-                        } else if p.uplink_pending {
-                            "pending"
-                        } else {
-                            "acknowledged"
-                        }
-                    );
-                }
-                outln!("{} passes", passes.len());
+            match export {
+                Some(format) => export_wheel_rows(&db, &filter, format, out.as_deref())?,
+                None => passes(&db, &filter, config.as_deref(), json)?,
             }
             Ok(0)
         }
@@ -756,193 +415,292 @@ fn run(cli: Cli) -> anyhow::Result<u8> {
             out,
             config,
         } => {
-            let site = LoadedSite::from_file_or_reference(config.as_deref())?;
-            let reader = Reader::open(&db)?;
-            let p = wayside::plot::plot_pass(&reader, &site.site, &pass, &out)
-                .with_context(|| format!("{}", db.display()))?;
-            outln!(
-                "{}: pass {}: {} bridge traces, {} axles, {} alarms, {} raw windows",
-                out.display(),
-                p.pass_id,
-                p.traces,
-                p.axles,
-                p.alarms,
-                p.raw_windows
-            );
+            plot(&db, &pass, &out, config.as_deref())?;
             Ok(0)
         }
-        Command::Depot(args) => depot(args),
-        Command::Broker { port } => {
-            let b = if port == 0 {
-                EmbeddedBroker::start()?
-            } else {
-                EmbeddedBroker::start_on(port)?
-            };
-            outln!("MQTT broker listening on {}", b.url());
-            loop {
-                std::thread::park();
+    }
+}
+
+/// `wayside config check`: the exit code (0 valid, [`EXIT_CONFIG`] not).
+fn config_check(file: &Path) -> u8 {
+    match LoadedSite::from_file(file) {
+        Ok(site) => {
+            outln!(
+                "{}: valid: site {}, {} channels, {} stations",
+                file.display(),
+                site.site.site.id,
+                site.site.channels.len(),
+                site.site.stations.len()
+            );
+            for l in site.wire.bus_loads(&site.site) {
+                outln!(
+                    "  bus {}: {:.0} frames/s, worst-case load {:.1} % (limit {:.0} %)",
+                    l.name,
+                    l.frames_per_s,
+                    l.load_fraction * 100.0,
+                    l.max_load_fraction * 100.0
+                );
             }
+            0
+        }
+        Err(e) => {
+            eprintln!("{e}");
+            EXIT_CONFIG
         }
     }
 }
 
-/// Raises `stop` on SIGINT or SIGTERM.
-fn stop_on_signal() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    let stop = std::sync::Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
-    std::thread::Builder::new()
-        .name("signals".into())
-        .spawn(move || {
-            rt.block_on(async {
-                use tokio::signal::unix::{SignalKind, signal};
-                let Ok(mut term) = signal(SignalKind::terminate()) else {
-                    return;
-                };
-                tokio::select! {
-                    _ = term.recv() => {}
-                    _ = tokio::signal::ctrl_c() => {}
-                }
-                flag.store(true, Ordering::SeqCst);
-            })
-        })?;
-    Ok(stop)
-}
-
-fn depot(args: DepotArgs) -> anyhow::Result<u8> {
-    use wayside::depot::{DepotOptions, DepotStats, report, report_text};
-    if let Some(DepotCommand::Report { db, latest, json }) = args.command {
-        let r = report(&db, latest)?;
-        if json {
-            outln!("{}", serde_json::to_string_pretty(&r)?);
-        } else {
-            out!("{}", report_text(&r));
-        }
-        return Ok(0);
-    }
-    let (Some(url), Some(db)) = (args.broker, args.db) else {
-        bail!("--broker and --db are required");
+/// `wayside run`: every stage in this process, or one.
+fn run_stages(
+    config: &Path,
+    stage: Option<Stage>,
+    log: Option<PathBuf>,
+    pace: PaceArg,
+    shutdown_limit_s: u64,
+    common: &Common,
+) -> anyhow::Result<()> {
+    let site = load(Some(config), common)?;
+    let cfg = PipelineConfig {
+        namespace: namespace(common, &site),
+        site,
+        input: match log {
+            Some(path) => Input::Log {
+                path,
+                pace: match pace {
+                    PaceArg::Realtime => Pace::RealTime,
+                    PaceArg::Fast => Pace::AsFastAsPossible,
+                },
+            },
+            None => Input::Live,
+        },
+        exit_on_end_of_stream: false,
     };
-    let broker =
-        wayside_types::config::parse_broker(&url).map_err(|e| anyhow::anyhow!("--broker: {e}"))?;
-    let mut o = DepotOptions::new(broker, db);
-    o.client_id = args.client_id;
-    o.topic_filter = args.topic;
-    o.max_message_bytes = args.max_message_bytes;
-    if let Some(path) = &args.credentials {
-        o.credentials = Some(wayside_uplink::Credentials::from_file(path)?);
-    }
-    if let Some(ca_file) = args.ca_file {
-        o.tls = Some(wayside_uplink::TlsFiles {
-            ca_file,
-            client: args.cert.zip(args.key),
-        });
-    }
-    let stop = stop_on_signal()?;
-    wayside::depot::run(&o, std::sync::Arc::new(DepotStats::default()), stop)?;
-    Ok(0)
-}
-
-/// Scenarios the demo runs, embedded so that the binary runs anywhere.
-const DEMO_SCENARIOS: [(&str, &str); 2] = [
-    (
-        "commuter-4car-80kmh",
-        include_str!("../scenarios/commuter-4car-80kmh.toml"),
-    ),
-    (
-        "freight-no-beacon",
-        include_str!("../scenarios/freight-no-beacon.toml"),
-    ),
-];
-
-fn demo(broker: Option<String>, data_dir: PathBuf, ns: Option<String>) -> anyhow::Result<u8> {
-    std::fs::create_dir_all(&data_dir)
-        .with_context(|| format!("cannot create {}", data_dir.display()))?;
-    let data_dir = data_dir
-        .canonicalize()
-        .with_context(|| format!("cannot resolve {}", data_dir.display()))?;
-    let broker_url = match broker {
-        Some(url) => url,
+    pipeline::clean_dead_nodes(&cfg.namespace);
+    match stage {
+        Some(stage) => {
+            let watchdog = start_watchdog(&[stage]);
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let r = pipeline::run_stage(stage, &cfg, &pipeline::Counters::default(), stop);
+            watchdog.finish();
+            r.map(|_| ())
+        }
         None => {
-            let b = EmbeddedBroker::start()?;
-            outln!("embedded MQTT broker listening on {}", b.url());
-            b.url()
+            let watchdog = start_watchdog(&Stage::START_ORDER);
+            let r = pipeline::run_all_within(&cfg, Duration::from_secs(shutdown_limit_s));
+            watchdog.finish();
+            r
         }
-    };
-    let common = Common {
-        data_dir: Some(data_dir.clone()),
-        broker: Some(broker_url.clone()),
-        namespace: None,
-    };
-    let site = load(None, &common)?;
-
-    // Simulate the trains into one log, one after the other.
-    let log_path = data_dir.join("demo.log");
-    let file = std::fs::File::create(&log_path)
-        .with_context(|| format!("cannot create {}", log_path.display()))?;
-    let mut w = LogSink {
-        out: BufWriter::new(file),
-    };
-    let model = SiteModel::build(&site.site)?;
-    let mut start = None;
-    let mut truths = Vec::new();
-    for (name, text) in DEMO_SCENARIOS {
-        let mut sc = Scenario::from_toml_str(text, name)?;
-        if let Some(s) = start {
-            sc.start_unix_s = s;
-        }
-        let truth = generate_into(&site.site, &site.wire, &model, &sc, name, &mut w)?;
-        start = Some(truth.end_s + 1.0);
-        truths.push(truth);
     }
-    drop(w);
-    let truth_path = data_dir.join("demo-truth.json");
-    std::fs::write(&truth_path, serde_json::to_string_pretty(&truths)?)
-        .with_context(|| format!("cannot write {}", truth_path.display()))?;
-    outln!(
-        "simulated {} trains on site {} -> {}",
-        truths.len(),
-        site.site.site.id,
-        log_path.display()
-    );
+}
 
-    let ns = ns.unwrap_or_else(|| format!("demo-{}", std::process::id()));
-    let out = pipeline::replay(&site, &log_path, &ns, Duration::from_secs(60))?;
+/// `wayside status`: once, or every `watch_s`, optionally serving metrics.
+fn status(
+    config: Option<&Path>,
+    watch_s: u64,
+    metrics: Option<&str>,
+    common: &Common,
+) -> anyhow::Result<u8> {
+    let site = load(config, common)?;
+    let ns = namespace(common, &site);
+    if let Some(addr) = metrics {
+        let local = wayside::status::serve_metrics(addr, &site, &ns)
+            .with_context(|| format!("cannot serve metrics on {addr}"))?;
+        eprintln!("metrics on http://{local}/metrics");
+    }
+    loop {
+        let st = wayside::status::collect(&site, &ns, Duration::from_millis(500));
+        out!("{}", wayside::status::render(&st));
+        if watch_s == 0 && metrics.is_none() {
+            return Ok(0);
+        }
+        std::thread::sleep(Duration::from_secs(watch_s.max(1)));
+        outln!();
+    }
+}
+
+/// `wayside install`.
+fn install(plan: &service::InstallPlan, dry_run: bool) -> anyhow::Result<()> {
+    // Refuse a configuration that would not start.
+    LoadedSite::from_file(&plan.config)?;
+    let files = service::plan_files(plan)?;
+    if dry_run {
+        for f in &files {
+            outln!(
+                "would write {} ({} bytes)",
+                service::under_root(&plan.root, &f.path).display(),
+                f.contents.len()
+            );
+        }
+        if plan.root == Path::new("/") {
+            outln!("would create system user {} if missing", plan.user);
+        }
+        return Ok(());
+    }
+    for line in service::install(plan, &files)? {
+        outln!("{line}");
+    }
+    Ok(())
+}
+
+/// `wayside replay`: the exit code (0, or [`EXIT_PENDING`]).
+fn replay(
+    config: Option<&Path>,
+    log: &Path,
+    ack_timeout: u64,
+    common: &Common,
+) -> anyhow::Result<u8> {
+    let site = load(config, common)?;
+    let ns = common
+        .namespace
+        .clone()
+        .unwrap_or_else(|| format!("replay-{}", std::process::id()));
+    let out = pipeline::replay(&site, log, &ns, Duration::from_secs(ack_timeout))?;
+    let a = &out.acquisition;
     outln!(
-        "pipeline: {} frames decoded, {} passes stored, {} train reports acknowledged by {} in {:.2} s\n",
-        out.acquisition.decoded_frames,
-        out.passes_stored,
-        out.acknowledged,
-        broker_url,
+        "replayed {}: {} frames ({} bad lines, {} unknown IDs, {} lost frames) in {:.2} s",
+        log.display(),
+        a.frames,
+        a.bad_lines,
+        a.unknown_id_frames,
+        a.lost_frames,
         out.elapsed.as_secs_f64()
     );
-    let reader = Reader::open(&out.database)?;
-    for p in reader.passes()? {
-        let r = reader.report(&site.site, &p.pass_id)?;
-        outln!("{}", train_summary(&r));
-    }
-    for t in truths
-        .iter()
-        .flat_map(|t| t.trains.iter().map(move |r| (t, r)))
-    {
-        outln!(
-            "simulator truth for {}: {} axles, {:.2} t at {:.1} km/h",
-            t.0.scenario,
-            t.1.axle_count,
-            t.1.mass_t,
-            t.1.speed_kmh
-        );
-    }
-    outln!("\nresults: {}", out.database.display());
+    outln!(
+        "{} passes stored in {}; {} messages published, {} acknowledged",
+        out.passes_stored,
+        out.database.display(),
+        out.published,
+        out.acknowledged
+    );
     if out.pending > 0 {
         eprintln!(
-            "wayside: {} result(s) were not acknowledged by the broker",
-            out.pending
+            "wayside: the broker did not acknowledge {} result(s) within {ack_timeout} s; they stay in the outbox of {}",
+            out.pending,
+            out.database.display()
         );
         return Ok(EXIT_PENDING);
     }
     Ok(0)
+}
+
+/// `wayside calibrate`.
+fn calibrate(
+    log: &Path,
+    reference: &Path,
+    config: Option<&Path>,
+    write: bool,
+) -> anyhow::Result<()> {
+    let site = LoadedSite::from_file_or_reference(config)?;
+    let text =
+        std::fs::read_to_string(log).with_context(|| format!("cannot read {}", log.display()))?;
+    let refs = wayside::calibrate::read_reference(reference)?;
+    let fits = wayside::calibrate::calibrate(&site, &text, &refs)
+        .with_context(|| format!("calibration from {}", log.display()))?;
+    out!("{}", wayside::calibrate::report(&fits));
+    if write && let Some(path) = config {
+        let note = format!(
+            "{} against {}",
+            log.file_name().unwrap_or_default().to_string_lossy(),
+            reference.file_name().unwrap_or_default().to_string_lossy()
+        );
+        wayside::calibrate::write_crosstalk(path, &fits, &note)?;
+        outln!("written to [crosstalk] of {}", path.display());
+    }
+    Ok(())
+}
+
+/// `wayside passes --export`: the selected passes' wheel rows.
+fn export_wheel_rows(
+    db: &Path,
+    filter: &PassFilter,
+    format: ExportFormat,
+    out: Option<&Path>,
+) -> anyhow::Result<()> {
+    let reader = Reader::open(db)?;
+    let format = match format {
+        ExportFormat::Csv => WheelFormat::Csv,
+        ExportFormat::Json => WheelFormat::Json,
+    };
+    match out {
+        Some(path) => {
+            let mut f = BufWriter::new(
+                std::fs::File::create(path)
+                    .with_context(|| format!("cannot create {}", path.display()))?,
+            );
+            let n = export_wheels(&reader, filter, format, &mut f)
+                .with_context(|| format!("{}", path.display()))?;
+            eprintln!("wrote {n} wheel results to {}", path.display());
+        }
+        None => {
+            let mut stdout = std::io::stdout().lock();
+            export_wheels(&reader, filter, format, &mut stdout)?;
+        }
+    }
+    Ok(())
+}
+
+/// `wayside passes`: a table, or the train reports as JSON.
+fn passes(db: &Path, filter: &PassFilter, config: Option<&Path>, json: bool) -> anyhow::Result<()> {
+    let site = LoadedSite::from_file_or_reference(config)?;
+    let reader = Reader::open(db)?;
+    let passes = reader.passes_filtered(filter)?;
+    if json {
+        let mut reports = Vec::new();
+        for p in &passes {
+            reports.push(reader.report(&site.site, &p.pass_id)?);
+        }
+        outln!("{}", serde_json::to_string_pretty(&reports)?);
+        return Ok(());
+    }
+    outln!(
+        "{:<36}  {:<27}  {:<8}  {:>5}  {:>7}  {:>9}  {:<10} {:>6}  uplink",
+        "pass",
+        "start",
+        "train",
+        "axles",
+        "km/h",
+        "mass t",
+        "direction",
+        "alarms"
+    );
+    for p in &passes {
+        outln!(
+            "{:<36}  {:<27}  {:<8}  {:>5}  {:>7.1}  {:>9.2}  {:<10} {:>6}  {}",
+            p.pass_id,
+            p.start.as_deref().unwrap_or("?"),
+            p.train_number.as_deref().unwrap_or("-"),
+            p.axle_count.unwrap_or(0),
+            p.speed_kmh.unwrap_or(f64::NAN),
+            p.mass_t.unwrap_or(f64::NAN),
+            p.direction.as_deref().unwrap_or("?"),
+            p.alarm_count,
+            if p.status != "complete" {
+                "incomplete"
+            } else if p.uplink_pending {
+                "pending"
+            } else {
+                "acknowledged"
+            }
+        );
+    }
+    outln!("{} passes", passes.len());
+    Ok(())
+}
+
+/// `wayside plot`.
+fn plot(db: &Path, pass: &str, out: &Path, config: Option<&Path>) -> anyhow::Result<()> {
+    let site = LoadedSite::from_file_or_reference(config)?;
+    let reader = Reader::open(db)?;
+    let p = wayside::plot::plot_pass(&reader, &site.site, pass, out)
+        .with_context(|| format!("{}", db.display()))?;
+    outln!(
+        "{}: pass {}: {} bridge traces, {} axles, {} alarms, {} raw windows",
+        out.display(),
+        p.pass_id,
+        p.traces,
+        p.axles,
+        p.alarms,
+        p.raw_windows
+    );
+    Ok(())
 }

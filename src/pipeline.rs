@@ -16,14 +16,7 @@ use wayside_acquisition::{
 use wayside_storage::{Reader, StorageStats};
 use wayside_uplink::{UplinkOptions, UplinkStats};
 
-/// The stages, in the order they are started (consumers first).
-pub const STAGES: [&str; 5] = [
-    "storage",
-    "uplink",
-    "analyzers",
-    "pass-detector",
-    "acquisition",
-];
+pub use wayside_types::liveness::Stage;
 
 /// Where acquisition reads from.
 #[derive(Debug, Clone)]
@@ -72,23 +65,22 @@ pub fn clean_dead_nodes(namespace: &str) {
 
 /// Starts one stage on a thread of its own.
 pub fn spawn_stage(
-    name: &str,
+    stage: Stage,
     cfg: &PipelineConfig,
     counters: &Counters,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<JoinHandle<StageResult>> {
     let cfg = cfg.clone();
     let counters = counters.clone();
-    let stage = name.to_string();
     std::thread::Builder::new()
-        .name(stage.clone())
-        .spawn(move || run_stage(&stage, &cfg, &counters, stop))
-        .with_context(|| format!("cannot start the {name} thread"))
+        .name(stage.name().to_string())
+        .spawn(move || run_stage(stage, &cfg, &counters, stop))
+        .with_context(|| format!("cannot start the {stage} thread"))
 }
 
 /// Runs one stage in the calling thread until it ends.
 pub fn run_stage(
-    name: &str,
+    stage: Stage,
     cfg: &PipelineConfig,
     counters: &Counters,
     stop: Arc<AtomicBool>,
@@ -96,8 +88,8 @@ pub fn run_stage(
     let site = &cfg.site.site;
     let ns = cfg.namespace.clone();
     let wait = Duration::from_secs(30);
-    match name {
-        "acquisition" => {
+    match stage {
+        Stage::Acquisition => {
             let mut source: Box<dyn FrameSource> = match &cfg.input {
                 Input::Live => live_source(&cfg.site)?,
                 Input::Log { path, pace } => Box::new(CandumpSource::open(path, site, *pace)?),
@@ -113,7 +105,7 @@ pub fn run_stage(
                 wayside_acquisition::run(cfg.site.wire.clone(), source.as_mut(), &opts, stop)?;
             Ok(Some(stats))
         }
-        "pass-detector" => {
+        Stage::PassDetector => {
             let opts = wayside_pass_detector::StageOptions {
                 namespace: ns,
                 exit_on_end_of_stream: cfg.exit_on_end_of_stream,
@@ -122,7 +114,7 @@ pub fn run_stage(
             wayside_pass_detector::run(site, &opts, stop)?;
             Ok(None)
         }
-        "analyzers" => {
+        Stage::Analyzers => {
             let opts = wayside_analyzers::StageOptions {
                 namespace: ns,
                 exit_on_end_of_stream: cfg.exit_on_end_of_stream,
@@ -132,7 +124,7 @@ pub fn run_stage(
             wayside_analyzers::run(site, &opts, stop)?;
             Ok(None)
         }
-        "storage" => {
+        Stage::Storage => {
             let opts = wayside_storage::StageOptions {
                 namespace: ns,
                 drained: Some(counters.drained.clone()),
@@ -140,17 +132,13 @@ pub fn run_stage(
             wayside_storage::run(site, &opts, counters.storage.clone(), stop)?;
             Ok(None)
         }
-        "uplink" => {
+        Stage::Uplink => {
             // Storage rings the outbox bell after each commit; the poll is
             // the crate's fallback.
             let opts = UplinkOptions::new(&ns);
             wayside_uplink::run(site, &opts, counters.uplink.clone(), stop)?;
             Ok(None)
         }
-        other => bail!(
-            "unknown stage {other:?}; the stages are {}",
-            STAGES.join(", ")
-        ),
     }
 }
 
@@ -172,7 +160,7 @@ fn live_source(site: &LoadedSite) -> anyhow::Result<Box<dyn FrameSource>> {
     })
 }
 
-fn join(name: &str, h: JoinHandle<StageResult>) -> StageResult {
+fn join(name: Stage, h: JoinHandle<StageResult>) -> StageResult {
     h.join()
         .map_err(|_| anyhow!("the {name} stage panicked"))?
         .with_context(|| format!("the {name} stage failed"))
@@ -191,8 +179,8 @@ pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> anyhow:
     let stop = Arc::new(AtomicBool::new(false));
     let counters = Counters::default();
     let mut handles = Vec::new();
-    for name in STAGES {
-        handles.push((name, spawn_stage(name, cfg, &counters, stop.clone())?));
+    for stage in Stage::START_ORDER {
+        handles.push((stage, spawn_stage(stage, cfg, &counters, stop.clone())?));
     }
     let mut first_error = None;
     // Any stage ending (a signal reaches all of them) stops the rest, except
@@ -206,7 +194,7 @@ pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> anyhow:
         };
         let (name, h) = handles.remove(i);
         match join(name, h) {
-            Ok(_) if name == "acquisition" && log_input && !handles.is_empty() => {
+            Ok(_) if name == Stage::Acquisition && log_input && !handles.is_empty() => {
                 tracing::info!("end of the log; the other stages run on until stopped");
                 continue;
             }
@@ -226,7 +214,7 @@ pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> anyhow:
     let stuck: Vec<&str> = handles
         .iter()
         .filter(|(_, h)| !h.is_finished())
-        .map(|(n, _)| *n)
+        .map(|(n, _)| n.name())
         .collect();
     if !stuck.is_empty() {
         bail!(
@@ -285,11 +273,11 @@ pub fn replay(
     let stop = Arc::new(AtomicBool::new(false));
     let tail_stop = Arc::new(AtomicBool::new(false));
     let counters = Counters::default();
-    let storage = spawn_stage("storage", &cfg, &counters, tail_stop.clone())?;
-    let uplink = spawn_stage("uplink", &cfg, &counters, tail_stop.clone())?;
-    let analyzers = spawn_stage("analyzers", &cfg, &counters, stop.clone())?;
-    let detector = spawn_stage("pass-detector", &cfg, &counters, stop.clone())?;
-    let acquisition = spawn_stage("acquisition", &cfg, &counters, stop.clone())?;
+    let storage = spawn_stage(Stage::Storage, &cfg, &counters, tail_stop.clone())?;
+    let uplink = spawn_stage(Stage::Uplink, &cfg, &counters, tail_stop.clone())?;
+    let analyzers = spawn_stage(Stage::Analyzers, &cfg, &counters, stop.clone())?;
+    let detector = spawn_stage(Stage::PassDetector, &cfg, &counters, stop.clone())?;
+    let acquisition = spawn_stage(Stage::Acquisition, &cfg, &counters, stop.clone())?;
 
     // Acquisition, the detector and the analysers stay after the end of
     // the stream until their consumers have left (the last of whom, storage
@@ -297,18 +285,18 @@ pub fn replay(
     // services::linger_for_consumers), so they are joined after them; a
     // stage that fails meanwhile ends the replay at once.
     let mut upstream = [
-        ("acquisition", Some(acquisition)),
-        ("pass-detector", Some(detector)),
-        ("analyzers", Some(analyzers)),
+        (Stage::Acquisition, Some(acquisition)),
+        (Stage::PassDetector, Some(detector)),
+        (Stage::Analyzers, Some(analyzers)),
     ];
     let mut acq = AcquisitionStats::default();
     fn join_finished(
-        upstream: &mut [(&str, Option<JoinHandle<StageResult>>)],
+        upstream: &mut [(Stage, Option<JoinHandle<StageResult>>)],
         acq: &mut AcquisitionStats,
     ) -> anyhow::Result<()> {
         for (name, h) in upstream.iter_mut() {
             if let Some(h) = h.take_if(|h| h.is_finished())
-                && let Some(stats) = join(name, h)?
+                && let Some(stats) = join(*name, h)?
             {
                 *acq = stats;
             }
@@ -342,7 +330,7 @@ pub fn replay(
     if let Err(e) = result {
         stop.store(true, Ordering::SeqCst);
         tail_stop.store(true, Ordering::SeqCst);
-        let stored = join("storage", storage);
+        let stored = join(Stage::Storage, storage);
         let _ = uplink.join();
         for (_, h) in upstream.iter_mut() {
             if let Some(h) = h.take() {
@@ -371,11 +359,11 @@ pub fn replay(
         pending = reader.outbox_len()?;
     }
     tail_stop.store(true, Ordering::SeqCst);
-    join("storage", storage)?;
-    join("uplink", uplink)?;
+    join(Stage::Storage, storage)?;
+    join(Stage::Uplink, uplink)?;
     for (name, h) in upstream.iter_mut() {
         if let Some(h) = h.take()
-            && let Some(stats) = join(name, h)?
+            && let Some(stats) = join(*name, h)?
         {
             acq = stats;
         }

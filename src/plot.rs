@@ -434,7 +434,7 @@ fn draw_bars<DB: DrawingBackend>(
     let th = &site.thresholds;
     let alarmed = alarmed_wheels(&d.alarms);
     let n = d.report.axles.len().max(1) as f64;
-    let value = |w: &wayside_storage::WheelReport| match kind {
+    let value = |w: &wayside_messages::WheelReport| match kind {
         BarKind::Load => w.vertical_kn,
         BarKind::DerailmentCoefficient => w.derailment_coefficient,
     };

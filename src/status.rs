@@ -321,9 +321,9 @@ pub fn collect(site: &LoadedSite, namespace: &str, wait: Duration) -> Status {
             CallbackProgression::Continue
         });
     }
-    st.stages = crate::pipeline::STAGES
+    st.stages = crate::pipeline::Stage::START_ORDER
         .iter()
-        .map(|s| (s.to_string(), alive.iter().any(|a| a == s)))
+        .map(|s| (s.to_string(), alive.iter().any(|a| a == s.name())))
         .collect();
 
     let mut health = None;

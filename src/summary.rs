@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use wayside_storage::TrainReport;
+use wayside_messages::TrainReport;
 
 /// A few lines describing one train, as an engineer reads them.
 pub fn train_summary(r: &TrainReport) -> String {

@@ -3,7 +3,7 @@
 use std::process::Command;
 use std::time::Duration;
 
-use wayside::broker::EmbeddedBroker;
+use wayside_lab::EmbeddedBroker;
 
 use crate::common::{
     Subscriber, assert_matches_schema, assert_valid_message, repo, simulate, unique_namespace,

@@ -1,5 +1,5 @@
 //! The depot consumer: hostile messages from the broker, a depot that was
-//! away, and `wayside depot report`.
+//! away, and `wayside-depot report`.
 
 use std::process::Command;
 use std::time::Duration;
@@ -139,8 +139,8 @@ fn malformed_and_oversized_messages_are_counted_and_never_stop_the_depot() {
     assert_eq!(r.sites[0].alarms_by_level, vec![("stop".to_string(), 1)]);
 
     // The report on the command line.
-    let out = Command::new(env!("CARGO_BIN_EXE_wayside"))
-        .args(["depot", "report", "--db"])
+    let out = Command::new(crate::common::workspace_bin("wayside-depot"))
+        .args(["report", "--db"])
         .arg(&depot.db)
         .output()
         .expect("run");

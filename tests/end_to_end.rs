@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use wayside::broker::EmbeddedBroker;
+use wayside_lab::EmbeddedBroker;
 use wayside_storage::Reader;
 
 use crate::common::{Subscriber, assert_matches_schema, repo, simulate, unique_namespace};

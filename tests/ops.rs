@@ -182,7 +182,7 @@ fn install_writes_a_unit_per_stage_a_target_config_and_user() {
 /// Replays a fault scenario into `data` and returns `wayside status` on it.
 fn status_after(scenario: &str, dir: &std::path::Path) -> String {
     let (log, _) = crate::common::simulate(scenario, dir);
-    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    let broker = wayside_lab::EmbeddedBroker::start().expect("broker");
     let data = dir.join("data");
     let ns = unique_namespace("status");
     let replay = Command::new(env!("CARGO_BIN_EXE_wayside"))
@@ -306,7 +306,7 @@ fn status_reads_live_health_and_serves_it_as_prometheus_text() {
     use std::io::{BufRead as _, Read as _, Write as _};
     let dir = tempfile::tempdir().expect("tmp");
     let (log, _) = crate::common::simulate("silent-bus.toml", dir.path());
-    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    let broker = wayside_lab::EmbeddedBroker::start().expect("broker");
     let data = dir.path().join("data");
     let ns = unique_namespace("live");
     let mut run = live_run(&log, &data, &ns, &broker.url())
@@ -474,7 +474,7 @@ fn under_systemd_the_logs_reach_the_journal_with_the_pass_id_as_a_field() {
     let sock = UnixDatagram::bind(journal.join("socket")).expect("bind the journal socket");
     sock.set_read_timeout(Some(Duration::from_millis(200)))
         .expect("timeout");
-    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    let broker = wayside_lab::EmbeddedBroker::start().expect("broker");
     let script = "mount -t tmpfs none /run && mkdir -p /run/systemd/journal \
                   && mount --bind \"$0\" /run/systemd/journal && shift && exec \"$@\"";
     let mut child = Command::new("unshare")
@@ -583,7 +583,7 @@ fn journal_fields(mut d: &[u8]) -> Vec<(String, String)> {
 fn sigterm_stops_the_whole_daemon_whichever_thread_sees_it() {
     let dir = tempfile::tempdir().expect("tmp");
     let (log, _) = crate::common::simulate("commuter-4car-80kmh.toml", dir.path());
-    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    let broker = wayside_lab::EmbeddedBroker::start().expect("broker");
     for attempt in 0..8 {
         let data = dir.path().join(format!("data{attempt}"));
         let mut run = live_run(&log, &data, &unique_namespace("sigterm"), &broker.url())
@@ -608,7 +608,7 @@ fn sigterm_stops_the_whole_daemon_whichever_thread_sees_it() {
 fn a_train_on_the_site_when_the_daemon_is_stopped_is_stored_not_lost() {
     let dir = tempfile::tempdir().expect("tmp");
     let (log, _) = crate::common::simulate("commuter-4car-80kmh.toml", dir.path());
-    let broker = wayside::broker::EmbeddedBroker::start().expect("broker");
+    let broker = wayside_lab::EmbeddedBroker::start().expect("broker");
     let data = dir.path().join("data");
     let stderr_path = dir.path().join("daemon.log");
     let mut run = live_run(&log, &data, &unique_namespace("midtrain"), &broker.url())

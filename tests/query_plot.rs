@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
-use wayside::broker::EmbeddedBroker;
 use wayside_acquisition::LoadedSite;
+use wayside_lab::EmbeddedBroker;
 use wayside_sim_rig::{LogSink, Scenario, SiteModel, generate_into};
 use wayside_types::units::format_rfc3339_utc;
 

@@ -8,9 +8,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use wayside::broker::EmbeddedBroker;
-use wayside::pipeline::{self, Counters, Input, PipelineConfig};
+use wayside::pipeline::{self, Counters, Input, PipelineConfig, Stage};
 use wayside_acquisition::{LoadedSite, Pace};
+use wayside_lab::EmbeddedBroker;
 use wayside_storage::Reader;
 use wayside_types::payload::{StorageHealth, storage_state};
 use wayside_types::services::{self, STORAGE_HEALTH};
@@ -101,9 +101,9 @@ fn a_full_disk_holds_results_raises_a_health_alarm_and_resumes_into_the_outbox_w
     let counters = Counters::default();
     let tail_stop = Arc::new(AtomicBool::new(false));
     let storage =
-        pipeline::spawn_stage("storage", &cfg, &counters, tail_stop.clone()).expect("storage");
+        pipeline::spawn_stage(Stage::Storage, &cfg, &counters, tail_stop.clone()).expect("storage");
     let uplink =
-        pipeline::spawn_stage("uplink", &cfg, &counters, tail_stop.clone()).expect("uplink");
+        pipeline::spawn_stage(Stage::Uplink, &cfg, &counters, tail_stop.clone()).expect("uplink");
 
     // The test's own subscriber on storage's health reports.
     let node = services::create_node(&ns, "test-health").expect("node");
@@ -137,11 +137,11 @@ fn a_full_disk_holds_results_raises_a_health_alarm_and_resumes_into_the_outbox_w
     // A train with a flat wheel passes while the disk is full.
     let stop = Arc::new(AtomicBool::new(false));
     let analyzers =
-        pipeline::spawn_stage("analyzers", &cfg, &counters, stop.clone()).expect("analyzers");
-    let detector =
-        pipeline::spawn_stage("pass-detector", &cfg, &counters, stop.clone()).expect("detector");
-    let acquisition =
-        pipeline::spawn_stage("acquisition", &cfg, &counters, stop.clone()).expect("acquisition");
+        pipeline::spawn_stage(Stage::Analyzers, &cfg, &counters, stop.clone()).expect("analyzers");
+    let detector = pipeline::spawn_stage(Stage::PassDetector, &cfg, &counters, stop.clone())
+        .expect("detector");
+    let acquisition = pipeline::spawn_stage(Stage::Acquisition, &cfg, &counters, stop.clone())
+        .expect("acquisition");
     // Acquisition, detection and analysis run to the end of the log.
     let acq = acquisition
         .join()
@@ -278,7 +278,8 @@ fn storage_started_on_a_full_disk_opens_the_database_when_space_returns() {
     };
     let counters = Counters::default();
     let stop = Arc::new(AtomicBool::new(false));
-    let storage = pipeline::spawn_stage("storage", &cfg, &counters, stop.clone()).expect("storage");
+    let storage =
+        pipeline::spawn_stage(Stage::Storage, &cfg, &counters, stop.clone()).expect("storage");
 
     let node = services::create_node(&ns, "test-analyzers").expect("node");
     let health_svc = services::open_edge::<StorageHealth>(&node, &STORAGE_HEALTH).expect("service");

@@ -2,25 +2,14 @@
 
 mod common;
 
-/// Alarms over the scenario library against the ground truth.
-mod alarms;
-/// The analysers' accuracy over the scenario library.
-mod analysis;
-
 /// `wayside calibrate` on the simulator's calibration run.
 mod calibration;
 /// The `wayside` command line: config check, replay, passes.
 mod cli;
-/// The stage cores chained without iceoryx2, checked against simulator truth.
-mod core_pipeline;
 /// Every result reaches the depot exactly once: broker down, daemon killed, broker restarted.
 mod delivery;
 /// The depot consumer: hostile messages, a depot that was away, its report.
 mod depot;
-/// Pass detection over the scenario library against the ground truth.
-mod detection;
-/// Random consists, speeds, noise and reversals through the detector.
-mod detection_properties;
 /// The stages as separate processes over iceoryx2, to SQLite and a broker.
 mod end_to_end;
 /// Running as a service: systemd notifications and `wayside install`.

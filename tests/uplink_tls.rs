@@ -14,8 +14,8 @@ use rcgen::{
 };
 use rustls::pki_types::pem::PemObject as _;
 use rustls::pki_types::{CertificateDer, PrivateKeyDer};
-use wayside::broker::EmbeddedBroker;
-use wayside::depot::DepotOptions;
+use wayside_depot::DepotOptions;
+use wayside_lab::EmbeddedBroker;
 use wayside_types::config::parse_broker;
 
 use crate::common::mqtt::{Depot, output_within, site_config};

@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 use rusqlite::{Connection, OpenFlags, OptionalExtension, params};
 use serde::Serialize;
 use wayside_types::config::{SiteConfig, TravelDirection};
-use wayside_types::outbox::PRIORITY_REPORT;
 use wayside_types::payload::{ResultMessage, counter_trust, result_flags, wheel_flags};
-use wayside_types::units::{Rail, Side, mps_to_kmh};
+use wayside_types::units::{Rail, Side, mps_to_kmh, now_ns};
 
+use crate::outbox::{COUNT_PENDING, PRIORITY_ALARM, PRIORITY_REPORT};
 use crate::report;
 use crate::samples::{ChannelTrace, RawWindow};
 
@@ -371,13 +371,6 @@ pub struct Store {
     pub(crate) site: SiteConfig,
 }
 
-fn now_ns() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0)
-}
-
 /// Text form of a pass/message UUID.
 pub fn uuid_text(bytes: &[u8; 16]) -> String {
     uuid::Uuid::from_bytes(*bytes).to_string()
@@ -736,15 +729,16 @@ impl Store {
             ],
         )
         .map_err(&sq)?;
-        let message_id = uuid::Uuid::now_v7().to_string();
+        let message_id = wayside_messages::new_message_id();
         let report = report::train_report(&tx, &self.site, &pass_id, &message_id).map_err(&sq)?;
         let payload = serde_json::to_string(&report).map_err(|source| StorageError::Json {
             path: self.path.clone(),
             source,
         })?;
-        let topic = format!(
-            "{}/{}/pass",
-            self.site.uplink.topic_prefix, self.site.site.id
+        let topic = wayside_messages::topic(
+            &self.site.uplink.topic_prefix,
+            &self.site.site.id,
+            wayside_messages::TopicKind::Pass,
         );
         tx.prepare_cached("INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
              VALUES (?1, 'train_report', ?2, ?3, 0, ?4, ?5, ?6)").map_err(&sq)?.execute(params![message_id, topic, payload, PRIORITY_REPORT, now_ns(), pass_id],
@@ -791,7 +785,7 @@ impl Store {
             path: path.clone(),
             source,
         };
-        let message_id = uuid::Uuid::now_v7().to_string();
+        let message_id = wayside_messages::new_message_id();
         let a = &r.alarm;
         let rail = match a.rail {
             0 => Some(Rail::A),
@@ -830,16 +824,17 @@ impl Store {
             path: self.path.clone(),
             source,
         })?;
-        let topic = format!(
-            "{}/{}/alarm",
-            self.site.uplink.topic_prefix, self.site.site.id
+        let topic = wayside_messages::topic(
+            &self.site.uplink.topic_prefix,
+            &self.site.site.id,
+            wayside_messages::TopicKind::Alarm,
         );
         tx.prepare_cached("INSERT INTO outbox (message_id, kind, topic, payload, retain, priority, created_ns, pass_id)
              VALUES (?1, 'alarm', ?2, ?3, 0, ?4, ?5, ?6)").map_err(&sq)?.execute(params![
                 message_id,
                 topic,
                 payload,
-                wayside_types::outbox::PRIORITY_ALARM,
+                PRIORITY_ALARM,
                 now_ns(),
                 pass_id
             ],
@@ -1059,7 +1054,7 @@ impl Store {
     /// Messages waiting for the broker.
     pub fn outbox_len(&self) -> Result<i64, StorageError> {
         self.conn
-            .prepare_cached(wayside_types::outbox::COUNT_PENDING)
+            .prepare_cached(COUNT_PENDING)
             .and_then(|mut st| st.query_row([], |r| r.get(0)))
             .map_err(self.sq())
     }
@@ -1220,14 +1215,14 @@ impl Reader {
         &self,
         site: &SiteConfig,
         pass_id: &str,
-    ) -> Result<report::TrainReport, StorageError> {
+    ) -> Result<wayside_messages::TrainReport, StorageError> {
         report::train_report(&self.conn, site, pass_id, "").map_err(self.sq())
     }
 
     /// The stored report payload still waiting in the outbox, if any.
     pub fn outbox_len(&self) -> Result<i64, StorageError> {
         self.conn
-            .query_row(wayside_types::outbox::COUNT_PENDING, [], |r| r.get(0))
+            .query_row(COUNT_PENDING, [], |r| r.get(0))
             .map_err(self.sq())
     }
 
@@ -1536,7 +1531,7 @@ mod tests {
                 |r| r.get(0),
             )
             .expect("payload");
-        let report: report::TrainReport = serde_json::from_str(&payload).expect("report");
+        let report: wayside_messages::TrainReport = serde_json::from_str(&payload).expect("report");
         assert_eq!(report.message_id, id);
         assert_eq!(report.axles.len(), 2);
         assert_eq!(report.axles[0].vehicle, Some(1));

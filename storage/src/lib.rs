@@ -6,6 +6,7 @@
 //! acknowledgement. [`Reader`] gives read-only access for queries.
 
 mod db;
+mod outbox;
 mod query;
 mod report;
 mod retention;
@@ -15,13 +16,11 @@ mod stage;
 pub use db::{
     HealthEvent, HealthRow, PassRow, Reader, StorageError, Store, schema_version, uuid_text,
 };
+pub use outbox::{OutboxError, OutboxMessage, OutboxReader};
 pub use query::{
     AlarmRow, AxleRow, PassFilter, PassPlotData, StoredTrace, StoredWindow, WheelExportRow,
 };
-pub use report::{
-    ALARM_SCHEMA, AlarmMessage, AxleReport, Methods, TRAIN_REPORT_SCHEMA, TrainInfo, TrainReport,
-    Validity, VehicleReport, WheelReport, alarm_message, flag_names, train_report,
-};
+pub use report::{alarm_message, flag_names, train_report};
 pub use retention::RetentionOutcome;
 pub use samples::{
     ChannelTrace, NO_SAMPLE, RawWindow, SampleRing, WindowSpec, alarm_window, cut_windows,

@@ -165,7 +165,7 @@ pub struct StoredWindow {
 #[derive(Debug, Clone)]
 pub struct PassPlotData {
     pub pass: PassRow,
-    pub report: crate::report::TrainReport,
+    pub report: wayside_messages::TrainReport,
     pub axles: Vec<AxleRow>,
     pub alarms: Vec<AlarmRow>,
     pub traces: Vec<StoredTrace>,

@@ -1,152 +1,16 @@
-//! The train report (uplink message `wayside/train-report/v1`), built from
-//! the stored rows so that what is uplinked is exactly what was stored.
-//! Its JSON Schema is `schemas/train-report.v1.schema.json`.
+//! The train report and alarm messages (their types are in
+//! `wayside-messages`), built from the stored rows so that what is uplinked
+//! is exactly what was stored.
 
 use rusqlite::{Connection, params};
-use serde::{Deserialize, Serialize};
+use wayside_messages::{
+    ALARM_SCHEMA, AlarmMessage, AxleReport, BogieReport, Methods, TRAIN_REPORT_SCHEMA, TrainInfo,
+    TrainReport, Validity, VehicleReport, WheelReport,
+};
 use wayside_types::config::SiteConfig;
 use wayside_types::methods;
 use wayside_types::payload::{result_flags, wheel_flags};
 use wayside_types::units::format_rfc3339_utc;
-
-/// Schema name and version of the train report.
-pub const TRAIN_REPORT_SCHEMA: &str = "wayside/train-report/v1";
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct TrainReport {
-    pub schema: String,
-    /// Globally unique ID of this message (the depot de-duplicates by it).
-    pub message_id: String,
-    pub site_id: String,
-    pub pass_id: String,
-    pub train: TrainInfo,
-    pub start_time: Option<String>,
-    pub end_time: Option<String>,
-    pub direction: Option<String>,
-    pub speed_kmh: Option<f64>,
-    pub axle_count: i64,
-    pub vehicle_count: i64,
-    pub total_load_kn: Option<f64>,
-    pub mass_t: Option<f64>,
-    pub validity: Validity,
-    pub methods: Methods,
-    pub vehicles: Vec<VehicleReport>,
-    pub axles: Vec<AxleReport>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct TrainInfo {
-    /// False when no beacon was associated with the pass.
-    pub identified: bool,
-    pub operator: Option<i64>,
-    pub train_number: Option<String>,
-    pub operation_number: Option<i64>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct Validity {
-    pub valid: bool,
-    /// Reasons a value may be outside its accuracy class.
-    pub flags: Vec<String>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct Methods {
-    pub lateral_force: String,
-    pub derailment_coefficient: String,
-    pub axlebox_temperature: String,
-    pub vertical_load: String,
-    pub speed: String,
-    pub vehicle_grouping: String,
-    /// The rule the derailment-coefficient alarm is judged by
-    /// (`quasi_static`, `japan_short_event` or `en14363_sliding_mean`).
-    pub derailment_coefficient_rule: String,
-    pub derailment_coefficient_short_event: String,
-    pub derailment_coefficient_sliding_mean: String,
-    pub unloading_ratio: String,
-    pub coverage: String,
-    pub flat_rail_acceleration: String,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct VehicleReport {
-    pub index: i64,
-    pub first_axle: i64,
-    pub axle_count: i64,
-    pub load_kn: Option<f64>,
-    pub mass_t: Option<f64>,
-    pub load_rail_a_kn: Option<f64>,
-    pub load_rail_b_kn: Option<f64>,
-    /// Left/right wheel-load imbalance, percent, in `imbalance_convention`.
-    pub imbalance_percent: Option<f64>,
-    /// Worst bogie diagonal (twist) imbalance, percent of the bogie load.
-    pub diagonal_imbalance_percent: Option<f64>,
-    pub imbalance_convention: Option<String>,
-    /// Worst bogie's unloading ratio (P_max − P_min) / (P_max + P_min).
-    pub unloading_ratio: Option<f64>,
-    /// Leading and trailing bogie (in the direction of travel).
-    pub bogies: Vec<BogieReport>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct BogieReport {
-    /// Summed quasi-static wheel loads of the bogie's axles, kN.
-    pub load_kn: Option<f64>,
-    /// Left/right imbalance of the bogie, percent, in the vehicle's convention.
-    pub imbalance_percent: Option<f64>,
-    /// Diagonal (twist) imbalance, percent of the bogie load.
-    pub diagonal_imbalance_percent: Option<f64>,
-    pub unloading_ratio: Option<f64>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct AxleReport {
-    pub index: i64,
-    pub vehicle: Option<i64>,
-    pub time: String,
-    pub speed_kmh: Option<f64>,
-    pub spacing_m: Option<f64>,
-    pub acceleration_mps2: Option<f64>,
-    pub imbalance_percent: Option<f64>,
-    /// Unloading ratio of the axle's wheels and the rail of the lighter one.
-    pub unloading_ratio: Option<f64>,
-    pub unloaded_rail: Option<String>,
-    pub valid: bool,
-    pub wheels: Vec<WheelReport>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct WheelReport {
-    pub rail: String,
-    pub side: Option<String>,
-    pub vertical_kn: Option<f64>,
-    pub peak_kn: Option<f64>,
-    pub lateral_kn: Option<f64>,
-    pub derailment_coefficient: Option<f64>,
-    pub box_above_ambient_k: Option<f64>,
-    /// Impact increment peak − quasi-static, kN, and dynamic ratio (null
-    /// below the flat-detection speed).
-    pub impact_kn: Option<f64>,
-    pub dynamic_ratio: Option<f64>,
-    /// Peak instantaneous derailment coefficient and, under the Japanese
-    /// short-event rule, how long it was above the base limit (null with
-    /// `qp_event_unbounded` when the event reached the end of the measured
-    /// zone) and the limit that applies.
-    pub qp_peak: Option<f64>,
-    pub qp_event_ms: Option<f64>,
-    pub qp_event_unbounded: bool,
-    pub qp_limit: Option<f64>,
-    /// EN 14363-style sliding mean of the derailment coefficient.
-    pub qp_sliding_mean: Option<f64>,
-    /// Fraction of the wheel's circumference the crib windows saw.
-    pub coverage: Option<f64>,
-    /// Rail-accelerometer impact evidence (envelope peak), m/s².
-    pub accel_peak_mps2: Option<f64>,
-    pub cribs: i64,
-    pub valid: bool,
-    /// Names of the wheel's flags.
-    pub flags: Vec<String>,
-}
 
 /// Names of the set bits of a wheel's flags.
 pub fn wheel_flag_names(flags: u16) -> Vec<String> {
@@ -412,34 +276,6 @@ pub fn train_report(
         vehicles,
         axles,
     })
-}
-
-/// Schema name and version of an alarm message.
-pub const ALARM_SCHEMA: &str = "wayside/alarm/v1";
-
-/// One alarm (uplink message `wayside/alarm/v1`), sent as soon as it is
-/// raised, ahead of the train report. Its JSON Schema is
-/// `schemas/alarm.v1.schema.json`.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct AlarmMessage {
-    pub schema: String,
-    pub message_id: String,
-    pub site_id: String,
-    pub pass_id: String,
-    pub time: String,
-    pub train: TrainInfo,
-    pub kind: String,
-    /// 1 advisory, 2 maintenance (or stop and inspect), 3 stop / critical.
-    pub level: u8,
-    pub level_name: String,
-    pub axle_index: Option<u32>,
-    pub vehicle_index: Option<u32>,
-    pub rail: Option<String>,
-    pub side: Option<String>,
-    pub value: f64,
-    pub limit: f64,
-    pub unit: String,
-    pub speed_kmh: f64,
 }
 
 /// Builds the alarm message of an alarm result.

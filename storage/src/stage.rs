@@ -28,6 +28,7 @@ use wayside_types::services::{
     self, AckSubscriber, DropCounter, HEALTH, HealthSubscriber, OUTBOX_ACKS, PortError, RESULTS,
     SAMPLES, STORAGE_HEALTH, StorageHealthPublisher,
 };
+use wayside_types::units::now_ns;
 
 use crate::db::{HealthEvent, StorageError, Store, free_bytes, uuid_text};
 use crate::samples::{
@@ -169,13 +170,6 @@ struct Refusal {
     disk_full: bool,
     code: i32,
     error: String,
-}
-
-fn now_ns() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0)
 }
 
 /// Counts the raw windows and traces a result carries as stored.

@@ -15,8 +15,8 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use wayside::depot::{DepotOptions, DepotReport, DepotStats};
 use wayside_acquisition::LoadedSite;
+use wayside_depot::{DepotOptions, DepotReport, DepotStats};
 use wayside_sim_rig::{Scenario, Truth, generate};
 use wayside_types::REFERENCE_SITE_TOML;
 use wayside_types::config::parse_broker;
@@ -97,14 +97,14 @@ impl BrokerProcess {
                     .spawn()
                     .expect("start mosquitto")
             }
-            None => Command::new(env!("CARGO_BIN_EXE_wayside"))
+            None => Command::new(super::workspace_bin("wayside-lab"))
                 .args(["broker", "--port", &self.port.to_string()])
                 .env("RUST_LOG", "error")
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
                 .stderr(Stdio::inherit())
                 .spawn()
-                .expect("start wayside broker"),
+                .expect("start wayside-lab broker"),
         };
         self.child = Some(child);
         assert!(
@@ -364,7 +364,7 @@ impl Depot {
         let db = o.db.clone();
         let client_id = o.client_id.clone();
         let handle = std::thread::spawn(move || {
-            wayside::depot::run(&o, s, st).expect("the depot consumer failed");
+            wayside_depot::run(&o, s, st).expect("the depot consumer failed");
         });
         let d = Depot {
             stats,
@@ -395,7 +395,7 @@ impl Depot {
     }
 
     pub fn report(&self) -> DepotReport {
-        wayside::depot::report(&self.db, 1000).expect("depot report")
+        wayside_depot::report(&self.db, 1000).expect("depot report")
     }
 
     /// Waits until the depot holds `passes` train reports and `alarms` alarms.

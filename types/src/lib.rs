@@ -20,7 +20,6 @@ pub mod bell;
 pub mod config;
 pub mod liveness;
 pub mod methods;
-pub mod outbox;
 pub mod payload;
 pub mod services;
 pub mod units;

@@ -7,8 +7,10 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// The stages whose loops beat.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The five stages, the one definition of their names (`--stage`, the
+/// systemd units, health reports).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Stage {
     Acquisition = 0,
     PassDetector = 1,
@@ -18,30 +20,50 @@ pub enum Stage {
 }
 
 impl Stage {
-    /// The stage of a `--stage` name.
-    pub fn from_name(name: &str) -> Option<Stage> {
-        Some(match name {
-            "acquisition" => Stage::Acquisition,
-            "pass-detector" => Stage::PassDetector,
-            "analyzers" => Stage::Analyzers,
-            "storage" => Stage::Storage,
-            "uplink" => Stage::Uplink,
-            _ => return None,
-        })
+    /// Every stage, in the order they are started: consumers first, so that
+    /// nothing a producer sends finds no one listening.
+    pub const START_ORDER: [Stage; 5] = [
+        Stage::Storage,
+        Stage::Uplink,
+        Stage::Analyzers,
+        Stage::PassDetector,
+        Stage::Acquisition,
+    ];
+
+    /// Every stage by its number (as in [`crate::payload::StageHealth`]).
+    const BY_NUMBER: [Stage; 5] = [
+        Stage::Acquisition,
+        Stage::PassDetector,
+        Stage::Analyzers,
+        Stage::Storage,
+        Stage::Uplink,
+    ];
+
+    /// The stage's name (`pass-detector`, …), as `--stage` takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Acquisition => "acquisition",
+            Stage::PassDetector => "pass-detector",
+            Stage::Analyzers => "analyzers",
+            Stage::Storage => "storage",
+            Stage::Uplink => "uplink",
+        }
     }
 
-    /// The `--stage` name of a stage's number (as in [`crate::payload::StageHealth`]).
+    /// The stage of a name.
+    pub fn from_name(name: &str) -> Option<Stage> {
+        Stage::BY_NUMBER.into_iter().find(|s| s.name() == name)
+    }
+
+    /// The name of a stage's number (as in [`crate::payload::StageHealth`]).
     pub fn name_of(n: u8) -> &'static str {
-        [
-            "acquisition",
-            "pass-detector",
-            "analyzers",
-            "storage",
-            "uplink",
-        ]
-        .get(n as usize)
-        .copied()
-        .unwrap_or("?")
+        Stage::BY_NUMBER.get(n as usize).map_or("?", |s| s.name())
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -70,5 +92,10 @@ mod tests {
         assert_eq!(beats(Stage::Storage), before.1);
         assert_eq!(Stage::from_name("pass-detector"), Some(Stage::PassDetector));
         assert_eq!(Stage::from_name("x"), None);
+        for (n, s) in Stage::BY_NUMBER.into_iter().enumerate() {
+            assert_eq!(s as usize, n);
+            assert_eq!(Stage::name_of(n as u8), s.name());
+        }
+        assert_eq!(Stage::name_of(9), "?");
     }
 }

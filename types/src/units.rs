@@ -82,6 +82,16 @@ pub fn mps_to_kmh(mps: f64) -> f64 {
     mps * 3.6
 }
 
+/// The wall clock, in ns since the Unix epoch (0 if the clock is before
+/// it): for stamps a person reads, never for measurement, which runs on the
+/// source's clock.
+pub fn now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0)
+}
+
 /// Formats ns since the UNIX epoch as RFC 3339 UTC with microseconds,
 /// e.g. `2026-01-01T00:00:04.137255Z`.
 pub fn format_rfc3339_utc(t_ns: i64) -> String {

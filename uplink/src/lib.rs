@@ -21,12 +21,11 @@
 //! snapshot, and `offline` when the uplink stops. The broker publishes the
 //! last will, an `offline` status, when the connection is lost.
 
-mod messages;
+mod health;
 mod security;
 mod tracker;
 
 use std::collections::HashSet;
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -34,20 +33,17 @@ use std::time::{Duration, Instant};
 use rumqttc::{
     AsyncClient, Event, LastWill, MqttOptions, Outgoing, Packet, QoS, TlsConfiguration, Transport,
 };
-use rusqlite::{Connection, OpenFlags, OptionalExtension as _};
 use tokio::sync::{mpsc, watch};
+use wayside_messages::{StatusReason, TopicKind};
+use wayside_storage::{OutboxError, OutboxMessage, OutboxReader};
 use wayside_types::config::SiteConfig;
-use wayside_types::outbox::{COUNT_PENDING, MESSAGE_PENDING, SELECT_MESSAGE, SELECT_PENDING_IDS};
 use wayside_types::payload::{ChannelHealth, OutboxAck, StageHealth, StorageHealth};
 use wayside_types::services::{
     self, AckPublisher, DropCounter, HEALTH, HealthSubscriber, OUTBOX_ACKS, PortError,
     STORAGE_HEALTH, StageHealthSubscriber, StorageHealthSubscriber,
 };
 
-pub use messages::{
-    ChannelHealthReport, HEALTH_SCHEMA, HealthMessage, STATUS_SCHEMA, StatusMessage, StatusReason,
-    StorageHealthReport, health_message, status_message, storage_report,
-};
+pub use health::{health_message, status_message, storage_report};
 pub use security::{Credentials, SecurityError, TlsFiles, tls_client_config};
 
 use tracker::{Item, Tracker};
@@ -121,44 +117,6 @@ pub enum UplinkError {
         service: &'static str,
         detail: String,
     },
-}
-
-fn open_outbox(path: &Path) -> Option<Connection> {
-    if !path.exists() {
-        return None;
-    }
-    let conn = Connection::open_with_flags(
-        path,
-        OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
-    )
-    .ok()?;
-    conn.busy_timeout(Duration::from_secs(2)).ok()?;
-    // The outbox table exists once storage has migrated the database.
-    conn.prepare(SELECT_PENDING_IDS).ok()?;
-    Some(conn)
-}
-
-fn pending_ids(conn: &Connection, limit: usize) -> rusqlite::Result<Vec<String>> {
-    let mut st = conn.prepare_cached(SELECT_PENDING_IDS)?;
-    let rows = st.query_map([limit as i64], |r| r.get(0))?;
-    rows.collect()
-}
-
-/// Topic, payload and retain flag of a pending message (None: gone).
-fn pending_message(
-    conn: &Connection,
-    id: &str,
-) -> rusqlite::Result<Option<(String, String, bool)>> {
-    let mut st = conn.prepare_cached(SELECT_MESSAGE)?;
-    st.query_row([id], |r| {
-        Ok((r.get(0)?, r.get(1)?, r.get::<_, i64>(2)? != 0))
-    })
-    .optional()
-}
-
-fn still_pending(conn: &Connection, id: &str) -> rusqlite::Result<bool> {
-    let mut st = conn.prepare_cached(MESSAGE_PENDING)?;
-    Ok(st.query_row([id], |_| Ok(())).optional()?.is_some())
 }
 
 /// `base` ± 25 %.
@@ -324,7 +282,7 @@ struct Uplink<'a> {
     storage_bell: &'a services::Ringer,
     health_topic: String,
     db_path: std::path::PathBuf,
-    outbox: Option<Connection>,
+    outbox: Option<OutboxReader>,
     tracker: Tracker,
     /// Outbox IDs published at least once and not yet removed (to count re-sends).
     ever_sent: HashSet<String>,
@@ -523,11 +481,7 @@ impl Uplink<'_> {
         } else if !storage_changed {
             return;
         }
-        let pending = self
-            .outbox
-            .as_ref()
-            .and_then(|c| c.query_row(COUNT_PENDING, [], |r| r.get::<_, i64>(0)).ok())
-            .unwrap_or(0);
+        let pending = self.outbox.as_ref().and_then(|c| c.len().ok()).unwrap_or(0);
         let msg = health_message(
             self.site,
             self.last_channels.as_ref(),
@@ -582,7 +536,7 @@ impl Uplink<'_> {
             return;
         }
         if self.outbox.is_none() {
-            self.outbox = open_outbox(&self.db_path);
+            self.outbox = OutboxReader::open(&self.db_path);
         }
         let Some(conn) = self.outbox.take() else {
             return;
@@ -594,9 +548,9 @@ impl Uplink<'_> {
     }
 
     /// Returns false if the connection failed and must be reopened.
-    fn pump_outbox(&mut self, conn: &Connection) -> bool {
+    fn pump_outbox(&mut self, conn: &OutboxReader) -> bool {
         let limit = self.tracker.in_flight() + self.tracker.acked_ids().len() + 64;
-        let ids = match pending_ids(conn, limit) {
+        let ids = match conn.pending_ids(limit) {
             Ok(ids) => ids,
             Err(e) => return self.outbox_error(e),
         };
@@ -607,7 +561,11 @@ impl Uplink<'_> {
             if self.tracker.is_busy(&id) {
                 continue;
             }
-            let (topic, payload, retain) = match pending_message(conn, &id) {
+            let OutboxMessage {
+                topic,
+                payload,
+                retain,
+            } = match conn.message(&id) {
                 Ok(Some(m)) => m,
                 Ok(None) => continue, // removed meanwhile
                 Err(e) => return self.outbox_error(e),
@@ -636,7 +594,7 @@ impl Uplink<'_> {
         true
     }
 
-    fn outbox_error(&mut self, e: rusqlite::Error) -> bool {
+    fn outbox_error(&mut self, e: OutboxError) -> bool {
         if !self.outbox_warned {
             tracing::warn!(error = %e, db = %self.db_path.display(), "cannot read the outbox; retrying");
             self.outbox_warned = true;
@@ -655,7 +613,7 @@ impl Uplink<'_> {
         if let Some(conn) = self.outbox.take() {
             let mut ok = true;
             for id in self.tracker.acked_ids() {
-                match still_pending(&conn, &id) {
+                match conn.is_pending(&id) {
                     Ok(false) => {
                         self.tracker.removed(&id);
                         self.ever_sent.remove(&id);
@@ -793,7 +751,7 @@ pub fn run(
     };
 
     let u = &site.uplink;
-    let health_topic = u.topic(&site.site.id, "health");
+    let health_topic = wayside_messages::topic(&u.topic_prefix, &site.site.id, TopicKind::Health);
     let connector = Connector {
         base,
         site: site.clone(),

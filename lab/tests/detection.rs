@@ -1,11 +1,11 @@
 //! Pass detection over the whole scenario library, against the ground truth
 //! (the acceptance figures of the pass-detector issue).
 
-use wayside::accuracy::{Stat, count_events, evaluate_library};
 use wayside_acquisition::LoadedSite;
+use wayside_lab::accuracy::{Stat, count_events, evaluate_library};
 use wayside_types::payload::{DetectorEventKind, ResultKind, result_flags};
 
-use crate::common::repo;
+use crate::repo;
 
 #[test]
 fn every_library_train_is_detected_exactly() {
@@ -197,8 +197,8 @@ fn the_reversing_train_is_one_pass_whose_axles_keep_their_identity() {
     let scenario =
         wayside_sim_rig::Scenario::from_file(&repo().join("scenarios/stop-and-reverse.toml"))
             .expect("scenario");
-    let run =
-        wayside::accuracy::run_cores(&site, &model, &scenario, "stop-and-reverse").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&site, &model, &scenario, "stop-and-reverse")
+        .expect("run");
     let truth = &run.truth.trains[0];
     assert!(truth.stops && truth.reverses && !truth.standing_in_crib.is_empty());
     let passes: Vec<_> = run
@@ -261,7 +261,7 @@ fn the_reversing_train_is_one_pass_whose_axles_keep_their_identity() {
 }
 
 /// Source time from the last axle's last crib to the pass end, per pass.
-fn close_delays(run: &wayside::accuracy::CoreRun) -> Vec<f64> {
+fn close_delays(run: &wayside_lab::accuracy::CoreRun) -> Vec<f64> {
     let mut delays = Vec::new();
     let mut last_axle = i64::MIN;
     for e in &run.events {
@@ -298,7 +298,7 @@ fn a_pass_ends_once_the_announced_consist_has_crossed() {
     // 3 s quiet rule.
     let commuter = load("commuter-4car-80kmh");
     assert!(commuter.beacon.as_ref().is_some_and(|b| b.consist));
-    let run = wayside::accuracy::run_cores(&site, &model, &commuter, "c").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&site, &model, &commuter, "c").expect("run");
     let d = close_delays(&run);
     assert_eq!(d.len(), 1, "{d:?}");
     assert!(d[0] < 0.3, "closed {:.3} s after the last axle", d[0]);
@@ -309,7 +309,7 @@ fn a_pass_ends_once_the_announced_consist_has_crossed() {
     if let Some(b) = plain.beacon.as_mut() {
         b.consist = false;
     }
-    let run = wayside::accuracy::run_cores(&site, &model, &plain, "p").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&site, &model, &plain, "p").expect("run");
     let d = close_delays(&run);
     assert_eq!(d.len(), 1, "{d:?}");
     assert!(d[0] >= quiet_s, "closed {:.3} s after the last axle", d[0]);
@@ -323,7 +323,7 @@ fn a_pass_ends_once_the_announced_consist_has_crossed() {
         b.consist_vehicles = Some(3);
     }
     site.site.detection.close_on_consist = false;
-    let run = wayside::accuracy::run_cores(&site, &model, &short, "s").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&site, &model, &short, "s").expect("run");
     let ends: Vec<_> = run
         .events
         .iter()
@@ -347,7 +347,7 @@ fn booking(suffix: u8, vehicles: u8, axles: u16) -> wayside_types::config::Forma
 }
 
 /// When each axle of a run reached the site.
-fn axle_times(run: &wayside::accuracy::CoreRun) -> Vec<i64> {
+fn axle_times(run: &wayside_lab::accuracy::CoreRun) -> Vec<i64> {
     run.events
         .iter()
         .filter(|e| e.event_kind() == Some(DetectorEventKind::Axle))
@@ -355,7 +355,7 @@ fn axle_times(run: &wayside::accuracy::CoreRun) -> Vec<i64> {
         .collect()
 }
 
-fn pass_ends(run: &wayside::accuracy::CoreRun) -> Vec<&wayside_types::payload::DetectorEvent> {
+fn pass_ends(run: &wayside_lab::accuracy::CoreRun) -> Vec<&wayside_types::payload::DetectorEvent> {
     run.events
         .iter()
         .filter(|e| e.event_kind() == Some(DetectorEventKind::PassEnd))
@@ -380,7 +380,7 @@ fn a_pass_ends_once_its_booked_formation_has_crossed() {
     let run_with = |formations: Vec<wayside_types::config::Formation>, name: &str| {
         let mut site = reference.clone();
         site.site.formations = formations;
-        wayside::accuracy::run_cores(&site, &model, &commuter, name).expect("run")
+        wayside_lab::accuracy::run_cores(&site, &model, &commuter, name).expect("run")
     };
     let quiet_run = run_with(Vec::new(), "q");
     let d = close_delays(&quiet_run);
@@ -424,7 +424,7 @@ fn a_pass_ends_once_its_booked_formation_has_crossed() {
         slow.speed_kmh = kmh;
         let mut site = reference.clone();
         site.site.formations = vec![booking(b'M', 3, 12)];
-        let run = wayside::accuracy::run_cores(&site, &model, &slow, "short").expect("run");
+        let run = wayside_lab::accuracy::run_cores(&site, &model, &slow, "short").expect("run");
         let ends = pass_ends(&run);
         assert_eq!(ends.len(), 1, "{kmh} km/h");
         assert_eq!(ends[0].axle_count, 16, "{kmh} km/h");
@@ -444,7 +444,7 @@ fn a_pass_ends_once_its_booked_formation_has_crossed() {
     let mut site = reference.clone();
     site.site.formations = vec![booking(b'M', 4, 16)];
     site.site.detection.close_on_consist = false;
-    let run = wayside::accuracy::run_cores(&site, &model, &commuter, "off").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&site, &model, &commuter, "off").expect("run");
     assert!(close_delays(&run)[0] >= quiet_s);
 }
 
@@ -456,7 +456,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
         .channels_of(wayside_types::config::ChannelKind::AxleCounter)
         .count();
     assert_eq!(counters, 2, "the reference site has a counter on each side");
-    let plain = crate::common::reference_without_counters();
+    let plain = wayside_lab::testing::reference_without_counters();
     let model = wayside_sim_rig::SiteModel::build(&counted.site).expect("model");
     let quiet_s = counted.site.detection.pass_end_quiet_ms as f64 * 1e-3;
     let load = |name: &str| {
@@ -515,7 +515,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
         ("freight", &freight, 166),
     ] {
         let sc = &twice(sc);
-        let run = wayside::accuracy::run_cores(&counted, &model, sc, name).expect("run");
+        let run = wayside_lab::accuracy::run_cores(&counted, &model, sc, name).expect("run");
         let d = close_delays(&run);
         assert_eq!(d.len(), 2, "{name}: {d:?}");
         assert!(d[0] >= quiet_s, "{name}, first run: {:.3} s", d[0]);
@@ -541,7 +541,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
             ("trusted", 0),
             "{name}"
         );
-        let without = wayside::accuracy::run_cores(&plain, &model, sc, name).expect("run");
+        let without = wayside_lab::accuracy::run_cores(&plain, &model, sc, name).expect("run");
         let d = close_delays(&without);
         assert!(
             d.iter().all(|&d| d >= quiet_s),
@@ -581,7 +581,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
         0.5,
         (stop_at_m - v * v / (2.0 * 0.5) - x0) / v,
     );
-    let run = wayside::accuracy::run_cores(&counted, &model, &standing, "stand").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&counted, &model, &standing, "stand").expect("run");
     let ends = pass_ends(&run);
     assert_eq!(
         ends.iter().map(|e| e.axle_count).collect::<Vec<_>>(),
@@ -601,7 +601,8 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
     let brake = 1.0;
     at_start.lead_in_s = (-0.7 - (stop_at_m - v * v / (2.0 * brake))) / v;
     stand(&mut at_start, brake, 0.0);
-    let run = wayside::accuracy::run_cores(&counted, &model, &at_start, "at start").expect("run");
+    let run =
+        wayside_lab::accuracy::run_cores(&counted, &model, &at_start, "at start").expect("run");
     let ends = pass_ends(&run);
     assert_eq!(ends.iter().map(|e| e.axle_count).collect::<Vec<_>>(), [16]);
     assert!(close_delays(&run)[0] >= quiet_s);
@@ -615,7 +616,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
     // it when the log starts, and its count is short): the quiet rule.
     let mut unseen = slow.clone();
     unseen.lead_in_s = 4.0;
-    let run = wayside::accuracy::run_cores(&counted, &model, &unseen, "unseen").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&counted, &model, &unseen, "unseen").expect("run");
     let d = close_delays(&run);
     assert_eq!(d.len(), 1, "{d:?}");
     assert!(d[0] >= quiet_s, "closed {:.3} s after the last axle", d[0]);
@@ -633,7 +634,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
             id: "CNT-LO".into(),
             value: 1234.0,
         });
-    let run = wayside::accuracy::run_cores(&counted, &model, &frozen, "frozen").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&counted, &model, &frozen, "frozen").expect("run");
     let d = close_delays(&run);
     assert!(d[0] >= quiet_s, "closed {:.3} s after the last axle", d[0]);
     assert_eq!(pass_ends(&run)[0].axle_count, 16);
@@ -644,7 +645,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
     // never closed early.
     let mut reverse = load("stop-and-reverse");
     lead_in(&mut reverse);
-    let run = wayside::accuracy::run_cores(&counted, &model, &reverse, "rev").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&counted, &model, &reverse, "rev").expect("run");
     assert_eq!(run.detector_stats.counter_closes, 0);
     assert_eq!(pass_ends(&run).len(), 1);
 
@@ -653,9 +654,9 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
     let mut two = load("two-trains-quick-succession");
     two.runs = 3;
     lead_in(&mut two);
-    let run = wayside::accuracy::run_cores(&counted, &model, &two, "two").expect("run");
+    let run = wayside_lab::accuracy::run_cores(&counted, &model, &two, "two").expect("run");
     let ends = pass_ends(&run);
-    let without = wayside::accuracy::run_cores(&plain, &model, &two, "two").expect("run");
+    let without = wayside_lab::accuracy::run_cores(&plain, &model, &two, "two").expect("run");
     let counts = |e: &[&wayside_types::payload::DetectorEvent]| -> Vec<u32> {
         e.iter().map(|e| e.axle_count).collect()
     };
@@ -668,7 +669,7 @@ fn an_unannounced_train_ends_once_the_approach_counter_has_seen_it_all_arrive() 
 /// An approach counter's trust and section in a run's last health snapshot.
 fn counter_health(
     site: &LoadedSite,
-    run: &wayside::accuracy::CoreRun,
+    run: &wayside_lab::accuracy::CoreRun,
     id: &str,
 ) -> (&'static str, i32) {
     let h = run.detector_health.as_ref().expect("health");
@@ -724,7 +725,7 @@ fn a_train_that_stopped_and_reversed_out_is_closed_before_the_next_train() {
     // (and swallow) the next train.
     let site = LoadedSite::reference().expect("site");
     let text = back_to_back(&["stop-and-reverse", "commuter-4car-80kmh"], 150.0);
-    let run = wayside::accuracy::run_log(&site, &text);
+    let run = wayside::cores::run_log(&site, &text);
     let ends: Vec<(u32, String)> = run
         .events
         .iter()
@@ -780,7 +781,7 @@ fn a_bus_outage_in_the_middle_of_a_train_neither_merges_trains_nor_invents_one()
     site.site.detection.standstill_timeout_s = 10.0;
     let text = back_to_back(&["commuter-4car-80kmh", "commuter-4car-80kmh"], 9.5);
     // When the first train's axles crossed, after the log's first frame.
-    let clean = wayside::accuracy::run_log(&site, &text);
+    let clean = wayside::cores::run_log(&site, &text);
     let t0 = text
         .lines()
         .next()
@@ -812,7 +813,7 @@ fn a_bus_outage_in_the_middle_of_a_train_neither_merges_trains_nor_invents_one()
     for k in 0..16 {
         let down_s = first_s - 0.05 + (last_s - first_s) * k as f64 / 15.0;
         for up_s in [down_s + 2.0, next_train_s - 0.01] {
-            let run = wayside::accuracy::run_log(&site, &without_bus(&text, "can0", down_s, up_s));
+            let run = wayside::cores::run_log(&site, &without_bus(&text, "can0", down_s, up_s));
             let passes: Vec<_> = run
                 .results
                 .iter()
@@ -877,7 +878,7 @@ fn with_stalled_bus(text: &str, iface: &str, from_s: f64, stall_s: f64) -> Strin
 
 /// Vertical wheel loads by axle (rail A, rail B), the corrected axles
 /// (published again at the pass end) replacing the first ones.
-fn wheel_loads(run: &wayside::accuracy::LogRun) -> Vec<f32> {
+fn wheel_loads(run: &wayside::cores::LogRun) -> Vec<f32> {
     let mut by_axle = std::collections::BTreeMap::new();
     for r in run
         .results
@@ -891,7 +892,7 @@ fn wheel_loads(run: &wayside::accuracy::LogRun) -> Vec<f32> {
 
 /// Wheel loads of the `n`th pass of a run (in the order the passes ended),
 /// axle by axle, rail A then B.
-fn wheel_loads_of_pass(run: &wayside::accuracy::LogRun, n: usize) -> Vec<f32> {
+fn wheel_loads_of_pass(run: &wayside::cores::LogRun, n: usize) -> Vec<f32> {
     let Some(id) = run
         .events
         .iter()
@@ -948,7 +949,7 @@ fn a_train_sent_moments_after_another_by_a_restarted_sender_is_measured_in_full(
     // timelines: the freight's loads as when it is sent alone (live
     // blocks; within 0.1 %, or one signal count).
     let site = LoadedSite::reference().expect("site");
-    let alone = wayside::accuracy::run_log_spanned(
+    let alone = wayside::cores::run_log_spanned(
         &site,
         &back_to_back(&["freight-no-beacon"], 0.0),
         Some(wayside_acquisition::LIVE_BLOCK_SPAN_NS),
@@ -991,7 +992,7 @@ fn a_train_sent_moments_after_another_by_a_restarted_sender_is_measured_in_full(
         } else {
             format!("gap {gap_s} s")
         };
-        let run = wayside::accuracy::run_log_spanned(
+        let run = wayside::cores::run_log_spanned(
             &site,
             &text,
             Some(wayside_acquisition::LIVE_BLOCK_SPAN_NS),
@@ -1019,7 +1020,7 @@ fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
     // rig is still open; this guards the delivery order.)
     let site = LoadedSite::reference().expect("site");
     let text = back_to_back(&["commuter-4car-80kmh"], 0.0);
-    let clean = wayside::accuracy::run_log(&site, &text);
+    let clean = wayside::cores::run_log(&site, &text);
     let reference = wheel_loads(&clean);
     assert_eq!(reference.len(), 32);
     let first_s = {
@@ -1041,10 +1042,8 @@ fn a_bus_delivered_late_in_a_burst_is_waited_for_not_dropped_from_the_pass() {
     for stall_s in [0.2, 0.4, 0.7] {
         for k in 0..6 {
             let from_s = first_s - 0.2 + 0.5 * k as f64;
-            let run = wayside::accuracy::run_log(
-                &site,
-                &with_stalled_bus(&text, "can0", from_s, stall_s),
-            );
+            let run =
+                wayside::cores::run_log(&site, &with_stalled_bus(&text, "can0", from_s, stall_s));
             let case = format!("can0 stalled {stall_s} s from {from_s:.2} s");
             let passes: Vec<_> = run
                 .results
@@ -1127,7 +1126,7 @@ fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() 
     // loads within 0.1 % (or one signal count) of the log's own times.
     let site = LoadedSite::reference().expect("site");
     let text = back_to_back(&["commuter-4car-80kmh"], 0.0);
-    let clean = wayside::accuracy::run_log(&site, &text);
+    let clean = wayside::cores::run_log(&site, &text);
     let reference = wheel_loads(&clean);
     assert_eq!(reference.len(), 32);
     let mut problems = Vec::new();
@@ -1138,7 +1137,7 @@ fn a_sender_that_falls_behind_and_catches_up_only_briefly_costs_no_wheel_load() 
     for (stall_ms, slow_periods) in [(5.0, 870), (10.0, 870), (10.0, 900)] {
         let cost = |k: i64| if k % 1000 < slow_periods { 90.0 } else { 30.0 };
         let sent = as_sent_by_a_slow_sender(&text, stall_ms, cost);
-        let run = wayside::accuracy::run_log_spanned(
+        let run = wayside::cores::run_log_spanned(
             &site,
             &sent,
             Some(wayside_acquisition::LIVE_BLOCK_SPAN_NS),

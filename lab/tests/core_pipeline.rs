@@ -1,8 +1,8 @@
 //! The stage cores chained in one thread, without iceoryx2: simulator frames
 //! through the assembler, detector and analyser, checked against the truth.
 
-use wayside::accuracy::{CoreRun, run_cores};
 use wayside_acquisition::LoadedSite;
+use wayside_lab::accuracy::{CoreRun, run_cores};
 use wayside_sim_rig::{Scenario, SiteModel};
 use wayside_types::payload::{ResultKind, ResultMessage};
 

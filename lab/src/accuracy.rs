@@ -1,43 +1,44 @@
-//! `wayside accuracy`: the scenario library through the stage cores, every
-//! result compared with the simulator's ground truth.
+//! The scenario library through the stage cores, every result compared
+//! with the simulator's ground truth (`wayside-lab accuracy`).
 //!
 //! The cores (assembler, detector, analyser) are the same code the stages
-//! run over iceoryx2; here they are chained in one thread so that a whole
-//! library runs in seconds and the comparison sees every event.
+//! run over iceoryx2; here they are chained in one thread
+//! ([`wayside::cores`]) so that a whole library runs in seconds and the
+//! comparison sees every event.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context as _;
 use serde::Serialize;
-use wayside_acquisition::{Assembler, FrameRecord, LoadedSite, Output, parse_candump_line};
-use wayside_analyzers::Analyzer;
-use wayside_pass_detector::{Detector, DetectorOptions};
-use wayside_sim_rig::{LogSink, Scenario, SiteModel, TrainTruth, Truth, generate_into, library};
+use wayside::cores::run_log;
+use wayside_acquisition::LoadedSite;
+use wayside_sim_rig::{
+    GenerateError, LogSink, Scenario, ScenarioError, SiteModel, TrainTruth, Truth, generate_into,
+    library,
+};
 use wayside_types::payload::{
     DetectorEvent, DetectorEventKind, ResultKind, ResultMessage, result_flags,
 };
+
+/// Why a scenario could not be run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum AccuracyError {
+    #[error("cannot list the scenarios in {0}")]
+    List(PathBuf, #[source] std::io::Error),
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("simulating scenario {0}")]
+    Generate(String, #[source] Box<GenerateError>),
+    #[error("building the site model")]
+    Model(#[source] Box<GenerateError>),
+    #[error("the simulator wrote non-UTF-8 for scenario {0}")]
+    Utf8(String),
+}
 
 /// Everything the cores produced for one scenario.
 #[derive(Debug, Clone)]
 pub struct CoreRun {
     pub truth: Truth,
-    pub events: Vec<DetectorEvent>,
-    /// For each of `events`, the source time the detector had samples up
-    /// to when it emitted it ([`Detector::time_ns`]).
-    pub emitted_at_ns: Vec<i64>,
-    pub results: Vec<ResultMessage>,
-    pub bad_lines: u64,
-    pub unknown_ids: u64,
-    pub lost_frames: u64,
-    /// The detector's counters at the end of the log.
-    pub detector_stats: wayside_pass_detector::DetectorStats,
-    /// The detector's health snapshot at the end of the log.
-    pub detector_health: Option<wayside_types::payload::ChannelHealth>,
-}
-
-/// What the cores made of one candump log.
-#[derive(Debug, Clone, Default)]
-pub struct LogRun {
     pub events: Vec<DetectorEvent>,
     /// For each of `events`, the source time the detector had samples up
     /// to when it emitted it ([`Detector::time_ns`]).
@@ -58,10 +59,11 @@ pub fn run_cores(
     model: &SiteModel,
     scenario: &Scenario,
     name: &str,
-) -> anyhow::Result<CoreRun> {
+) -> Result<CoreRun, AccuracyError> {
     let mut sink = LogSink { out: Vec::new() };
-    let truth = generate_into(&site.site, &site.wire, model, scenario, name, &mut sink)?;
-    let text = String::from_utf8(sink.out).context("the simulator wrote non-UTF-8")?;
+    let truth = generate_into(&site.site, &site.wire, model, scenario, name, &mut sink)
+        .map_err(|e| AccuracyError::Generate(name.to_string(), Box::new(e)))?;
+    let text = String::from_utf8(sink.out).map_err(|_| AccuracyError::Utf8(name.to_string()))?;
     let r = run_log(site, &text);
     Ok(CoreRun {
         truth,
@@ -74,119 +76,6 @@ pub fn run_cores(
         detector_stats: r.detector_stats,
         detector_health: r.detector_health,
     })
-}
-
-/// Runs a `candump -L` log's text through the cores (assembler, detector,
-/// analyser), in one thread.
-pub fn run_log(site: &LoadedSite, text: &str) -> LogRun {
-    run_log_spanned(site, text, None)
-}
-
-/// [`run_log`] with the assembler's blocks closed at `span_ns` of source
-/// time, as for a live source (`Some(LIVE_BLOCK_SPAN_NS)`).
-pub fn run_log_spanned(site: &LoadedSite, text: &str, span_ns: Option<i64>) -> LogRun {
-    run_log_edited(site, text, span_ns, &mut |_| {})
-}
-
-/// [`run_log_spanned`] with each detector event passed through `edit` on
-/// its way to the analysers (the events kept in the run are as edited): to
-/// see what the analysers make of events that disagree with the samples.
-pub fn run_log_edited(
-    site: &LoadedSite,
-    text: &str,
-    span_ns: Option<i64>,
-    edit: &mut dyn FnMut(&mut DetectorEvent),
-) -> LogRun {
-    let mut asm = Assembler::new(site.wire.clone());
-    if let Some(span) = span_ns {
-        asm.set_max_block_span(span);
-    }
-    let mut n = 0u64;
-    let mut det = Detector::new(
-        &site.site,
-        DetectorOptions::default(),
-        Box::new(move |_| {
-            n += 1;
-            let mut id = [0u8; 16];
-            id[..8].copy_from_slice(&n.to_be_bytes());
-            id
-        }),
-    );
-    let mut an = Analyzer::new(&site.site);
-    let mut outs = Vec::new();
-    let mut ev = Vec::new();
-    let mut events = Vec::new();
-    let mut emitted_at_ns = Vec::new();
-    let mut results = Vec::new();
-    let mut bad_lines = 0;
-    let mut feed = |outs: &mut Vec<Output>,
-                    det: &mut Detector,
-                    an: &mut Analyzer,
-                    ev: &mut Vec<DetectorEvent>,
-                    events: &mut Vec<DetectorEvent>,
-                    emitted_at_ns: &mut Vec<i64>,
-                    results: &mut Vec<ResultMessage>| {
-        for o in outs.drain(..) {
-            match o {
-                Output::Beacon(b) => det.push_beacon(&b),
-                Output::Block(b) => {
-                    an.push_block(&b, results);
-                    det.push(&b, ev);
-                    for mut e in ev.drain(..) {
-                        edit(&mut e);
-                        an.push_event(&e, results);
-                        events.push(e);
-                        emitted_at_ns.push(det.time_ns());
-                    }
-                }
-            }
-        }
-    };
-    for line in text.lines() {
-        match parse_candump_line(line) {
-            Ok(l) => {
-                let Some(bus) = site.site.buses.iter().position(|b| b.interface == l.iface) else {
-                    bad_lines += 1;
-                    continue;
-                };
-                let Some(f) = FrameRecord::new(l.t_ns, bus, l.id, &l.payload) else {
-                    bad_lines += 1;
-                    continue;
-                };
-                asm.push(&f, &mut outs);
-                feed(
-                    &mut outs,
-                    &mut det,
-                    &mut an,
-                    &mut ev,
-                    &mut events,
-                    &mut emitted_at_ns,
-                    &mut results,
-                );
-            }
-            Err(_) => bad_lines += 1,
-        }
-    }
-    asm.finish(&mut outs);
-    feed(
-        &mut outs,
-        &mut det,
-        &mut an,
-        &mut ev,
-        &mut events,
-        &mut emitted_at_ns,
-        &mut results,
-    );
-    LogRun {
-        events,
-        emitted_at_ns,
-        results,
-        bad_lines,
-        unknown_ids: asm.stats().unknown_id_frames,
-        lost_frames: asm.stats().lost_frames,
-        detector_stats: det.stats().clone(),
-        detector_health: Some(det.health()),
-    }
 }
 
 /// Error statistics of one quantity.
@@ -444,10 +333,10 @@ fn score_train(run: &CoreRun, t: &TrainTruth, passes: &[&ResultMessage]) -> Trai
 pub fn evaluate_library(
     site: &LoadedSite,
     dir: &Path,
-) -> anyhow::Result<Vec<(PathBuf, CoreRun, Vec<TrainScore>)>> {
-    let model = SiteModel::build(&site.site)?;
+) -> Result<Vec<(PathBuf, CoreRun, Vec<TrainScore>)>, AccuracyError> {
+    let model = SiteModel::build(&site.site).map_err(|e| AccuracyError::Model(Box::new(e)))?;
     let mut out = Vec::new();
-    for file in library(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+    for file in library(dir).map_err(|e| AccuracyError::List(dir.to_path_buf(), e))? {
         let name = file
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())

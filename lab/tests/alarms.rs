@@ -1,10 +1,10 @@
 //! Alarms over the scenario library, against the ground truth.
 
-use wayside::accuracy::{FAULT_SCENARIOS, compare_alarms, evaluate_library};
 use wayside_acquisition::LoadedSite;
+use wayside_lab::accuracy::{FAULT_SCENARIOS, compare_alarms, evaluate_library};
 use wayside_types::payload::{ResultKind, alarm_codes};
 
-use crate::common::repo;
+use crate::repo;
 
 #[test]
 fn alarms_are_raised_where_the_truth_says_and_nowhere_else() {

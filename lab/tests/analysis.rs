@@ -1,21 +1,21 @@
 //! The analysers' accuracy over the scenario library against the ground
 //! truth (the acceptance figures of the analyser issue that are built).
 
-use wayside::accuracy::{Stat, evaluate_library, run_cores};
 use wayside_acquisition::LoadedSite;
+use wayside_lab::accuracy::{Stat, evaluate_library, run_cores};
 use wayside_sim_rig::{Scenario, SiteModel};
 use wayside_types::payload::{
     DetectorEvent, ResultKind, ResultMessage, alarm_codes, result_flags, wheel_flags,
 };
 
-use crate::common::repo;
+use crate::repo;
 
 #[test]
 fn library_results_are_within_the_stated_tolerances() {
     let site = LoadedSite::reference().expect("site");
     let runs = evaluate_library(&site, &repo().join("scenarios")).expect("library");
     let scores: Vec<_> = runs.iter().flat_map(|(_, _, s)| s.iter()).collect();
-    let pooled = |f: &dyn Fn(&wayside::accuracy::TrainScore) -> &Vec<f64>| {
+    let pooled = |f: &dyn Fn(&wayside_lab::accuracy::TrainScore) -> &Vec<f64>| {
         Stat::of(
             &scores
                 .iter()
@@ -141,14 +141,14 @@ fn loads_that_contradict_their_detection_are_flagged_not_reported_as_measured() 
     wayside_sim_rig::generate_into(&site.site, &site.wire, &model, &sc, "f", &mut sink)
         .expect("generate");
     let text = String::from_utf8(sink.out).expect("utf-8");
-    let kinds = |run: &wayside::accuracy::LogRun, kind: ResultKind| -> Vec<ResultMessage> {
+    let kinds = |run: &wayside::cores::LogRun, kind: ResultKind| -> Vec<ResultMessage> {
         run.results
             .iter()
             .filter(|r| r.result_kind() == Some(kind))
             .copied()
             .collect()
     };
-    let right = wayside::accuracy::run_log(&site, &text);
+    let right = wayside::cores::run_log(&site, &text);
     let axles = kinds(&right, ResultKind::Axle);
     assert!(axles.len() >= 24, "{} axle results", axles.len());
     assert!(
@@ -167,7 +167,7 @@ fn loads_that_contradict_their_detection_are_flagged_not_reported_as_measured() 
     // on, and the windows fall midway between the wheels of a bogie (1.8
     // and 1.9 m apart) or in the gap behind it.
     let late = 55_000_000;
-    let wrong = wayside::accuracy::run_log_edited(&site, &text, None, &mut |e| {
+    let wrong = wayside::cores::run_log_edited(&site, &text, None, &mut |e| {
         if e.event_kind() == Some(wayside_types::payload::DetectorEventKind::Axle) {
             e.t_ns += late;
             for t in &mut e.station_t_ns[..e.n_stations as usize] {

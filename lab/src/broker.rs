@@ -19,12 +19,12 @@ pub struct EmbeddedBroker {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum BrokerError {
-    #[error("cannot find a free loopback port: {0}")]
-    Port(std::io::Error),
+    #[error("cannot find a free loopback port")]
+    Port(#[source] std::io::Error),
     #[error("the embedded broker did not start listening on 127.0.0.1:{0}")]
     NotListening(u16),
-    #[error("cannot start the broker thread: {0}")]
-    Thread(std::io::Error),
+    #[error("cannot start the broker thread")]
+    Thread(#[source] std::io::Error),
 }
 
 impl EmbeddedBroker {

@@ -3,8 +3,8 @@
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use wayside::accuracy::{count_events, run_cores};
 use wayside_acquisition::LoadedSite;
+use wayside_lab::accuracy::{count_events, run_cores};
 use wayside_sim_rig::{Scenario, SiteModel};
 use wayside_types::payload::DetectorEventKind;
 

@@ -1,0 +1,354 @@
+//! The depot's SQLite database: its schema (versioned migrations), and
+//! storing an accepted message with everything derived from it in one
+//! transaction, idempotent on the message ID.
+
+use std::path::Path;
+use std::time::Duration;
+
+use rusqlite::{Connection, params};
+use wayside_messages::{Checked, MessageKind, Rejection};
+
+use crate::DepotError;
+
+const MIGRATIONS: &[&str] = &[
+    // 1: every accepted message, the passes and alarms in columns, the
+    // sites' status, rejects and counters.
+    "CREATE TABLE messages (
+        message_id TEXT PRIMARY KEY,
+        site_id TEXT NOT NULL,
+        kind TEXT NOT NULL CHECK (kind IN ('train_report', 'alarm', 'health', 'status')),
+        topic TEXT NOT NULL,
+        received_ns INTEGER NOT NULL,
+        payload TEXT NOT NULL
+    );
+    CREATE TABLE passes (
+        message_id TEXT PRIMARY KEY REFERENCES messages(message_id),
+        site_id TEXT NOT NULL,
+        pass_id TEXT NOT NULL,
+        received_ns INTEGER NOT NULL,
+        identified INTEGER NOT NULL,
+        train_number TEXT,
+        start_time TEXT,
+        end_time TEXT,
+        direction TEXT,
+        speed_kmh REAL,
+        axle_count INTEGER NOT NULL,
+        vehicle_count INTEGER NOT NULL,
+        mass_t REAL,
+        valid INTEGER NOT NULL
+    );
+    CREATE INDEX passes_by_site ON passes(site_id, start_time);
+    CREATE TABLE alarms (
+        message_id TEXT PRIMARY KEY REFERENCES messages(message_id),
+        site_id TEXT NOT NULL,
+        pass_id TEXT NOT NULL,
+        received_ns INTEGER NOT NULL,
+        time TEXT NOT NULL,
+        kind TEXT NOT NULL,
+        level INTEGER NOT NULL,
+        level_name TEXT NOT NULL,
+        axle_index INTEGER,
+        vehicle_index INTEGER,
+        rail TEXT,
+        side TEXT,
+        value REAL,
+        limit_value REAL,
+        unit TEXT,
+        train_number TEXT
+    );
+    CREATE INDEX alarms_by_pass ON alarms(pass_id);
+    CREATE TABLE site_status (
+        site_id TEXT PRIMARY KEY,
+        status TEXT NOT NULL,
+        reason TEXT,
+        time TEXT NOT NULL,
+        outbox_pending INTEGER,
+        message_id TEXT NOT NULL,
+        received_ns INTEGER NOT NULL
+    );
+    CREATE TABLE rejects (
+        id INTEGER PRIMARY KEY AUTOINCREMENT,
+        received_ns INTEGER NOT NULL,
+        topic TEXT NOT NULL,
+        reason TEXT NOT NULL,
+        detail TEXT NOT NULL,
+        bytes INTEGER NOT NULL
+    );
+    CREATE TABLE counters (
+        name TEXT PRIMARY KEY,
+        value INTEGER NOT NULL
+    );",
+];
+
+fn now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0)
+}
+
+pub(crate) fn open_db(path: &Path, read_only: bool) -> Result<Connection, DepotError> {
+    let db = |source| DepotError::Db {
+        path: path.to_path_buf(),
+        source,
+    };
+    let conn = if read_only {
+        if !path.exists() {
+            return Err(db(rusqlite::Error::SqliteFailure(
+                rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_CANTOPEN),
+                Some("no such database file".into()),
+            )));
+        }
+        Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+    } else {
+        Connection::open(path)
+    }
+    .map_err(db)?;
+    conn.busy_timeout(Duration::from_secs(5)).map_err(db)?;
+    if read_only {
+        return Ok(conn);
+    }
+    let mode: String = conn
+        .pragma_update_and_check(None, "journal_mode", "WAL", |r| r.get(0))
+        .map_err(db)?;
+    if !mode.eq_ignore_ascii_case("wal") {
+        return Err(DepotError::NotWal {
+            path: path.to_path_buf(),
+            got: mode,
+        });
+    }
+    // FULL: a message is acknowledged to the broker only after its commit
+    // is on disk, so a power cut cannot lose an acknowledged message.
+    conn.pragma_update(None, "synchronous", "FULL")
+        .map_err(db)?;
+    let mut conn = conn;
+    let version: i64 = conn
+        .query_row("PRAGMA user_version", [], |r| r.get(0))
+        .map_err(db)?;
+    let known = MIGRATIONS.len() as i64;
+    if version > known {
+        return Err(DepotError::TooNew {
+            path: path.to_path_buf(),
+            found: version,
+            known,
+        });
+    }
+    for (i, m) in MIGRATIONS.iter().enumerate().skip(version as usize) {
+        let tx = conn.transaction().map_err(db)?;
+        tx.execute_batch(m).map_err(db)?;
+        tx.pragma_update(None, "user_version", (i + 1) as i64)
+            .map_err(db)?;
+        tx.commit().map_err(db)?;
+    }
+    Ok(conn)
+}
+
+/// What storing a message did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Stored {
+    New,
+    Duplicate,
+}
+
+fn bump(tx: &rusqlite::Transaction<'_>, name: &str) -> rusqlite::Result<()> {
+    tx.execute(
+        "INSERT INTO counters (name, value) VALUES (?1, 1)
+         ON CONFLICT(name) DO UPDATE SET value = value + 1",
+        [name],
+    )?;
+    Ok(())
+}
+
+pub(crate) fn store(
+    conn: &mut Connection,
+    topic: &str,
+    a: &Checked,
+    payload: &str,
+) -> rusqlite::Result<Stored> {
+    let m = &a.message;
+    let id = m["message_id"].as_str().unwrap_or_default();
+    let now = now_ns();
+    let tx = conn.transaction()?;
+    let n = tx.execute(
+        "INSERT OR IGNORE INTO messages (message_id, site_id, kind, topic, received_ns, payload)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+        params![id, a.site_id, a.kind.as_str(), topic, now, payload],
+    )?;
+    if n == 0 {
+        bump(&tx, &format!("duplicates.{}", a.kind.as_str()))?;
+        tx.commit()?;
+        return Ok(Stored::Duplicate);
+    }
+    let s = |k: &str| m[k].as_str().map(str::to_string);
+    let f = |k: &str| m[k].as_f64();
+    let i = |k: &str| m[k].as_i64();
+    match a.kind {
+        MessageKind::TrainReport => {
+            tx.execute(
+                "INSERT INTO passes (message_id, site_id, pass_id, received_ns, identified, train_number,
+                     start_time, end_time, direction, speed_kmh, axle_count, vehicle_count, mass_t, valid)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
+                params![
+                    id,
+                    a.site_id,
+                    s("pass_id"),
+                    now,
+                    m["train"]["identified"].as_bool().unwrap_or(false),
+                    m["train"]["train_number"].as_str(),
+                    s("start_time"),
+                    s("end_time"),
+                    s("direction"),
+                    f("speed_kmh"),
+                    i("axle_count"),
+                    i("vehicle_count"),
+                    f("mass_t"),
+                    m["validity"]["valid"].as_bool().unwrap_or(false),
+                ],
+            )?;
+        }
+        MessageKind::Alarm => {
+            tx.execute(
+                "INSERT INTO alarms (message_id, site_id, pass_id, received_ns, time, kind, level, level_name,
+                     axle_index, vehicle_index, rail, side, value, limit_value, unit, train_number)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
+                params![
+                    id,
+                    a.site_id,
+                    s("pass_id"),
+                    now,
+                    s("time"),
+                    s("kind"),
+                    i("level"),
+                    s("level_name"),
+                    i("axle_index"),
+                    i("vehicle_index"),
+                    s("rail"),
+                    s("side"),
+                    f("value"),
+                    f("limit"),
+                    s("unit"),
+                    m["train"]["train_number"].as_str(),
+                ],
+            )?;
+        }
+        MessageKind::Health | MessageKind::Status => {
+            tx.execute(
+                "INSERT INTO site_status (site_id, status, reason, time, outbox_pending, message_id, received_ns)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)
+                 ON CONFLICT(site_id) DO UPDATE SET status = ?2, reason = ?3, time = ?4,
+                     outbox_pending = ?5, message_id = ?6, received_ns = ?7",
+                params![
+                    a.site_id,
+                    s("status"),
+                    s("reason"),
+                    s("time"),
+                    i("outbox_pending"),
+                    id,
+                    now
+                ],
+            )?;
+        }
+    }
+    tx.commit()?;
+    Ok(Stored::New)
+}
+
+pub(crate) fn record_reject(
+    conn: &Connection,
+    topic: &str,
+    r: &Rejection,
+    bytes: usize,
+) -> rusqlite::Result<()> {
+    // Keep the detail short: it may quote a hostile payload.
+    let detail: String = r.detail.chars().take(300).collect();
+    conn.execute(
+        "INSERT INTO rejects (received_ns, topic, reason, detail, bytes) VALUES (?1, ?2, ?3, ?4, ?5)",
+        params![now_ns(), topic, r.reason, detail, bytes as i64],
+    )?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{report, report_text};
+    use serde_json::Value;
+    use wayside_messages::Validator;
+
+    fn alarm(site: &str) -> Value {
+        serde_json::json!({
+            "schema": "wayside/alarm/v1",
+            "message_id": "0190a000-0000-7000-8000-000000000001",
+            "site_id": site,
+            "pass_id": "0190a000-0000-7000-8000-0000000000ff",
+            "time": "2026-01-01T00:00:01.5Z",
+            "train": {"identified": true, "operator": 9, "train_number": "8103", "operation_number": 55},
+            "kind": "wheel_flat", "level": 2, "level_name": "maintenance",
+            "axle_index": 12, "vehicle_index": 4, "rail": "A", "side": "left",
+            "value": 210.0, "limit": 180.0, "unit": "kN", "speed_kmh": 60.0
+        })
+    }
+
+    #[test]
+    fn checks_reject_with_a_reason_and_accept_a_valid_alarm() {
+        let schemas = Validator::new().expect("schemas");
+        let ok = serde_json::to_vec(&alarm("K12")).expect("json");
+        let a = schemas
+            .check("wayside/K12/alarm", &ok, 1 << 20)
+            .expect("valid");
+        assert_eq!(a.kind, MessageKind::Alarm);
+        let reason = |topic: &str, payload: &[u8], max: usize| {
+            schemas
+                .check(topic, payload, max)
+                .expect_err("rejected")
+                .reason
+        };
+        assert_eq!(reason("wayside/K12/alarm", &ok, 100), "oversized");
+        assert_eq!(reason("wayside/K12/other", &ok, 1 << 20), "topic");
+        assert_eq!(reason("wayside/K12", &ok, 1 << 20), "topic");
+        assert_eq!(
+            reason("wayside/K12/alarm", b"\xff\xfe{", 1 << 20),
+            "not_json"
+        );
+        assert_eq!(reason("wayside/K12/pass", &ok, 1 << 20), "schema");
+        assert_eq!(reason("wayside/K99/alarm", &ok, 1 << 20), "site_mismatch");
+        let mut bad = alarm("K12");
+        bad["level"] = serde_json::json!(7);
+        let bad = serde_json::to_vec(&bad).expect("json");
+        let r = schemas
+            .check("wayside/K12/alarm", &bad, 1 << 20)
+            .expect_err("invalid");
+        assert_eq!(r.reason, "invalid");
+        assert!(r.detail.contains("/level"), "{}", r.detail);
+    }
+
+    #[test]
+    fn a_message_is_stored_once_and_its_duplicate_counted() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let db = dir.path().join("depot.db");
+        let mut conn = open_db(&db, false).expect("open");
+        let schemas = Validator::new().expect("schemas");
+        let text = serde_json::to_string(&alarm("K12")).expect("json");
+        let a = schemas
+            .check("wayside/K12/alarm", text.as_bytes(), 1 << 20)
+            .expect("valid");
+        assert_eq!(
+            store(&mut conn, "wayside/K12/alarm", &a, &text).expect("store"),
+            Stored::New
+        );
+        assert_eq!(
+            store(&mut conn, "wayside/K12/alarm", &a, &text).expect("store"),
+            Stored::Duplicate
+        );
+        drop(conn);
+        let r = report(&db, 5).expect("report");
+        assert_eq!(r.sites.len(), 1);
+        assert_eq!(r.sites[0].alarms, 1);
+        assert_eq!(
+            r.sites[0].alarms_by_level,
+            vec![("maintenance".to_string(), 1)]
+        );
+        assert_eq!(r.duplicates, vec![("alarm".to_string(), 1)]);
+        assert!(report_text(&r).contains("site K12: 0 passes, 1 alarms (1 maintenance)"));
+    }
+}

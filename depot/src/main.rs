@@ -1,0 +1,174 @@
+//! `wayside-depot`: the depot's consumer and its reports.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::Context as _;
+use clap::{Args, Parser, Subcommand};
+use wayside_depot::{DEFAULT_MAX_MESSAGE_BYTES, DepotOptions, DepotStats, report, report_text};
+
+/// Prints to stdout; a closed pipe ends the program quietly instead of
+/// panicking as `println!` would.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if write!(std::io::stdout(), $($arg)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
+
+#[derive(Parser)]
+#[command(
+    name = "wayside-depot",
+    version,
+    about = "The wayside depot: every site's train reports, alarms and health"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Consume every site's messages from the broker: check each against
+    /// its schema, de-duplicate by message ID and store into the depot's
+    /// database, until interrupted.
+    Consume(ConsumeArgs),
+    /// Per-site pass counts, alarms, status and the latest trains.
+    Report {
+        /// The depot's database.
+        #[arg(long)]
+        db: PathBuf,
+        /// Trains listed per site.
+        #[arg(long, default_value_t = 5)]
+        latest: usize,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Args)]
+struct ConsumeArgs {
+    /// The broker (mqtt://HOST:PORT or mqtts://HOST:PORT).
+    #[arg(long)]
+    broker: String,
+    /// The depot's SQLite database (created if missing).
+    #[arg(long)]
+    db: PathBuf,
+    /// Client ID of the depot's persistent session.
+    #[arg(long, default_value = "wayside-depot")]
+    client_id: String,
+    /// Topic filter.
+    #[arg(long, default_value = "wayside/+/#")]
+    topic: String,
+    /// Larger messages are rejected (and counted).
+    #[arg(long, default_value_t = DEFAULT_MAX_MESSAGE_BYTES)]
+    max_message_bytes: usize,
+    /// File with username = "..." and password = "...".
+    #[arg(long)]
+    credentials: Option<PathBuf>,
+    /// CA certificates (PEM) of an mqtts:// broker.
+    #[arg(long)]
+    ca_file: Option<PathBuf>,
+    /// Client certificate (PEM), with --key.
+    #[arg(long, requires = "key")]
+    cert: Option<PathBuf>,
+    /// Private key (PEM) of --cert.
+    #[arg(long, requires = "cert")]
+    key: Option<PathBuf>,
+}
+
+/// Logs go to stderr as text or, with `WAYSIDE_LOG_FORMAT=json`, one JSON
+/// object per line; `RUST_LOG` sets the levels.
+fn init_logs(default: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = if std::env::var("WAYSIDE_LOG_FORMAT").is_ok_and(|f| f == "json") {
+        builder.json().flatten_event(true).try_init()
+    } else {
+        builder.try_init()
+    };
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logs(match cli.command {
+        Command::Report { .. } => "warn",
+        Command::Consume(_) => "info",
+    });
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("wayside-depot: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Report { db, latest, json } => {
+            let r = report(&db, latest)?;
+            if json {
+                out!("{}\n", serde_json::to_string_pretty(&r)?);
+            } else {
+                out!("{}", report_text(&r));
+            }
+            Ok(())
+        }
+        Command::Consume(args) => consume(args),
+    }
+}
+
+fn consume(args: ConsumeArgs) -> anyhow::Result<()> {
+    let broker = wayside_types::config::parse_broker(&args.broker)
+        .map_err(|e| anyhow::anyhow!("--broker: {e}"))?;
+    let mut o = DepotOptions::new(broker, args.db);
+    o.client_id = args.client_id;
+    o.topic_filter = args.topic;
+    o.max_message_bytes = args.max_message_bytes;
+    if let Some(path) = &args.credentials {
+        o.credentials = Some(wayside_uplink::Credentials::from_file(path)?);
+    }
+    if let Some(ca_file) = args.ca_file {
+        o.tls = Some(wayside_uplink::TlsFiles {
+            ca_file,
+            client: args.cert.zip(args.key),
+        });
+    }
+    let stop = stop_on_signal()?;
+    wayside_depot::run(&o, Arc::new(DepotStats::default()), stop).context("the depot consumer")?;
+    Ok(())
+}
+
+/// Raises the returned flag on SIGINT or SIGTERM.
+fn stop_on_signal() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            rt.block_on(async {
+                use tokio::signal::unix::{SignalKind, signal};
+                let Ok(mut term) = signal(SignalKind::terminate()) else {
+                    return;
+                };
+                tokio::select! {
+                    _ = term.recv() => {}
+                    _ = tokio::signal::ctrl_c() => {}
+                }
+                flag.store(true, Ordering::SeqCst);
+            })
+        })?;
+    Ok(stop)
+}

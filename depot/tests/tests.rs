@@ -1,0 +1,4 @@
+//! The depot as its users run it.
+
+/// `wayside-depot` on the command line.
+mod cli;

@@ -1,0 +1,49 @@
+//! The wire formats between a site and the depot: every message a site
+//! uplinks, the topics they travel on, their JSON Schemas and versions.
+//!
+//! Each message is versioned JSON with a `schema` field naming its schema
+//! and version (`wayside/train-report/v1`, …) and a globally unique
+//! `message_id` the depot de-duplicates by. Storage builds train reports and
+//! alarms, the uplink health and status messages, and the depot checks and
+//! stores all of them; this crate is what they share, and it depends on no
+//! other part of the project. With the `validate` feature it also compiles
+//! the schemas and checks received messages ([`Validator::check`]).
+//!
+//! ```
+//! use wayside_messages::{MessageKind, Topic, TopicKind, topic};
+//! let t = topic("wayside", "S-01", TopicKind::Pass);
+//! let parsed = Topic::parse(&t).unwrap();
+//! assert_eq!(parsed.site_id, "S-01");
+//! assert_eq!(
+//!     MessageKind::on_topic(parsed.kind, "wayside/train-report/v1"),
+//!     Some(MessageKind::TrainReport)
+//! );
+//! ```
+
+mod alarm;
+mod health;
+mod schema;
+mod topic;
+mod train_report;
+
+pub use alarm::{ALARM_SCHEMA, AlarmMessage};
+pub use health::{
+    ChannelHealthReport, HEALTH_SCHEMA, HealthMessage, STATUS_SCHEMA, StageReport, StatusMessage,
+    StatusReason, StorageHealthReport,
+};
+#[cfg(feature = "validate")]
+pub use schema::{Checked, InvalidMessage, SchemaError, Validator};
+pub use schema::{Rejection, schema_text};
+pub use topic::{
+    DEFAULT_TOPIC_PREFIX, MessageKind, Topic, TopicError, TopicKind, every_site, topic,
+};
+pub use train_report::{
+    AxleReport, BogieReport, Methods, TRAIN_REPORT_SCHEMA, TrainInfo, TrainReport, Validity,
+    VehicleReport, WheelReport,
+};
+
+/// A new message ID: a UUIDv7 (time-ordered, 74 random bits), so that IDs
+/// are unique across sites without coordination.
+pub fn new_message_id() -> String {
+    uuid::Uuid::now_v7().to_string()
+}
