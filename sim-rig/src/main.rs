@@ -72,28 +72,11 @@ enum Command {
     },
 }
 
-/// The error and its causes, each cause shown once (our error messages
-/// already quote the cause they wrap).
-fn error_chain(e: &anyhow::Error) -> String {
-    let mut out = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if out.contains(&text) {
-            continue;
-        }
-        if !out.is_empty() {
-            out.push_str(": ");
-        }
-        out.push_str(&text);
-    }
-    out
-}
-
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("sim-rig: {}", error_chain(&e));
+            eprintln!("sim-rig: {e:#}");
             ExitCode::FAILURE
         }
     }
@@ -255,7 +238,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             for p in library(&dir).with_context(|| format!("cannot list {}", dir.display()))? {
                 match Scenario::from_file(&p) {
                     Ok(s) => println!("{:<32} {}", name_of(&p), s.purpose),
-                    Err(e) => println!("{:<32} INVALID: {e}", name_of(&p)),
+                    Err(e) => println!("{:<32} INVALID: {:#}", name_of(&p), anyhow::Error::from(e)),
                 }
             }
             Ok(())
