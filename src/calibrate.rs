@@ -20,15 +20,50 @@
 //! enough, independently, for the fit to mean anything.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context as _, bail};
 use nalgebra::{DMatrix, DVector};
 use wayside_acquisition::LoadedSite;
 use wayside_types::payload::{ResultKind, wheel_flags};
 use wayside_types::units::Rail;
 
 use crate::cores::run_log;
+
+/// A reference file's line that is not `run,axle,rail,vertical_kn,lateral_kn`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReferenceError {
+    #[error("line {line}: {what}: {text:?}")]
+    Line {
+        line: usize,
+        what: String,
+        text: String,
+    },
+    #[error("no reference loads")]
+    Empty,
+}
+
+/// Why a calibration could not be made or written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CalibrationError {
+    #[error("cannot read {0}")]
+    Read(PathBuf, #[source] std::io::Error),
+    #[error("in {0}")]
+    Reference(PathBuf, #[source] ReferenceError),
+    /// The log and the reference do not give a fit (what is missing, or
+    /// why the loads cannot be separated).
+    #[error("{0}")]
+    Fit(String),
+    #[error("{0} is not valid TOML")]
+    Toml(PathBuf, #[source] toml_edit::TomlError),
+    #[error("{0}: crosstalk is not a table")]
+    NotATable(PathBuf),
+    #[error("the updated configuration would be invalid")]
+    WouldBeInvalid(#[source] Box<wayside_types::ConfigError>),
+    #[error("cannot write {0}")]
+    Write(PathBuf, #[source] std::io::Error),
+}
 
 /// Fewest wheels per rail a fit accepts.
 pub const MIN_WHEELS: usize = 6;
@@ -50,13 +85,12 @@ pub struct ReferenceLoad {
 
 /// Reads a reference-load CSV (`run,axle,rail,vertical_kn,lateral_kn`; `#`
 /// comments and the header line are skipped).
-pub fn read_reference(path: &Path) -> anyhow::Result<Vec<ReferenceLoad>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    parse_reference(&text).with_context(|| format!("in {}", path.display()))
+pub fn read_reference(path: &Path) -> Result<Vec<ReferenceLoad>, CalibrationError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CalibrationError::Read(path.into(), e))?;
+    parse_reference(&text).map_err(|e| CalibrationError::Reference(path.into(), e))
 }
 
-pub fn parse_reference(text: &str) -> anyhow::Result<Vec<ReferenceLoad>> {
+pub fn parse_reference(text: &str) -> Result<Vec<ReferenceLoad>, ReferenceError> {
     let mut out = Vec::new();
     for (k, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -64,7 +98,11 @@ pub fn parse_reference(text: &str) -> anyhow::Result<Vec<ReferenceLoad>> {
             continue;
         }
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        let bad = |what: &str| anyhow::anyhow!("line {}: {what}: {line:?}", k + 1);
+        let bad = |what: &str| ReferenceError::Line {
+            line: k + 1,
+            what: what.to_string(),
+            text: line.to_string(),
+        };
         if f.len() != 5 {
             return Err(bad("expected run,axle,rail,vertical_kn,lateral_kn"));
         }
@@ -77,7 +115,7 @@ pub fn parse_reference(text: &str) -> anyhow::Result<Vec<ReferenceLoad>> {
             "B" => Rail::B,
             _ => return Err(bad("rail must be A or B")),
         };
-        let num = |s: &str, what: &str| -> anyhow::Result<f64> {
+        let num = |s: &str, what: &str| -> Result<f64, ReferenceError> {
             s.parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
@@ -92,7 +130,7 @@ pub fn parse_reference(text: &str) -> anyhow::Result<Vec<ReferenceLoad>> {
         });
     }
     if out.is_empty() {
-        bail!("no reference loads");
+        return Err(ReferenceError::Empty);
     }
     Ok(out)
 }
@@ -130,7 +168,7 @@ pub fn calibrate(
     site: &LoadedSite,
     log_text: &str,
     reference: &[ReferenceLoad],
-) -> anyhow::Result<Vec<RailFit>> {
+) -> Result<Vec<RailFit>, CalibrationError> {
     let mut raw = site.clone();
     raw.site.crosstalk = Default::default();
     let run = run_log(&raw, log_text);
@@ -155,32 +193,32 @@ pub fn calibrate(
     }
     let runs: std::collections::BTreeSet<u32> = reference.iter().map(|r| r.run).collect();
     if passes.len() < runs.len() {
-        bail!(
+        return Err(CalibrationError::Fit(format!(
             "the log holds {} pass(es), the reference names {} run(s)",
             passes.len(),
             runs.len()
-        );
+        )));
     }
     let mut pairs = Vec::new();
     for r in reference {
         let Some(pass) = passes.get(r.run as usize - 1).filter(|_| r.run >= 1) else {
-            bail!("reference run {} has no pass in the log", r.run);
+            return Err(CalibrationError::Fit(format!("reference run {} has no pass in the log", r.run)));
         };
         let Some(a) = axles.get(&(*pass, r.axle)) else {
-            bail!(
+            return Err(CalibrationError::Fit(format!(
                 "reference run {} axle {}: the pass has no such axle",
                 r.run,
                 r.axle
-            );
+            )));
         };
         let (p_m, q_m, flags) = a[r.rail.index()];
         if flags & wheel_flags::NO_DATA != 0 || !p_m.is_finite() || !q_m.is_finite() {
-            bail!(
+            return Err(CalibrationError::Fit(format!(
                 "run {} axle {} rail {}: the bridges gave no reading (no data on a vertical or lateral bridge)",
                 r.run,
                 r.axle,
                 r.rail.as_str()
-            );
+            )));
         }
         pairs.push(Pair {
             rail: r.rail,
@@ -197,18 +235,18 @@ pub fn calibrate(
         fits.push(fit_rail(rail, &mine)?);
     }
     if fits.is_empty() {
-        bail!("no wheel of the reference could be paired with a measurement");
+        return Err(CalibrationError::Fit(format!("no wheel of the reference could be paired with a measurement")));
     }
     Ok(fits)
 }
 
-fn fit_rail(rail: Rail, pairs: &[&Pair]) -> anyhow::Result<RailFit> {
+fn fit_rail(rail: Rail, pairs: &[&Pair]) -> Result<RailFit, CalibrationError> {
     let n = pairs.len();
     if n < MIN_WHEELS {
-        bail!(
+        return Err(CalibrationError::Fit(format!(
             "rail {}: {n} wheels, at least {MIN_WHEELS} are needed",
             rail.as_str()
-        );
+        )));
     }
     let x = DMatrix::from_fn(n, 3, |i, j| match j {
         0 => pairs[i].reference[0],
@@ -231,10 +269,10 @@ fn fit_rail(rail: Rail, pairs: &[&Pair]) -> anyhow::Result<RailFit> {
         f64::INFINITY
     };
     if condition_number > MAX_CONDITION {
-        bail!(
+        return Err(CalibrationError::Fit(format!(
             "rail {}: the calibration loads do not vary enough, independently (condition number {condition_number:.3e}, at most {MAX_CONDITION}): run the calibration vehicle with varied vertical and lateral wheel loads",
             rail.as_str()
-        );
+        )));
     }
     let svd = x.clone().svd(true, true);
     let mut coef = [[0.0; 3]; 2];
@@ -244,7 +282,7 @@ fn fit_rail(rail: Rail, pairs: &[&Pair]) -> anyhow::Result<RailFit> {
         let y = DVector::from_fn(n, |i, _| pairs[i].measured[k]);
         let beta = svd
             .solve(&y, 1e-12)
-            .map_err(|e| anyhow::anyhow!("rail {}: least squares failed: {e}", rail.as_str()))?;
+            .map_err(|e| CalibrationError::Fit(format!("rail {}: least squares failed: {e}", rail.as_str())))?;
         let resid = &y - &x * &beta;
         rms[k] = (resid.norm_squared() / n as f64).sqrt();
         max[k] = resid.amax();
@@ -252,12 +290,12 @@ fn fit_rail(rail: Rail, pairs: &[&Pair]) -> anyhow::Result<RailFit> {
     }
     let matrix = [[coef[0][0], coef[0][1]], [coef[1][0], coef[1][1]]];
     if matrix[0][0].abs() < 1e-6 || matrix[1][1].abs() < 1e-6 {
-        bail!(
+        return Err(CalibrationError::Fit(format!(
             "rail {}: a bridge does not respond to its own load (gain {:.4} / {:.4})",
             rail.as_str(),
             matrix[0][0],
             matrix[1][1]
-        );
+        )));
     }
     Ok(RailFit {
         rail,
@@ -305,17 +343,17 @@ pub fn report(fits: &[RailFit]) -> String {
 /// Writes the fitted cross-talk into the site configuration file as
 /// `[crosstalk.rail_a]` / `[crosstalk.rail_b]`, keeping the rest of the
 /// file (comments included) as it was.
-pub fn write_crosstalk(config: &Path, fits: &[RailFit], note: &str) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(config)
-        .with_context(|| format!("cannot read {}", config.display()))?;
+pub fn write_crosstalk(config: &Path, fits: &[RailFit], note: &str) -> Result<(), CalibrationError> {
+    let text =
+        std::fs::read_to_string(config).map_err(|e| CalibrationError::Read(config.into(), e))?;
     let mut doc: toml_edit::DocumentMut = text
         .parse()
-        .with_context(|| format!("{} is not valid TOML", config.display()))?;
+        .map_err(|e| CalibrationError::Toml(config.into(), e))?;
     if !doc.contains_key("crosstalk") {
         doc["crosstalk"] = toml_edit::table();
     }
     let Some(table) = doc["crosstalk"].as_table_mut() else {
-        bail!("{}: crosstalk is not a table", config.display());
+        return Err(CalibrationError::NotATable(config.into()));
     };
     for f in fits {
         let key = match f.rail {
@@ -334,11 +372,10 @@ pub fn write_crosstalk(config: &Path, fits: &[RailFit], note: &str) -> anyhow::R
     let out = doc.to_string();
     // Never leave a configuration the daemon would refuse.
     wayside_types::SiteConfig::from_toml_str(&out, config.parent().unwrap_or(Path::new(".")))
-        .map_err(|e| anyhow::anyhow!("the updated configuration would be invalid: {e}"))?;
+        .map_err(|e| CalibrationError::WouldBeInvalid(Box::new(e)))?;
     let tmp = config.with_extension("toml.calibrate-tmp");
-    std::fs::write(&tmp, &out).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, config)
-        .with_context(|| format!("cannot replace {}", config.display()))?;
+    std::fs::write(&tmp, &out).map_err(|e| CalibrationError::Write(tmp.clone(), e))?;
+    std::fs::rename(&tmp, config).map_err(|e| CalibrationError::Write(config.into(), e))?;
     Ok(())
 }
 

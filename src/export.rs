@@ -3,18 +3,32 @@
 
 use std::io::Write;
 
-use anyhow::{Context as _, bail};
-use wayside_storage::{PassFilter, Reader, WheelExportRow};
+use wayside_storage::{PassFilter, Reader, StorageError, WheelExportRow};
+
+/// A time the command line does not understand.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0:?} is not a time: use YYYY-MM-DD or YYYY-MM-DDTHH:MM:SSZ (or an offset like +09:00)")]
+pub struct TimeError(pub String);
+
+/// Why an export failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ExportError {
+    #[error(transparent)]
+    Database(#[from] StorageError),
+    /// An empty selection is refused: a typo in a train number should not
+    /// look like an empty export.
+    #[error("no wheel results match the filter")]
+    Empty,
+    #[error("cannot write the export")]
+    Write(#[source] std::io::Error),
+}
 
 /// Parses a time given on the command line: `YYYY-MM-DD` (midnight UTC), or
 /// `YYYY-MM-DDTHH:MM[:SS[.fff]]` followed by `Z` or an offset `±HH:MM`.
 /// Returns ns since the UNIX epoch.
-pub fn parse_time(text: &str) -> anyhow::Result<i64> {
-    let bad = || {
-        anyhow::anyhow!(
-            "{text:?} is not a time: use YYYY-MM-DD or YYYY-MM-DDTHH:MM:SSZ (or an offset like +09:00)"
-        )
-    };
+pub fn parse_time(text: &str) -> Result<i64, TimeError> {
+    let bad = || TimeError(text.to_string());
     let t = text.trim();
     let (date, rest) = t.split_at(t.len().min(10));
     let d: Vec<&str> = date.split('-').collect();
@@ -110,24 +124,24 @@ pub fn export_wheels(
     filter: &PassFilter,
     format: WheelFormat,
     out: &mut dyn Write,
-) -> anyhow::Result<usize> {
+) -> Result<usize, ExportError> {
     let rows: Vec<WheelExportRow> = reader.wheel_rows(filter)?;
     if rows.is_empty() {
-        bail!("no wheel results match the filter");
+        return Err(ExportError::Empty);
     }
     match format {
         WheelFormat::Csv => {
-            writeln!(out, "{}", WheelExportRow::CSV_HEADER).context("cannot write the export")?;
+            writeln!(out, "{}", WheelExportRow::CSV_HEADER).map_err(ExportError::Write)?;
             for r in &rows {
-                writeln!(out, "{}", r.csv_line()).context("cannot write the export")?;
+                writeln!(out, "{}", r.csv_line()).map_err(ExportError::Write)?;
             }
         }
         WheelFormat::Json => {
-            serde_json::to_writer_pretty(&mut *out, &rows).context("cannot write the export")?;
-            writeln!(out).context("cannot write the export")?;
+            serde_json::to_writer_pretty(&mut *out, &rows).map_err(|e| ExportError::Write(e.into()))?;
+            writeln!(out).map_err(ExportError::Write)?;
         }
     }
-    out.flush().context("cannot write the export")?;
+    out.flush().map_err(ExportError::Write)?;
     Ok(rows.len())
 }
 

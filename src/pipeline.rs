@@ -8,7 +8,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context as _, anyhow, bail};
 use wayside_acquisition::{
     AcquisitionOptions, AcquisitionStats, CandumpSource, FrameSource, IioSource, LoadedSite,
     MergedSource, Pace, SocketCanSource,
@@ -47,7 +46,62 @@ pub struct Counters {
     pub analysed: Arc<AtomicBool>,
 }
 
-type StageResult = anyhow::Result<Option<AcquisitionStats>>;
+/// A stage's own error, whichever stage it is.
+pub type StageCause = Box<dyn std::error::Error + Send + Sync>;
+
+/// Why the pipeline, or one of its stages, stopped.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PipelineError {
+    #[error("cannot start the {0} thread")]
+    Thread(Stage, #[source] std::io::Error),
+    #[error("the {0} stage panicked")]
+    Panicked(Stage),
+    #[error("the {0} stage failed")]
+    Stage(Stage, #[source] StageCause),
+    #[error("stages still draining {secs} s after the stop: {stages}")]
+    StillDraining { secs: f64, stages: String },
+    #[error("cannot read candump log {0}: no such file")]
+    NoLog(PathBuf),
+    #[error("the analysers stopped before the end of the stream")]
+    AnalysersStopped,
+    #[error("storage stopped before every result was stored")]
+    StorageStopped,
+    #[error("storage did not store every result within 120 s")]
+    StorageTimeout,
+    #[error("reading the replay's database")]
+    Database(#[from] wayside_storage::StorageError),
+    /// The replay's own failure, and storage's, which had a cause of its own.
+    #[error("{}; and {}", chain(.first), chain(.storage))]
+    AndStorage {
+        first: Box<PipelineError>,
+        storage: Box<PipelineError>,
+    },
+}
+
+/// An error and its causes on one line (`a: b: c`), as `{:#}` prints an
+/// `anyhow` chain: for the one error that reports two failures.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
+}
+
+/// The innermost cause of an error.
+fn root_cause(e: &dyn std::error::Error) -> String {
+    let mut e = e;
+    while let Some(c) = e.source() {
+        e = c;
+    }
+    e.to_string()
+}
+
+type StageResult = Result<Option<AcquisitionStats>, PipelineError>;
 
 /// Removes what crashed stages of the namespace left in iceoryx2 (logged).
 pub fn clean_dead_nodes(namespace: &str) {
@@ -69,13 +123,13 @@ pub fn spawn_stage(
     cfg: &PipelineConfig,
     counters: &Counters,
     stop: Arc<AtomicBool>,
-) -> anyhow::Result<JoinHandle<StageResult>> {
+) -> Result<JoinHandle<StageResult>, PipelineError> {
     let cfg = cfg.clone();
     let counters = counters.clone();
     std::thread::Builder::new()
         .name(stage.name().to_string())
         .spawn(move || run_stage(stage, &cfg, &counters, stop))
-        .with_context(|| format!("cannot start the {stage} thread"))
+        .map_err(|e| PipelineError::Thread(stage, e))
 }
 
 /// Runs one stage in the calling thread until it ends.
@@ -85,6 +139,15 @@ pub fn run_stage(
     counters: &Counters,
     stop: Arc<AtomicBool>,
 ) -> StageResult {
+    run_stage_inner(stage, cfg, counters, stop).map_err(|e| PipelineError::Stage(stage, e))
+}
+
+fn run_stage_inner(
+    stage: Stage,
+    cfg: &PipelineConfig,
+    counters: &Counters,
+    stop: Arc<AtomicBool>,
+) -> Result<Option<AcquisitionStats>, StageCause> {
     let site = &cfg.site.site;
     let ns = cfg.namespace.clone();
     let wait = Duration::from_secs(30);
@@ -143,7 +206,7 @@ pub fn run_stage(
 }
 
 /// The site's live inputs: its CAN buses, its IIO devices, or both.
-fn live_source(site: &LoadedSite) -> anyhow::Result<Box<dyn FrameSource>> {
+fn live_source(site: &LoadedSite) -> Result<Box<dyn FrameSource>, StageCause> {
     let wire = &site.wire;
     let can = !wire.groups.is_empty() || wire.beacon.is_some();
     let iio = !wire.iio_groups.is_empty();
@@ -161,21 +224,22 @@ fn live_source(site: &LoadedSite) -> anyhow::Result<Box<dyn FrameSource>> {
 }
 
 fn join(name: Stage, h: JoinHandle<StageResult>) -> StageResult {
-    h.join()
-        .map_err(|_| anyhow!("the {name} stage panicked"))?
-        .with_context(|| format!("the {name} stage failed"))
+    h.join().map_err(|_| PipelineError::Panicked(name))?
 }
 
 /// Runs every stage as a thread of this process until a signal (or, with
 /// `exit_on_end_of_stream`, the end of the log).
-pub fn run_all(cfg: &PipelineConfig) -> anyhow::Result<()> {
+pub fn run_all(cfg: &PipelineConfig) -> Result<(), PipelineError> {
     run_all_within(cfg, Duration::from_secs(30))
 }
 
 /// [`run_all`], with the drain after a stop bounded: stages still running
 /// `shutdown_limit` after the first one ended are named in the error and
 /// left behind (the process exits).
-pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> anyhow::Result<()> {
+pub fn run_all_within(
+    cfg: &PipelineConfig,
+    shutdown_limit: Duration,
+) -> Result<(), PipelineError> {
     let stop = Arc::new(AtomicBool::new(false));
     let counters = Counters::default();
     let mut handles = Vec::new();
@@ -200,7 +264,7 @@ pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> anyhow:
             }
             Ok(_) => {}
             Err(e) => {
-                tracing::error!("{e:#}");
+                tracing::error!("{}", chain(&e));
                 first_error.get_or_insert(e);
             }
         }
@@ -217,15 +281,14 @@ pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> anyhow:
         .map(|(n, _)| n.name())
         .collect();
     if !stuck.is_empty() {
-        bail!(
-            "stages still draining {} s after the stop: {}",
-            shutdown_limit.as_secs_f64(),
-            stuck.join(", ")
-        );
+        return Err(PipelineError::StillDraining {
+            secs: shutdown_limit.as_secs_f64(),
+            stages: stuck.join(", "),
+        });
     }
     for (name, h) in handles {
         if let Err(e) = join(name, h) {
-            tracing::error!("{e:#}");
+            tracing::error!("{}", chain(&e));
             first_error.get_or_insert(e);
         }
     }
@@ -256,10 +319,10 @@ pub fn replay(
     log: &Path,
     namespace: &str,
     ack_timeout: Duration,
-) -> anyhow::Result<ReplayOutcome> {
+) -> Result<ReplayOutcome, PipelineError> {
     let started = Instant::now();
     if !log.exists() {
-        bail!("cannot read candump log {}: no such file", log.display());
+        return Err(PipelineError::NoLog(log.to_path_buf()));
     }
     let cfg = PipelineConfig {
         site: site.clone(),
@@ -293,7 +356,7 @@ pub fn replay(
     fn join_finished(
         upstream: &mut [(Stage, Option<JoinHandle<StageResult>>)],
         acq: &mut AcquisitionStats,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), PipelineError> {
         for (name, h) in upstream.iter_mut() {
             if let Some(h) = h.take_if(|h| h.is_finished())
                 && let Some(stats) = join(*name, h)?
@@ -303,14 +366,14 @@ pub fn replay(
         }
         Ok(())
     }
-    let result = (|| -> anyhow::Result<()> {
+    let result = (|| -> Result<(), PipelineError> {
         // The analysers raise `analysed` once they have sent the
         // end-of-stream marker; storage raises `drained` once it is stored.
         while !counters.analysed.load(Ordering::SeqCst) {
             join_finished(&mut upstream, &mut acq)?;
             // (Raised just before they ended, after the loop's test.)
             if upstream[2].1.is_none() && !counters.analysed.load(Ordering::SeqCst) {
-                bail!("the analysers stopped before the end of the stream");
+                return Err(PipelineError::AnalysersStopped);
             }
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -318,10 +381,10 @@ pub fn replay(
         while !counters.drained.load(Ordering::SeqCst) {
             join_finished(&mut upstream, &mut acq)?;
             if storage.is_finished() {
-                bail!("storage stopped before every result was stored");
+                return Err(PipelineError::StorageStopped);
             }
             if Instant::now() > deadline {
-                bail!("storage did not store every result within 120 s");
+                return Err(PipelineError::StorageTimeout);
             }
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -340,9 +403,10 @@ pub fn replay(
         // Say why storage stopped too, if it did for a cause of its own
         // (a bad namespace stops every stage for the same one).
         return Err(match stored {
-            Err(cause) if cause.root_cause().to_string() != e.root_cause().to_string() => {
-                anyhow!("{e:#}; and {cause:#}")
-            }
+            Err(cause) if root_cause(&cause) != root_cause(&e) => PipelineError::AndStorage {
+                first: Box::new(e),
+                storage: Box::new(cause),
+            },
             _ => e,
         });
     }

@@ -5,9 +5,8 @@
 //! first alarmed wheel. SVG or PNG, by the output's extension.
 
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context as _, anyhow, bail};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use wayside_storage::{AlarmRow, PassPlotData, Reader, StoredWindow};
@@ -29,6 +28,24 @@ pub struct PlotOutcome {
     pub raw_windows: usize,
 }
 
+/// Why a pass could not be drawn.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlotError {
+    #[error("--out {0}: the file must end in .svg or .png")]
+    Extension(PathBuf),
+    #[error(transparent)]
+    Database(#[from] wayside_storage::StorageError),
+    #[error("no pass {0:?} in the database (or the prefix matches several)")]
+    NoPass(String),
+    /// The drawing backend's error, as its text (its type depends on the
+    /// backend and borrows the drawing area).
+    #[error("drawing failed: {0}")]
+    Draw(String),
+    #[error("cannot write {0}")]
+    Write(PathBuf, #[source] std::io::Error),
+}
+
 /// Draws pass `pass` (its ID or a unique prefix) of the database `reader`
 /// into `out` (`.svg` or `.png`).
 pub fn plot_pass(
@@ -36,33 +53,33 @@ pub fn plot_pass(
     site: &SiteConfig,
     pass: &str,
     out: &Path,
-) -> anyhow::Result<PlotOutcome> {
+) -> Result<PlotOutcome, PlotError> {
     let ext = out
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
     if !matches!(ext.as_deref(), Some("svg" | "png")) {
-        bail!("--out {}: the file must end in .svg or .png", out.display());
+        return Err(PlotError::Extension(out.into()));
     }
-    let data = reader.plot_data(site, pass)?.ok_or_else(|| {
-        anyhow!("no pass {pass:?} in the database (or the prefix matches several)")
-    })?;
+    let data = reader
+        .plot_data(site, pass)?
+        .ok_or_else(|| PlotError::NoPass(pass.to_string()))?;
     let drawn = match ext.as_deref() {
         Some("png") => {
             let root = BitMapBackend::new(out, SIZE).into_drawing_area();
-            let n = draw(&root, &data, site).map_err(|e| anyhow!("{e}"))?;
-            root.present().map_err(|e| anyhow!("{e}"))?;
+            let n = draw(&root, &data, site).map_err(|e| PlotError::Draw(e.to_string()))?;
+            root.present().map_err(|e| PlotError::Draw(e.to_string()))?;
             n
         }
         _ => {
             let root = SVGBackend::new(out, SIZE).into_drawing_area();
-            let n = draw(&root, &data, site).map_err(|e| anyhow!("{e}"))?;
-            root.present().map_err(|e| anyhow!("{e}"))?;
+            let n = draw(&root, &data, site).map_err(|e| PlotError::Draw(e.to_string()))?;
+            root.present().map_err(|e| PlotError::Draw(e.to_string()))?;
             n
         }
     };
     // Some backends report write errors only on present; make sure the file is there.
-    std::fs::metadata(out).with_context(|| format!("cannot write {}", out.display()))?;
+    std::fs::metadata(out).map_err(|e| PlotError::Write(out.into(), e))?;
     Ok(PlotOutcome {
         pass_id: data.pass.pass_id.clone(),
         traces: drawn.0,

@@ -20,9 +20,10 @@ use wayside_types::liveness::{self, Stage};
 pub enum NotifyError {
     #[error("NOTIFY_SOCKET {0:?} is not a socket path or @abstract name")]
     BadAddress(String),
-    #[error("cannot send to NOTIFY_SOCKET {path}: {source}")]
+    #[error("cannot send to NOTIFY_SOCKET {path}")]
     Send {
         path: String,
+        #[source]
         source: std::io::Error,
     },
 }
@@ -272,14 +273,16 @@ pub fn target_file() -> String {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum InstallError {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Read {
         path: PathBuf,
+        #[source]
         source: std::io::Error,
     },
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Write {
         path: PathBuf,
+        #[source]
         source: std::io::Error,
     },
     #[error("{0}")]
