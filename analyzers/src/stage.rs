@@ -4,9 +4,16 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use iceoryx2::node::Node;
+use iceoryx2::port::update_connections::UpdateConnections as _;
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use wayside_types::config::SiteConfig;
 use wayside_types::payload::{DetectorEvent, ResultKind, ResultMessage, SampleBlock};
-use wayside_types::services::{self, DETECTOR_EVENTS, DropCounter, PortError, RESULTS, SAMPLES};
+use wayside_types::services::{
+    self, BellListener, DETECTOR_EVENTS, DetectorSubscriber, DropCounter, PortError, RESULTS,
+    ResultPublisher, Ringer, SAMPLES, SampleSubscriber, StageReporter, Svc,
+};
 
 use crate::analyzer::{Analyzer, AnalyzerStats};
 
@@ -32,10 +39,23 @@ pub struct StageOptions {
 pub enum AnalyzerStageError {
     #[error(transparent)]
     Port(#[from] PortError),
-    #[error("iceoryx2 {service}: {detail}")]
-    Transport {
+    #[error("cannot receive from iceoryx2 service {service}")]
+    Receive {
         service: &'static str,
-        detail: String,
+        #[source]
+        source: ReceiveError,
+    },
+    #[error("cannot loan a sample on iceoryx2 service {service}")]
+    Loan {
+        service: &'static str,
+        #[source]
+        source: LoanError,
+    },
+    #[error("cannot send on iceoryx2 service {service}")]
+    Send {
+        service: &'static str,
+        #[source]
+        source: SendError,
     },
 }
 
@@ -45,36 +65,7 @@ pub fn run(
     options: &StageOptions,
     stop: Arc<AtomicBool>,
 ) -> Result<AnalyzerStats, AnalyzerStageError> {
-    let err = |service: &'static str| {
-        move |e: String| AnalyzerStageError::Transport { service, detail: e }
-    };
-    let node = services::create_node(&options.namespace, "analyzers")?;
-    let samples_svc = services::open_edge::<SampleBlock>(&node, &SAMPLES)?;
-    let events_svc = services::open_edge::<DetectorEvent>(&node, &DETECTOR_EVENTS)?;
-    let results_svc = services::open_edge::<ResultMessage>(&node, &RESULTS)?;
-    let samples = services::subscriber(&samples_svc, &SAMPLES)?;
-    let events = services::subscriber(&events_svc, &DETECTOR_EVENTS)?;
-    let drops = Arc::new(DropCounter::default());
-    let results = services::publisher(&results_svc, &RESULTS, stop.clone(), drops.clone())?;
-    let bell = services::ringer(&node, &services::STORAGE_BELL)?;
-    // Rung by the detector after events: blocks are of no use before an
-    // event asks for them, so they wait in the queue (see `idle` below).
-    let events_bell = services::bell_listener(&node, &services::EVENTS_BELL)?;
-    // Rung by acquisition once a round: heard only while an event waits
-    // for samples still to come (a bell nobody waits on costs its ringer
-    // no wake-up, and keeps one ring for the next wait).
-    let samples_bell = services::bell_listener(&node, &services::SAMPLES_BELL)?;
-    let mut report = services::StageReporter::new(
-        &node,
-        wayside_types::liveness::Stage::Analyzers,
-        stop.clone(),
-    )?;
-    use iceoryx2::port::update_connections::UpdateConnections as _;
-    let _ = samples.update_connections();
-    let _ = events.update_connections();
-    services::wait_for_subscribers(&node, &results_svc, 1, options.wait_for_consumers, &stop);
-    let _ = results.update_connections();
-
+    let mut ports = Ports::open(options, &stop)?;
     let mut an = Analyzer::new(site);
     let mut out = Vec::new();
     let mut ended = false;
@@ -84,69 +75,19 @@ pub fn run(
     // After a stop, the end of the stream brings the last pass's results.
     while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::Analyzers);
-        let mut busy = false;
-        // Samples first: an event is only complete once its samples are in.
-        for _ in 0..256 {
-            let Some(s) = samples
-                .receive()
-                .map_err(|e| err(SAMPLES.name)(format!("{e:?}")))?
-            else {
-                break;
-            };
-            busy = true;
-            report.health.received += 1;
-            poll.took(1);
-            an.push_block(s.payload(), &mut out);
+        let busy = ports.receive(&mut an, &mut poll, &mut out)?;
+        ports.publish(&mut out, &mut ended)?;
+        if ports.report.due() {
+            ports.report.health.backlog = an.pending_events() as u64;
+            ports.report.health.dropped = ports.drops.dropped.load(Ordering::Relaxed);
         }
-        while let Some(e) = events
-            .receive()
-            .map_err(|e| err(DETECTOR_EVENTS.name)(format!("{e:?}")))?
-        {
-            busy = true;
-            an.push_event(e.payload(), &mut out);
-        }
-        // Storage is woken for what goes on to the depot (alarms, train
-        // reports) and for the end of a stream; per-axle and per-vehicle
-        // results wait in its queue for its next turn (100 ms at most).
-        let urgent = out.iter().any(|r| {
-            matches!(
-                r.result_kind(),
-                Some(ResultKind::Alarm | ResultKind::Pass | ResultKind::EndOfStream)
-            )
-        });
-        report.health.sent += out.len() as u64;
-        for r in out.drain(..) {
-            // (A restarted acquisition stage streams on after its marker.)
-            ended = r.result_kind() == Some(ResultKind::EndOfStream);
-            if r.result_kind() == Some(ResultKind::Pass)
-                && r.flags & wayside_types::payload::result_flags::IMPLAUSIBLE_LOADS != 0
-            {
-                tracing::warn!(
-                    pass_id = %uuid::Uuid::from_bytes(r.pass_id),
-                    "some axles of the train read, both wheels together, less than the detection threshold on the bridges that detected them: the samples' timing or the wiring has gone wrong; their loads are flagged implausible and the report is not valid"
-                );
-            }
-            let s = results
-                .loan_uninit()
-                .map_err(|e| err(RESULTS.name)(format!("{e:?}")))?;
-            s.write_payload(r)
-                .send()
-                .map_err(|e| err(RESULTS.name)(format!("{e:?}")))?;
-        }
-        if urgent {
-            bell.ring();
-        }
-        if report.due() {
-            report.health.backlog = an.pending_events() as u64;
-            report.health.dropped = drops.dropped.load(Ordering::Relaxed);
-        }
-        report.publish_if_due();
+        ports.report.publish_if_due();
         if ended && options.exit_on_end_of_stream {
             break;
         }
         if !busy {
             // A storage stage that (re)started gets the publisher's history now.
-            let _ = results.update_connections();
+            let _ = ports.results.update_connections();
         }
         if !busy {
             // An event waiting for samples still to come: until the next
@@ -156,9 +97,13 @@ pub fn run(
             // 2 ms poll).
             let idle = poll.sleep();
             if an.pending_events() > 0 {
-                shutdown.idle_on(&node, &samples_bell, idle.min(services::BELL_IDLE));
+                shutdown.idle_on(
+                    &ports.node,
+                    &ports.samples_bell,
+                    idle.min(services::BELL_IDLE),
+                );
             } else {
-                shutdown.idle_on(&node, &events_bell, idle);
+                shutdown.idle_on(&ports.node, &ports.events_bell, idle);
             }
         }
     }
@@ -167,8 +112,9 @@ pub fn run(
             flag.store(true, Ordering::SeqCst);
         }
         // Until storage has taken the last results.
-        let left =
-            services::linger_for_consumers(&node, || services::subscriber_count(&results_svc));
+        let left = services::linger_for_consumers(&ports.node, || {
+            services::subscriber_count(&ports.results_svc)
+        });
         if !left {
             tracing::debug!("ended with consumers still subscribed after the drain limit");
         }
@@ -180,4 +126,153 @@ pub fn run(
         "analysers stopped"
     );
     Ok(stats)
+}
+
+/// The stage's iceoryx2 node, services and ports. Declared in the reverse
+/// of the order they are opened in, so that they close as the stage's
+/// locals once did: the ports before their services, the node last.
+struct Ports {
+    report: StageReporter,
+    /// Rung by acquisition once a round: heard only while an event waits
+    /// for samples still to come (a bell nobody waits on costs its ringer
+    /// no wake-up, and keeps one ring for the next wait).
+    samples_bell: BellListener,
+    /// Rung by the detector after events: blocks are of no use before an
+    /// event asks for them, so they wait in the queue (see `run`'s idle).
+    events_bell: BellListener,
+    bell: Ringer,
+    results: ResultPublisher,
+    drops: Arc<DropCounter>,
+    events: DetectorSubscriber,
+    samples: SampleSubscriber,
+    results_svc: PortFactory<Svc, ResultMessage, ()>,
+    _events_svc: PortFactory<Svc, DetectorEvent, ()>,
+    _samples_svc: PortFactory<Svc, SampleBlock, ()>,
+    node: Node<Svc>,
+}
+
+impl Ports {
+    /// Opens the ports and waits (up to the options' limit) for storage to
+    /// subscribe to the results.
+    fn open(options: &StageOptions, stop: &Arc<AtomicBool>) -> Result<Ports, AnalyzerStageError> {
+        let node = services::create_node(&options.namespace, "analyzers")?;
+        let samples_svc = services::open_edge::<SampleBlock>(&node, &SAMPLES)?;
+        let events_svc = services::open_edge::<DetectorEvent>(&node, &DETECTOR_EVENTS)?;
+        let results_svc = services::open_edge::<ResultMessage>(&node, &RESULTS)?;
+        let samples = services::subscriber(&samples_svc, &SAMPLES)?;
+        let events = services::subscriber(&events_svc, &DETECTOR_EVENTS)?;
+        let drops = Arc::new(DropCounter::default());
+        let results = services::publisher(&results_svc, &RESULTS, stop.clone(), drops.clone())?;
+        let bell = services::ringer(&node, &services::STORAGE_BELL)?;
+        let events_bell = services::bell_listener(&node, &services::EVENTS_BELL)?;
+        let samples_bell = services::bell_listener(&node, &services::SAMPLES_BELL)?;
+        let report = StageReporter::new(
+            &node,
+            wayside_types::liveness::Stage::Analyzers,
+            stop.clone(),
+        )?;
+        let _ = samples.update_connections();
+        let _ = events.update_connections();
+        services::wait_for_subscribers(&node, &results_svc, 1, options.wait_for_consumers, stop);
+        let _ = results.update_connections();
+        Ok(Ports {
+            report,
+            samples_bell,
+            events_bell,
+            bell,
+            results,
+            drops,
+            events,
+            samples,
+            results_svc,
+            _events_svc: events_svc,
+            _samples_svc: samples_svc,
+            node,
+        })
+    }
+
+    /// Gives the analyser what came: samples first (an event is only
+    /// complete once its samples are in), then events; whether anything
+    /// came.
+    fn receive(
+        &mut self,
+        an: &mut Analyzer,
+        poll: &mut services::SamplePoll,
+        out: &mut Vec<ResultMessage>,
+    ) -> Result<bool, AnalyzerStageError> {
+        let mut busy = false;
+        for _ in 0..256 {
+            let Some(s) = self
+                .samples
+                .receive()
+                .map_err(|source| AnalyzerStageError::Receive {
+                    service: SAMPLES.name,
+                    source,
+                })?
+            else {
+                break;
+            };
+            busy = true;
+            self.report.health.received += 1;
+            poll.took(1);
+            an.push_block(s.payload(), out);
+        }
+        while let Some(e) = self
+            .events
+            .receive()
+            .map_err(|source| AnalyzerStageError::Receive {
+                service: DETECTOR_EVENTS.name,
+                source,
+            })?
+        {
+            busy = true;
+            an.push_event(e.payload(), out);
+        }
+        Ok(busy)
+    }
+
+    /// Publishes the results in `out` (emptying it); `ended` says whether
+    /// the last of them was the end-of-stream marker.
+    fn publish(
+        &mut self,
+        out: &mut Vec<ResultMessage>,
+        ended: &mut bool,
+    ) -> Result<(), AnalyzerStageError> {
+        // Storage is woken for what goes on to the depot (alarms, train
+        // reports) and for the end of a stream; per-axle and per-vehicle
+        // results wait in its queue for its next turn (100 ms at most).
+        let urgent = out.iter().any(|r| {
+            matches!(
+                r.result_kind(),
+                Some(ResultKind::Alarm | ResultKind::Pass | ResultKind::EndOfStream)
+            )
+        });
+        self.report.health.sent += out.len() as u64;
+        for r in out.drain(..) {
+            // (A restarted acquisition stage streams on after its marker.)
+            *ended = r.result_kind() == Some(ResultKind::EndOfStream);
+            if r.result_kind() == Some(ResultKind::Pass)
+                && r.flags & wayside_types::payload::result_flags::IMPLAUSIBLE_LOADS != 0
+            {
+                tracing::warn!(
+                    pass_id = %uuid::Uuid::from_bytes(r.pass_id),
+                    "some axles of the train read, both wheels together, less than the detection threshold on the bridges that detected them: the samples' timing or the wiring has gone wrong; their loads are flagged implausible and the report is not valid"
+                );
+            }
+            let loan = |source| AnalyzerStageError::Loan {
+                service: RESULTS.name,
+                source,
+            };
+            let send = |source| AnalyzerStageError::Send {
+                service: RESULTS.name,
+                source,
+            };
+            let s = self.results.loan_uninit().map_err(loan)?;
+            s.write_payload(r).send().map_err(send)?;
+        }
+        if urgent {
+            self.bell.ring();
+        }
+        Ok(())
+    }
 }
