@@ -162,27 +162,38 @@ pub const STAGE_HEALTH: Edge = Edge {
 };
 
 /// Errors while setting up iceoryx2 ports.
+/// An iceoryx2 error of whichever operation failed (their types differ by
+/// operation), kept as the cause of a [`PortError`].
+pub type IceoryxError = Box<dyn std::error::Error + Send + Sync>;
+
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PortError {
     #[error("invalid iceoryx2 namespace {0:?} (use letters, digits, '-' and '_')")]
     Namespace(String),
-    #[error("cannot create iceoryx2 node {name:?}: {detail}")]
-    Node { name: String, detail: String },
-    #[error("cannot open iceoryx2 service {service}: {detail}")]
+    #[error("cannot create iceoryx2 node {name:?}")]
+    Node {
+        name: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error("cannot open iceoryx2 service {service}")]
     Service {
         service: &'static str,
-        detail: String,
+        #[source]
+        source: IceoryxError,
     },
-    #[error("cannot create a port on {service}: {detail}")]
+    #[error("cannot create a port on {service}")]
     Port {
         service: &'static str,
-        detail: String,
+        #[source]
+        source: IceoryxError,
     },
-    #[error("cannot open the bell {bell} (file {path}): {source}")]
+    #[error("cannot open the bell {bell} (file {path})")]
     Bell {
         bell: &'static str,
         path: std::path::PathBuf,
+        #[source]
         source: std::io::Error,
     },
 }
@@ -210,7 +221,7 @@ pub fn create_node(namespace: &str, stage: &str) -> Result<Node<Svc>, PortError>
     let cfg = iceoryx_config(namespace)?;
     let name = NodeName::new(stage).map_err(|e| PortError::Node {
         name: stage.to_string(),
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     })?;
     NodeBuilder::new()
         .name(&name)
@@ -218,7 +229,7 @@ pub fn create_node(namespace: &str, stage: &str) -> Result<Node<Svc>, PortError>
         .create::<Svc>()
         .map_err(|e| PortError::Node {
             name: stage.to_string(),
-            detail: format!("{e:?}"),
+            source: Box::new(e),
         })
 }
 
@@ -256,7 +267,7 @@ pub fn clean_dead_nodes(namespace: &str) -> Result<Cleanup, PortError> {
     })
     .map_err(|e| PortError::Node {
         name: "cleanup".into(),
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     })?;
     Ok(c)
 }
@@ -283,14 +294,14 @@ pub fn open_edge<T: Debug + ZeroCopySend>(
 fn service_name(name: &'static str) -> Result<ServiceName, PortError> {
     name.try_into().map_err(|e| PortError::Service {
         service: name,
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     })
 }
 
 /// Runs `open` until it succeeds, for about a second: another stage
 /// creating (or the last one removing) a service at the same moment makes
 /// `open_or_create` fail transiently (seen as `DoesNotExist` under load).
-fn open_or_create_retrying<F, E: Debug>(
+fn open_or_create_retrying<F, E: std::error::Error + Send + Sync + 'static>(
     service: &'static str,
     mut open: impl FnMut() -> Result<F, E>,
 ) -> Result<F, PortError> {
@@ -301,7 +312,7 @@ fn open_or_create_retrying<F, E: Debug>(
             Err(e) if attempt >= 50 => {
                 return Err(PortError::Service {
                     service,
-                    detail: format!("{e:?}"),
+                    source: Box::new(e),
                 });
             }
             Err(_) => {
@@ -533,7 +544,7 @@ pub fn publisher<T: Debug + ZeroCopySend>(
     };
     builder.create().map_err(|e| PortError::Port {
         service: edge.name,
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     })
 }
 
@@ -548,7 +559,7 @@ pub fn subscriber<T: Debug + ZeroCopySend>(
         .create()
         .map_err(|e| PortError::Port {
             service: edge.name,
-            detail: format!("{e:?}"),
+            source: Box::new(e),
         })
 }
 
