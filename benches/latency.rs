@@ -491,9 +491,7 @@ fn main() -> anyhow::Result<()> {
         let mut s = site.clone();
         s.site
             .override_data_dir(tmp.path().join(format!("data-{k}-{name}")));
-        s.site
-            .override_broker(&broker.url())
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        s.site.override_broker(&broker.url())?;
         let ns = format!("lat-{}-{k}", std::process::id());
         let (a, r) = run_scenario(&s, &log, &truth, &inbox, &ns)?;
         let mut sorted: Vec<f64> = a.iter().filter(|x| x.0).map(|x| x.1).collect();

@@ -150,9 +150,7 @@ fn timed_replay(
 ) -> anyhow::Result<(u64, f64, f64)> {
     let mut s = site.clone();
     s.site.override_data_dir(data_dir);
-    s.site
-        .override_broker(&broker.url())
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    s.site.override_broker(&broker.url())?;
     let t = Instant::now();
     let c0 = cpu_s();
     let out = pipeline::replay(&s, log, ns, Duration::from_secs(60))?;

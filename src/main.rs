@@ -411,9 +411,7 @@ fn load(path: Option<&Path>, common: &Common) -> anyhow::Result<LoadedSite> {
         site.site.override_data_dir(dir.clone());
     }
     if let Some(url) = &common.broker {
-        site.site
-            .override_broker(url)
-            .map_err(|e| anyhow::anyhow!("--broker: {e}"))?;
+        site.site.override_broker(url).context("--broker")?;
     }
     Ok(site)
 }
@@ -826,8 +824,7 @@ fn depot(args: DepotArgs) -> anyhow::Result<u8> {
     let (Some(url), Some(db)) = (args.broker, args.db) else {
         bail!("--broker and --db are required");
     };
-    let broker =
-        wayside_types::config::parse_broker(&url).map_err(|e| anyhow::anyhow!("--broker: {e}"))?;
+    let broker = wayside_types::config::parse_broker(&url).context("--broker")?;
     let mut o = DepotOptions::new(broker, db);
     o.client_id = args.client_id;
     o.topic_filter = args.topic;
