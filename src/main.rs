@@ -305,7 +305,7 @@ fn load(path: Option<&Path>, common: &Common) -> anyhow::Result<LoadedSite> {
     if let Some(url) = &common.broker {
         site.site
             .override_broker(url)
-            .map_err(|e| anyhow::anyhow!("--broker: {e}"))?;
+            .context("--broker")?;
     }
     Ok(site)
 }
