@@ -202,13 +202,15 @@ pub fn calibrate(
     let mut pairs = Vec::new();
     for r in reference {
         let Some(pass) = passes.get(r.run as usize - 1).filter(|_| r.run >= 1) else {
-            return Err(CalibrationError::Fit(format!("reference run {} has no pass in the log", r.run)));
+            return Err(CalibrationError::Fit(format!(
+                "reference run {} has no pass in the log",
+                r.run
+            )));
         };
         let Some(a) = axles.get(&(*pass, r.axle)) else {
             return Err(CalibrationError::Fit(format!(
                 "reference run {} axle {}: the pass has no such axle",
-                r.run,
-                r.axle
+                r.run, r.axle
             )));
         };
         let (p_m, q_m, flags) = a[r.rail.index()];
@@ -235,7 +237,9 @@ pub fn calibrate(
         fits.push(fit_rail(rail, &mine)?);
     }
     if fits.is_empty() {
-        return Err(CalibrationError::Fit(format!("no wheel of the reference could be paired with a measurement")));
+        return Err(CalibrationError::Fit(format!(
+            "no wheel of the reference could be paired with a measurement"
+        )));
     }
     Ok(fits)
 }
@@ -280,9 +284,9 @@ fn fit_rail(rail: Rail, pairs: &[&Pair]) -> Result<RailFit, CalibrationError> {
     let mut max = [0.0; 2];
     for (k, c) in coef.iter_mut().enumerate() {
         let y = DVector::from_fn(n, |i, _| pairs[i].measured[k]);
-        let beta = svd
-            .solve(&y, 1e-12)
-            .map_err(|e| CalibrationError::Fit(format!("rail {}: least squares failed: {e}", rail.as_str())))?;
+        let beta = svd.solve(&y, 1e-12).map_err(|e| {
+            CalibrationError::Fit(format!("rail {}: least squares failed: {e}", rail.as_str()))
+        })?;
         let resid = &y - &x * &beta;
         rms[k] = (resid.norm_squared() / n as f64).sqrt();
         max[k] = resid.amax();
@@ -343,7 +347,11 @@ pub fn report(fits: &[RailFit]) -> String {
 /// Writes the fitted cross-talk into the site configuration file as
 /// `[crosstalk.rail_a]` / `[crosstalk.rail_b]`, keeping the rest of the
 /// file (comments included) as it was.
-pub fn write_crosstalk(config: &Path, fits: &[RailFit], note: &str) -> Result<(), CalibrationError> {
+pub fn write_crosstalk(
+    config: &Path,
+    fits: &[RailFit],
+    note: &str,
+) -> Result<(), CalibrationError> {
     let text =
         std::fs::read_to_string(config).map_err(|e| CalibrationError::Read(config.into(), e))?;
     let mut doc: toml_edit::DocumentMut = text

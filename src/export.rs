@@ -137,7 +137,8 @@ pub fn export_wheels(
             }
         }
         WheelFormat::Json => {
-            serde_json::to_writer_pretty(&mut *out, &rows).map_err(|e| ExportError::Write(e.into()))?;
+            serde_json::to_writer_pretty(&mut *out, &rows)
+                .map_err(|e| ExportError::Write(e.into()))?;
             writeln!(out).map_err(ExportError::Write)?;
         }
     }

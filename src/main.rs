@@ -303,9 +303,7 @@ fn load(path: Option<&Path>, common: &Common) -> anyhow::Result<LoadedSite> {
         site.site.override_data_dir(dir.clone());
     }
     if let Some(url) = &common.broker {
-        site.site
-            .override_broker(url)
-            .context("--broker")?;
+        site.site.override_broker(url).context("--broker")?;
     }
     Ok(site)
 }

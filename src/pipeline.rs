@@ -236,10 +236,7 @@ pub fn run_all(cfg: &PipelineConfig) -> Result<(), PipelineError> {
 /// [`run_all`], with the drain after a stop bounded: stages still running
 /// `shutdown_limit` after the first one ended are named in the error and
 /// left behind (the process exits).
-pub fn run_all_within(
-    cfg: &PipelineConfig,
-    shutdown_limit: Duration,
-) -> Result<(), PipelineError> {
+pub fn run_all_within(cfg: &PipelineConfig, shutdown_limit: Duration) -> Result<(), PipelineError> {
     let stop = Arc::new(AtomicBool::new(false));
     let counters = Counters::default();
     let mut handles = Vec::new();

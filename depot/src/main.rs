@@ -128,8 +128,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn consume(args: ConsumeArgs) -> anyhow::Result<()> {
-    let broker = wayside_types::config::parse_broker(&args.broker)
-        .map_err(|e| anyhow::anyhow!("--broker: {e}"))?;
+    let broker = wayside_types::config::parse_broker(&args.broker).context("--broker")?;
     let mut o = DepotOptions::new(broker, args.db);
     o.client_id = args.client_id;
     o.topic_filter = args.topic;

@@ -41,9 +41,7 @@ pub fn run(broker: Option<String>, data_dir: PathBuf, ns: Option<String>) -> any
     };
     let mut site = LoadedSite::reference()?;
     site.site.override_data_dir(data_dir.clone());
-    site.site
-        .override_broker(&broker_url)
-        .map_err(|e| anyhow::anyhow!("--broker: {e}"))?;
+    site.site.override_broker(&broker_url).context("--broker")?;
 
     // Simulate the trains into one log, one after the other.
     let log_path = data_dir.join("demo.log");
