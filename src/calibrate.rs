@@ -237,9 +237,9 @@ pub fn calibrate(
         fits.push(fit_rail(rail, &mine)?);
     }
     if fits.is_empty() {
-        return Err(CalibrationError::Fit(format!(
-            "no wheel of the reference could be paired with a measurement"
-        )));
+        return Err(CalibrationError::Fit(
+            "no wheel of the reference could be paired with a measurement".into(),
+        ));
     }
     Ok(fits)
 }

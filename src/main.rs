@@ -480,13 +480,13 @@ fn run_stages(
             let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
             let r = pipeline::run_stage(stage, &cfg, &pipeline::Counters::default(), stop);
             watchdog.finish();
-            r.map(|_| ())
+            Ok(r.map(|_| ())?)
         }
         None => {
             let watchdog = start_watchdog(&Stage::START_ORDER);
             let r = pipeline::run_all_within(&cfg, Duration::from_secs(shutdown_limit_s));
             watchdog.finish();
-            r
+            Ok(r?)
         }
     }
 }

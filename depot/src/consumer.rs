@@ -11,9 +11,8 @@ use rumqttc::{
     Transport,
 };
 use rusqlite::Connection;
+use wayside_messages::{BrokerAddress, Credentials, SecurityError, TlsFiles, tls_client_config};
 use wayside_messages::{SchemaError, Validator};
-use wayside_types::config::BrokerAddress;
-use wayside_uplink::{Credentials, SecurityError, TlsFiles, tls_client_config};
 
 use crate::db::{Stored, open_db, record_reject, store};
 

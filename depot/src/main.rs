@@ -9,15 +9,13 @@ use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand};
 use wayside_depot::{DEFAULT_MAX_MESSAGE_BYTES, DepotOptions, DepotStats, report, report_text};
 
-/// Prints to stdout; a closed pipe ends the program quietly instead of
-/// panicking as `println!` would.
-macro_rules! out {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        if write!(std::io::stdout(), $($arg)*).is_err() {
-            std::process::exit(0);
-        }
-    }};
+/// Prints to stdout; a closed pipe (`| head`) ends the program quietly
+/// instead of panicking as `println!` would.
+fn print(text: &str) {
+    use std::io::Write as _;
+    if std::io::stdout().write_all(text.as_bytes()).is_err() {
+        std::process::exit(0);
+    }
 }
 
 #[derive(Parser)]
@@ -117,9 +115,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Report { db, latest, json } => {
             let r = report(&db, latest)?;
             if json {
-                out!("{}\n", serde_json::to_string_pretty(&r)?);
+                print(&(serde_json::to_string_pretty(&r)? + "\n"));
             } else {
-                out!("{}", report_text(&r));
+                print(&report_text(&r));
             }
             Ok(())
         }
@@ -128,16 +126,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn consume(args: ConsumeArgs) -> anyhow::Result<()> {
-    let broker = wayside_types::config::parse_broker(&args.broker).context("--broker")?;
+    let broker = wayside_messages::parse_broker(&args.broker).context("--broker")?;
     let mut o = DepotOptions::new(broker, args.db);
     o.client_id = args.client_id;
     o.topic_filter = args.topic;
     o.max_message_bytes = args.max_message_bytes;
     if let Some(path) = &args.credentials {
-        o.credentials = Some(wayside_uplink::Credentials::from_file(path)?);
+        o.credentials = Some(wayside_messages::Credentials::from_file(path)?);
     }
     if let Some(ca_file) = args.ca_file {
-        o.tls = Some(wayside_uplink::TlsFiles {
+        o.tls = Some(wayside_messages::TlsFiles {
             ca_file,
             client: args.cert.zip(args.key),
         });

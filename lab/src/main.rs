@@ -11,14 +11,6 @@ use wayside_lab::accuracy;
 
 /// Prints to stdout; a closed pipe ends the program quietly instead of
 /// panicking as `println!` would.
-macro_rules! out {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        if write!(std::io::stdout(), $($arg)*).is_err() {
-            std::process::exit(0);
-        }
-    }};
-}
 macro_rules! outln {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
@@ -136,12 +128,12 @@ fn print_accuracy(scenarios: &std::path::Path, json: bool) -> anyhow::Result<()>
     if json {
         outln!("{}", serde_json::to_string_pretty(&scores)?);
     } else {
-        out!("{}", accuracy::table(&scores));
+        outln!("{}", accuracy::table(&scores).trim_end_matches('\n'));
         outln!(
             "\nalarms against the truth (scenarios with instruments broken on purpose left out: {}):",
             accuracy::FAULT_SCENARIOS.join(", ")
         );
-        out!("{}", accuracy::alarm_table(&alarms));
+        outln!("{}", accuracy::alarm_table(&alarms).trim_end_matches('\n'));
     }
     Ok(())
 }

@@ -7,7 +7,10 @@
 //! alarms, the uplink health and status messages, and the depot checks and
 //! stores all of them; this crate is what they share, and it depends on no
 //! other part of the project. With the `validate` feature it also compiles
-//! the schemas and checks received messages ([`Validator::check`]).
+//! the schemas and checks received messages (`Validator::check`); with
+//! `tls`, it reads the broker's TLS material and the credentials file that
+//! a site's uplink and the depot both connect with. Broker addresses
+//! ([`parse_broker`]) are shared by both.
 //!
 //! ```
 //! use wayside_messages::{MessageKind, Topic, TopicKind, topic};
@@ -21,12 +24,16 @@
 //! ```
 
 mod alarm;
+mod broker;
 mod health;
 mod schema;
+#[cfg(feature = "tls")]
+mod tls;
 mod topic;
 mod train_report;
 
 pub use alarm::{ALARM_SCHEMA, AlarmMessage};
+pub use broker::{BrokerAddress, BrokerUrlError, parse_broker, parse_broker_url};
 pub use health::{
     ChannelHealthReport, HEALTH_SCHEMA, HealthMessage, STATUS_SCHEMA, StageReport, StatusMessage,
     StatusReason, StorageHealthReport,
@@ -34,6 +41,8 @@ pub use health::{
 #[cfg(feature = "validate")]
 pub use schema::{Checked, InvalidMessage, SchemaError, Validator};
 pub use schema::{Rejection, schema_text};
+#[cfg(feature = "tls")]
+pub use tls::{Credentials, SecurityError, TlsFiles, tls_client_config};
 pub use topic::{
     DEFAULT_TOPIC_PREFIX, MessageKind, Topic, TopicError, TopicKind, every_site, topic,
 };

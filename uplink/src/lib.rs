@@ -22,7 +22,6 @@
 //! last will, an `offline` status, when the connection is lost.
 
 mod health;
-mod security;
 mod tracker;
 
 use std::collections::HashSet;
@@ -44,7 +43,7 @@ use wayside_types::services::{
 };
 
 pub use health::{health_message, status_message, storage_report};
-pub use security::{Credentials, SecurityError, TlsFiles, tls_client_config};
+pub use wayside_messages::{Credentials, SecurityError, TlsFiles, tls_client_config};
 
 use tracker::{Item, Tracker};
 

@@ -1,6 +1,6 @@
 //! TLS (rustls with the ring provider) and the broker credentials file.
 //!
-//! Both are read once, when the uplink (or the depot consumer) starts, so
+//! Both are read once, when a site's uplink or the depot consumer starts, so
 //! that a missing or unreadable file is a clear error naming it rather than
 //! a connection that keeps failing.
 
