@@ -49,7 +49,7 @@ pub use frame::{
 };
 pub use iio::{
     ElementInfo, IioColumn, IioDeviceDir, IioError, IioGroup, RawSample, SampleFormat, ScanElement,
-    ScanLayout, ScanType, ScanTypeError,
+    ScanLayout, ScanLayoutError, ScanType, ScanTypeError,
 };
 pub use iio_source::{BadScan, IioSource};
 pub use site::{LoadedSite, SiteLoadError};

@@ -5,6 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::{LoanError, SendError};
 use wayside_types::payload::{BeaconEvent, BusHealth, SampleBlock};
 use wayside_types::services::{self, BEACONS, BUS_HEALTH, DropCounter, PortError, SAMPLES};
 
@@ -52,15 +53,22 @@ pub enum AcquisitionError {
     Port(#[from] PortError),
     #[error(transparent)]
     Source(#[from] SourceError),
-    #[error("cannot publish on {service}: {detail}")]
+    #[error("cannot loan a sample to publish on {service}")]
+    Loan {
+        service: &'static str,
+        source: LoanError,
+    },
+    #[error("cannot publish on {service}")]
     Publish {
         service: &'static str,
-        detail: String,
+        source: SendError,
     },
 }
 
 /// Reads `source` until it ends or `stop` is raised, publishing sample blocks
 /// and beacon readings. Returns the counters.
+// Long: the loop shares its ports, bell, counters and clocks with the set-up
+// and the report at the end.
 pub fn run(
     wire: WireFormat,
     source: &mut dyn FrameSource,
@@ -132,30 +140,30 @@ pub fn run(
                 Output::Block(b) => {
                     let s = samples
                         .loan_uninit()
-                        .map_err(|e| AcquisitionError::Publish {
+                        .map_err(|source| AcquisitionError::Loan {
                             service: SAMPLES.name,
-                            detail: format!("{e:?}"),
+                            source,
                         })?;
                     s.write_payload(*b)
                         .send()
-                        .map_err(|e| AcquisitionError::Publish {
+                        .map_err(|source| AcquisitionError::Publish {
                             service: SAMPLES.name,
-                            detail: format!("{e:?}"),
+                            source,
                         })?;
                     sent_blocks.push(b);
                 }
                 Output::Beacon(ev) => {
                     let s = beacons
                         .loan_uninit()
-                        .map_err(|e| AcquisitionError::Publish {
+                        .map_err(|source| AcquisitionError::Loan {
                             service: BEACONS.name,
-                            detail: format!("{e:?}"),
+                            source,
                         })?;
                     s.write_payload(ev)
                         .send()
-                        .map_err(|e| AcquisitionError::Publish {
+                        .map_err(|source| AcquisitionError::Publish {
                             service: BEACONS.name,
-                            detail: format!("{e:?}"),
+                            source,
                         })?;
                 }
             }

@@ -2,8 +2,9 @@
 //! and the recorder that turns a CAN log into the IIO captures of the same
 //! signals. Not part of the stable API.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
+use wayside_types::config::Calibration;
 use wayside_types::payload::SampleBlock;
 
 use crate::assembler::Output;
@@ -49,6 +50,59 @@ pub struct Conformance {
     pub beacons: usize,
 }
 
+/// The first difference [`check_conformance`] found.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConformanceError {
+    /// One stream is not a gapless stream of blocks ended as asked.
+    #[error("{stream}: {problem}")]
+    Malformed {
+        /// `reference` or `candidate`.
+        stream: &'static str,
+        problem: String,
+    },
+    #[error("{reference} blocks in the reference, {candidate} in the candidate")]
+    BlockCount { reference: usize, candidate: usize },
+    /// A block, a channel or a sample differs.
+    #[error("{at}: {difference}")]
+    Differs { at: String, difference: String },
+    #[error(
+        "{reference} beacon readings in the reference, {candidate} in the candidate, or they differ"
+    )]
+    Beacons { reference: usize, candidate: usize },
+}
+
+/// Why [`captures_from_log`] could not record the captures.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CaptureError {
+    #[error("cannot read {path}")]
+    ReadLog {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("channel {channel} is not on the CAN site")]
+    NotOnCanSite { channel: String },
+    #[error("channel {channel} is in no CAN frame group")]
+    NoFrameGroup { channel: String },
+    #[error("IIO device {device} spans several CAN messages")]
+    SeveralMessages { device: String },
+    #[error("{element} is not enabled")]
+    NotEnabled { element: String },
+    #[error("IIO device {device} has no timestamp enabled")]
+    NoTimestamp { device: String },
+    #[error("{path}: a short {message} frame")]
+    ShortFrame { path: PathBuf, message: String },
+}
+
+/// A difference at `at`.
+fn differs(at: impl Into<String>, difference: String) -> ConformanceError {
+    ConformanceError::Differs {
+        at: at.into(),
+        difference,
+    }
+}
+
 fn blocks(out: &[Output]) -> Vec<&SampleBlock> {
     out.iter()
         .filter_map(|o| match o {
@@ -74,29 +128,12 @@ pub fn check_conformance(
     reference: &[Output],
     candidate: &[Output],
     tol: Tolerance,
-) -> Result<Conformance, String> {
+) -> Result<Conformance, ConformanceError> {
     let r = blocks(reference);
     let c = blocks(candidate);
     let mut report = Conformance::default();
     for (name, stream) in [("reference", &r), ("candidate", &c)] {
-        for (i, b) in stream.iter().enumerate() {
-            if b.seq != i as u64 {
-                return Err(format!(
-                    "{name}: block {i} has sequence number {} (not gapless from 0)",
-                    b.seq
-                ));
-            }
-        }
-        let eos = stream.iter().filter(|b| b.is_end_of_stream()).count();
-        let last_eos = stream.last().is_some_and(|b| b.is_end_of_stream());
-        if tol.ended && !(eos == 1 && last_eos) {
-            return Err(format!(
-                "{name}: does not end with one end-of-stream marker"
-            ));
-        }
-        if !tol.ended && eos > 0 {
-            return Err(format!("{name}: has an end-of-stream marker"));
-        }
+        check_stream(name, stream, tol)?;
     }
     let data = |s: &[&SampleBlock]| -> Vec<SampleBlock> {
         s.iter()
@@ -111,20 +148,21 @@ pub fn check_conformance(
         return Ok(rep);
     }
     if r.len() != c.len() {
-        return Err(format!(
-            "{} blocks in the reference, {} in the candidate",
-            r.len(),
-            c.len()
-        ));
+        return Err(ConformanceError::BlockCount {
+            reference: r.len(),
+            candidate: c.len(),
+        });
     }
     if tol.seq_displacement == 0 {
         for (a, b) in r.iter().zip(&c) {
             if key(a) != key(b) {
-                return Err(format!(
-                    "block {}: channels {:?} in the reference, {:?} in the candidate",
-                    a.seq,
-                    key(a),
-                    key(b)
+                return Err(differs(
+                    format!("block {}", a.seq),
+                    format!(
+                        "channels {:?} in the reference, {:?} in the candidate",
+                        key(a),
+                        key(b)
+                    ),
                 ));
             }
         }
@@ -142,78 +180,142 @@ pub fn check_conformance(
         let ra: Vec<&SampleBlock> = r.iter().filter(|b| key(b) == k).collect();
         let ca: Vec<&SampleBlock> = c.iter().filter(|b| key(b) == k).collect();
         if ra.len() != ca.len() {
-            return Err(format!(
-                "channels {k:?}: {} blocks in the reference, {} in the candidate",
-                ra.len(),
-                ca.len()
+            return Err(differs(
+                format!("channels {k:?}"),
+                format!(
+                    "{} blocks in the reference, {} in the candidate",
+                    ra.len(),
+                    ca.len()
+                ),
             ));
         }
         for (i, (a, b)) in ra.iter().zip(&ca).enumerate() {
             let at = format!("channels {k:?}, block {i} (reference seq {})", a.seq);
-            if a.n_samples != b.n_samples || a.period_ns != b.period_ns {
-                return Err(format!(
-                    "{at}: {} samples every {} ns in the reference, {} every {} ns in the candidate",
-                    a.n_samples, a.period_ns, b.n_samples, b.period_ns
-                ));
-            }
-            let n = a.n_channels as usize;
-            if a.status[..n] != b.status[..n] {
-                return Err(format!(
-                    "{at}: status {:?} in the reference, {:?} in the candidate",
-                    &a.status[..n],
-                    &b.status[..n]
-                ));
-            }
-            let ds = a.seq.abs_diff(b.seq);
-            report.max_seq_displacement = report.max_seq_displacement.max(ds);
-            if ds > tol.seq_displacement {
-                return Err(format!(
-                    "{at}: sequence number {} in the candidate (more than {} away)",
-                    b.seq, tol.seq_displacement
-                ));
-            }
-            let dt = ((a.t0_ns - r0) - (b.t0_ns - c0)).abs();
-            report.max_time_diff_ns = report.max_time_diff_ns.max(dt);
-            if dt > tol.time_ns {
-                return Err(format!(
-                    "{at}: starts {dt} ns apart (tolerance {} ns)",
-                    tol.time_ns
-                ));
-            }
-            for col in 0..n {
-                for (s, (x, y)) in a.column(col).iter().zip(b.column(col)).enumerate() {
-                    match (x.is_nan(), y.is_nan()) {
-                        (true, true) => report.missing_samples += 1,
-                        (false, false) => {
-                            let d = f64::from((x - y).abs());
-                            report.max_value_diff = report.max_value_diff.max(d);
-                            if d > tol.value {
-                                return Err(format!(
-                                    "{at}, column {col}, sample {s}: {x} in the reference, {y} in the candidate"
-                                ));
-                            }
-                        }
-                        _ => {
-                            return Err(format!(
-                                "{at}, column {col}, sample {s}: {x} in the reference, {y} in the candidate (missing in one only)"
-                            ));
-                        }
-                    }
-                    report.samples += 1;
-                }
-            }
-            report.blocks += 1;
+            compare_block(a, b, at, (r0, c0), tol, &mut report)?;
         }
     }
     report.beacons = beacons_equal(reference, candidate, tol)?;
     Ok(report)
 }
 
+/// Checks that `stream` (`name`) is numbered gaplessly from 0 and ends
+/// with the end-of-stream marker if (and only if) `tol` asks for one.
+fn check_stream(
+    name: &'static str,
+    stream: &[&SampleBlock],
+    tol: Tolerance,
+) -> Result<(), ConformanceError> {
+    for (i, b) in stream.iter().enumerate() {
+        if b.seq != i as u64 {
+            return Err(ConformanceError::Malformed {
+                stream: name,
+                problem: format!(
+                    "block {i} has sequence number {} (not gapless from 0)",
+                    b.seq
+                ),
+            });
+        }
+    }
+    let eos = stream.iter().filter(|b| b.is_end_of_stream()).count();
+    let last_eos = stream.last().is_some_and(|b| b.is_end_of_stream());
+    if tol.ended && !(eos == 1 && last_eos) {
+        return Err(ConformanceError::Malformed {
+            stream: name,
+            problem: "does not end with one end-of-stream marker".into(),
+        });
+    }
+    if !tol.ended && eos > 0 {
+        return Err(ConformanceError::Malformed {
+            stream: name,
+            problem: "has an end-of-stream marker".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Compares block `a` of the reference with its counterpart `b` (`at`),
+/// their start times relative to `t0` (the reference's, the candidate's),
+/// and adds what was compared to `report`.
+fn compare_block(
+    a: &SampleBlock,
+    b: &SampleBlock,
+    at: String,
+    (r0, c0): (i64, i64),
+    tol: Tolerance,
+    report: &mut Conformance,
+) -> Result<(), ConformanceError> {
+    if a.n_samples != b.n_samples || a.period_ns != b.period_ns {
+        return Err(differs(
+            at,
+            format!(
+                "{} samples every {} ns in the reference, {} every {} ns in the candidate",
+                a.n_samples, a.period_ns, b.n_samples, b.period_ns
+            ),
+        ));
+    }
+    let n = a.n_channels as usize;
+    if a.status[..n] != b.status[..n] {
+        return Err(differs(
+            at,
+            format!(
+                "status {:?} in the reference, {:?} in the candidate",
+                &a.status[..n],
+                &b.status[..n]
+            ),
+        ));
+    }
+    let ds = a.seq.abs_diff(b.seq);
+    report.max_seq_displacement = report.max_seq_displacement.max(ds);
+    if ds > tol.seq_displacement {
+        return Err(differs(
+            at,
+            format!(
+                "sequence number {} in the candidate (more than {} away)",
+                b.seq, tol.seq_displacement
+            ),
+        ));
+    }
+    let dt = ((a.t0_ns - r0) - (b.t0_ns - c0)).abs();
+    report.max_time_diff_ns = report.max_time_diff_ns.max(dt);
+    if dt > tol.time_ns {
+        return Err(differs(
+            at,
+            format!("starts {dt} ns apart (tolerance {} ns)", tol.time_ns),
+        ));
+    }
+    for col in 0..n {
+        for (s, (x, y)) in a.column(col).iter().zip(b.column(col)).enumerate() {
+            match (x.is_nan(), y.is_nan()) {
+                (true, true) => report.missing_samples += 1,
+                (false, false) => {
+                    let d = f64::from((x - y).abs());
+                    report.max_value_diff = report.max_value_diff.max(d);
+                    if d > tol.value {
+                        return Err(differs(
+                            format!("{at}, column {col}, sample {s}"),
+                            format!("{x} in the reference, {y} in the candidate"),
+                        ));
+                    }
+                }
+                _ => {
+                    return Err(differs(
+                        format!("{at}, column {col}, sample {s}"),
+                        format!("{x} in the reference, {y} in the candidate (missing in one only)"),
+                    ));
+                }
+            }
+            report.samples += 1;
+        }
+    }
+    report.blocks += 1;
+    Ok(())
+}
+
 fn beacons_equal(
     reference: &[Output],
     candidate: &[Output],
     tol: Tolerance,
-) -> Result<usize, String> {
+) -> Result<usize, ConformanceError> {
     let beacons = |o: &[Output]| -> Vec<(i64, wayside_types::TrainId, u8)> {
         o.iter()
             .filter_map(|o| match o {
@@ -228,11 +330,10 @@ fn beacons_equal(
             a.1 == b.1 && a.2 == b.2 && (!tol.absolute_time || (a.0 - b.0).abs() <= tol.time_ns)
         });
     if !same {
-        return Err(format!(
-            "{} beacon readings in the reference, {} in the candidate, or they differ",
-            rb.len(),
-            cb.len()
-        ));
+        return Err(ConformanceError::Beacons {
+            reference: rb.len(),
+            candidate: cb.len(),
+        });
     }
     Ok(rb.len())
 }
@@ -257,7 +358,7 @@ fn compare_streams(
     r: &[SampleBlock],
     c: &[SampleBlock],
     tol: Tolerance,
-) -> Result<Conformance, String> {
+) -> Result<Conformance, ConformanceError> {
     let mut report = Conformance {
         blocks: r.len(),
         ..Conformance::default()
@@ -277,19 +378,22 @@ fn compare_streams(
     for ch in channels {
         let (a, b) = (stream(r, ch), stream(c, ch));
         if a.len() != b.len() {
-            return Err(format!(
-                "channel {ch}: {} samples in the reference, {} in the candidate",
-                a.len(),
-                b.len()
+            return Err(differs(
+                format!("channel {ch}"),
+                format!(
+                    "{} samples in the reference, {} in the candidate",
+                    a.len(),
+                    b.len()
+                ),
             ));
         }
         for (i, (x, y)) in a.iter().zip(&b).enumerate() {
             let dt = ((x.0 - r0) - (y.0 - c0)).abs();
             report.max_time_diff_ns = report.max_time_diff_ns.max(dt);
             if dt > tol.time_ns {
-                return Err(format!(
-                    "channel {ch}, sample {i}: {dt} ns apart (tolerance {} ns)",
-                    tol.time_ns
+                return Err(differs(
+                    format!("channel {ch}, sample {i}"),
+                    format!("{dt} ns apart (tolerance {} ns)", tol.time_ns),
                 ));
             }
             match (x.1.is_nan(), y.1.is_nan()) {
@@ -298,16 +402,19 @@ fn compare_streams(
                     let d = f64::from((x.1 - y.1).abs());
                     report.max_value_diff = report.max_value_diff.max(d);
                     if d > tol.value {
-                        return Err(format!(
-                            "channel {ch}, sample {i}: {} in the reference, {} in the candidate",
-                            x.1, y.1
+                        return Err(differs(
+                            format!("channel {ch}, sample {i}"),
+                            format!("{} in the reference, {} in the candidate", x.1, y.1),
                         ));
                     }
                 }
                 _ => {
-                    return Err(format!(
-                        "channel {ch}, sample {i}: {} in the reference, {} in the candidate (missing in one only)",
-                        x.1, y.1
+                    return Err(differs(
+                        format!("channel {ch}, sample {i}"),
+                        format!(
+                            "{} in the reference, {} in the candidate (missing in one only)",
+                            x.1, y.1
+                        ),
                     ));
                 }
             }
@@ -315,6 +422,67 @@ fn compare_streams(
         }
     }
     Ok(report)
+}
+
+/// How one IIO group's capture is recorded: the CAN group that carries
+/// its channels, (CAN column, calibration, scan element) of each of its
+/// columns, its timestamp element, the (counter, sample number, time of
+/// sample 0) of its last scan, and the scans so far.
+type CapturePlan = (
+    Option<u16>,
+    Vec<(usize, Calibration, usize)>,
+    usize,
+    Option<(u64, i64, i64)>,
+    Vec<u8>,
+);
+
+/// The plan of every IIO group of `iio` (see [`captures_from_log`]).
+fn capture_plan(
+    can: &LoadedSite,
+    iio: &LoadedSite,
+    layouts: &[ScanLayout],
+) -> Result<Vec<CapturePlan>, CaptureError> {
+    let mut plan = Vec::new();
+    for (g, layout) in iio.wire.iio_groups.iter().zip(layouts) {
+        // The CAN group and column of each IIO column, by channel id.
+        let mut can_group = None;
+        let mut cols = Vec::new();
+        for col in &g.columns {
+            let id = &iio.site.channels[col.channel.as_usize()].id;
+            let ch = can
+                .site
+                .channels
+                .iter()
+                .find(|c| &c.id == id)
+                .ok_or_else(|| CaptureError::NotOnCanSite {
+                    channel: id.clone(),
+                })?;
+            let (fg, c) =
+                can.wire
+                    .column_of(ch.index)
+                    .ok_or_else(|| CaptureError::NoFrameGroup {
+                        channel: id.clone(),
+                    })?;
+            if *can_group.get_or_insert(fg.index) != fg.index {
+                return Err(CaptureError::SeveralMessages {
+                    device: g.name.clone(),
+                });
+            }
+            let e = layout
+                .element(&col.element)
+                .ok_or_else(|| CaptureError::NotEnabled {
+                    element: col.element.clone(),
+                })?;
+            cols.push((c, col.calibration, e));
+        }
+        let ts = layout
+            .timestamp()
+            .ok_or_else(|| CaptureError::NoTimestamp {
+                device: g.name.clone(),
+            })?;
+        plan.push((can_group, cols, ts, None, Vec::new()));
+    }
+    Ok(plan)
 }
 
 /// The IIO captures of the signals a CAN log carries: for every IIO group
@@ -332,38 +500,12 @@ pub fn captures_from_log(
     iio: &LoadedSite,
     layouts: &[ScanLayout],
     log: &Path,
-) -> Result<Vec<Vec<u8>>, String> {
-    let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
-    let mut plan = Vec::new();
-    for (g, layout) in iio.wire.iio_groups.iter().zip(layouts) {
-        // The CAN group and column of each IIO column, by channel id.
-        let mut can_group = None;
-        let mut cols = Vec::new();
-        for col in &g.columns {
-            let id = &iio.site.channels[col.channel.as_usize()].id;
-            let ch = can
-                .site
-                .channels
-                .iter()
-                .find(|c| &c.id == id)
-                .ok_or_else(|| format!("channel {id} is not on the CAN site"))?;
-            let (fg, c) = can
-                .wire
-                .column_of(ch.index)
-                .ok_or_else(|| format!("channel {id} is in no CAN frame group"))?;
-            if *can_group.get_or_insert(fg.index) != fg.index {
-                return Err(format!("IIO device {} spans several CAN messages", g.name));
-            }
-            let e = layout
-                .element(&col.element)
-                .ok_or_else(|| format!("{} is not enabled", col.element))?;
-            cols.push((c, col.calibration, e));
-        }
-        let ts = layout
-            .timestamp()
-            .ok_or_else(|| format!("IIO device {} has no timestamp enabled", g.name))?;
-        plan.push((can_group, cols, ts, None::<(u64, i64, i64)>, Vec::new()));
-    }
+) -> Result<Vec<Vec<u8>>, CaptureError> {
+    let text = std::fs::read_to_string(log).map_err(|source| CaptureError::ReadLog {
+        path: log.to_path_buf(),
+        source,
+    })?;
+    let mut plan = capture_plan(can, iio, layouts)?;
     for line in text.lines() {
         let Ok(l) = parse_candump_line(line.trim()) else {
             continue;
@@ -413,7 +555,10 @@ pub fn captures_from_log(
                 let v = col
                     .signal
                     .decode(&l.payload)
-                    .ok_or_else(|| format!("{}: a short {} frame", log.display(), fg.message))?;
+                    .ok_or_else(|| CaptureError::ShortFrame {
+                        path: log.to_path_buf(),
+                        message: fg.message.clone(),
+                    })?;
                 let value = col.calibration.apply(v.physical);
                 let el = &layout.elements[e];
                 el.ty.write(

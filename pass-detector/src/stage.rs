@@ -4,6 +4,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use wayside_types::config::SiteConfig;
 use wayside_types::payload::{BeaconEvent, ChannelHealth, DetectorEvent, SampleBlock};
 use wayside_types::services::{
@@ -30,18 +31,30 @@ pub struct StageOptions {
 pub enum DetectorStageError {
     #[error(transparent)]
     Port(#[from] PortError),
-    #[error("iceoryx2 {service}: {detail}")]
-    Transport {
+    #[error("cannot receive from iceoryx2 {service}")]
+    Receive {
         service: &'static str,
-        detail: String,
+        source: ReceiveError,
+    },
+    #[error("cannot loan a sample to publish on iceoryx2 {service}")]
+    Loan {
+        service: &'static str,
+        source: LoanError,
+    },
+    #[error("cannot publish on iceoryx2 {service}")]
+    Send {
+        service: &'static str,
+        source: SendError,
     },
 }
 
-fn transport(service: &'static str) -> impl Fn(String) -> DetectorStageError {
-    move |detail| DetectorStageError::Transport { service, detail }
+fn receive_error(service: &'static str) -> impl Fn(ReceiveError) -> DetectorStageError {
+    move |source| DetectorStageError::Receive { service, source }
 }
 
 /// Runs the detector until `stop` (or the end of the stream, if asked).
+// Long: the loop shares its dozen ports, counters and flags with the set-up
+// and the drain at the end.
 pub fn run(
     site: &SiteConfig,
     options: &StageOptions,
@@ -84,19 +97,13 @@ pub fn run(
     while !shutdown.finished(ended) {
         wayside_types::liveness::beat(wayside_types::liveness::Stage::PassDetector);
         let mut busy = false;
-        while let Some(b) = beacons
-            .receive()
-            .map_err(|e| transport(BEACONS.name)(format!("{e:?}")))?
-        {
+        while let Some(b) = beacons.receive().map_err(receive_error(BEACONS.name))? {
             det.push_beacon(b.payload());
             busy = true;
         }
         // Take a bounded batch so beacons stay interleaved with samples.
         for _ in 0..64 {
-            let Some(s) = samples
-                .receive()
-                .map_err(|e| transport(SAMPLES.name)(format!("{e:?}")))?
-            else {
+            let Some(s) = samples.receive().map_err(receive_error(SAMPLES.name))? else {
                 break;
             };
             busy = true;
@@ -122,38 +129,19 @@ pub fn run(
             }
         }
         for ev in out.drain(..) {
-            match ev.event_kind() {
-                Some(wayside_types::DetectorEventKind::OrphanBeacon) => tracing::warn!(
-                    train = ev.train.train_number_text().unwrap_or_default(),
-                    "a beacon announced a train that never came"
-                ),
-                Some(wayside_types::DetectorEventKind::PassStart) => tracing::info!(
-                    pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
-                    train = ev.train.train_number_text().unwrap_or_default(),
-                    "train entering the site"
-                ),
-                Some(wayside_types::DetectorEventKind::PassEnd) if ev.axle_count == 0 => {
-                    tracing::warn!(
-                        pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
-                        "pulses that formed no axle (noise, or bridges back from an outage \
-                         in the middle of a train): no train is recorded"
-                    )
-                }
-                Some(wayside_types::DetectorEventKind::PassEnd) => tracing::info!(
-                    pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
-                    train = ev.train.train_number_text().unwrap_or_default(),
-                    axles = ev.axle_count,
-                    flags = ev.flags,
-                    "train has left the site"
-                ),
-                kind => tracing::debug!(?kind, axle = ev.axle_index, "detector event"),
-            }
+            log_event(&ev);
             let s = events
                 .loan_uninit()
-                .map_err(|e| transport(DETECTOR_EVENTS.name)(format!("{e:?}")))?;
+                .map_err(|source| DetectorStageError::Loan {
+                    service: DETECTOR_EVENTS.name,
+                    source,
+                })?;
             s.write_payload(ev)
                 .send()
-                .map_err(|e| transport(DETECTOR_EVENTS.name)(format!("{e:?}")))?;
+                .map_err(|source| DetectorStageError::Send {
+                    service: DETECTOR_EVENTS.name,
+                    source,
+                })?;
             report.health.sent += 1;
         }
         if sent {
@@ -199,4 +187,35 @@ pub fn run(
         "pass detector stopped"
     );
     Ok(stats)
+}
+
+/// Logs a detector event on its way out: passes and orphan beacons at
+/// info or warning level, the rest at debug level.
+fn log_event(ev: &DetectorEvent) {
+    match ev.event_kind() {
+        Some(wayside_types::DetectorEventKind::OrphanBeacon) => tracing::warn!(
+            train = ev.train.train_number_text().unwrap_or_default(),
+            "a beacon announced a train that never came"
+        ),
+        Some(wayside_types::DetectorEventKind::PassStart) => tracing::info!(
+            pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
+            train = ev.train.train_number_text().unwrap_or_default(),
+            "train entering the site"
+        ),
+        Some(wayside_types::DetectorEventKind::PassEnd) if ev.axle_count == 0 => {
+            tracing::warn!(
+                pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
+                "pulses that formed no axle (noise, or bridges back from an outage \
+                 in the middle of a train): no train is recorded"
+            )
+        }
+        Some(wayside_types::DetectorEventKind::PassEnd) => tracing::info!(
+            pass_id = %uuid::Uuid::from_bytes(ev.pass_id),
+            train = ev.train.train_number_text().unwrap_or_default(),
+            axles = ev.axle_count,
+            flags = ev.flags,
+            "train has left the site"
+        ),
+        kind => tracing::debug!(?kind, axle = ev.axle_index, "detector event"),
+    }
 }

@@ -1,0 +1,253 @@
+use super::*;
+use crate::site::LoadedSite;
+
+/// Records 1 ms apart over 60 ms come in rounds: none before its time,
+/// each at the first round boundary at or after its time (the records
+/// of a round together), and the last not late by more than
+/// scheduling. A timeout shorter than the wait gives the record back
+/// as not due.
+#[test]
+fn the_pacer_releases_records_in_rounds_never_before_their_time() {
+    let mut p = Pacer::new(Pace::RealTime);
+    let start = Instant::now();
+    let round_ms = LIVE_ROUND.as_millis() as u64;
+    let mut releases = Vec::new();
+    for i in 0..=60u64 {
+        let t_ns = 5_000_000_000 + i as i64 * 1_000_000;
+        while !p.wait(t_ns, Duration::from_millis(1)) {}
+        let at = start.elapsed();
+        let boundary = Duration::from_millis(i.div_ceil(round_ms) * round_ms);
+        assert!(
+            at >= boundary,
+            "record {i} released at {at:?}, before its round's boundary {boundary:?}"
+        );
+        releases.push(at);
+    }
+    // The records of one round go together: 1..=20 within a moment of
+    // each other (read once the round came), not a millisecond apart.
+    let spread = releases[20] - releases[1];
+    assert!(spread < Duration::from_millis(1), "round spread {spread:?}");
+    let total = start.elapsed();
+    assert!(total >= Duration::from_millis(60), "{total:?}");
+    assert!(
+        total < Duration::from_millis(60) + Duration::from_millis(200),
+        "{total:?}"
+    );
+    // A record 50 ms ahead is not due within a 1 ms timeout.
+    assert!(!p.wait(5_000_000_000 + 110_000_000, Duration::from_millis(1)));
+}
+
+#[test]
+fn garbage_lines_are_counted_with_their_numbers_and_reading_goes_on() {
+    let site = LoadedSite::reference().expect("site").site;
+    let path = std::env::temp_dir().join(format!("wayside-src-{}.log", std::process::id()));
+    let mut bytes = b"(1.000000) can0 101#0011223344556677\n".to_vec();
+    bytes.extend_from_slice(b"this is not a frame\n");
+    bytes.extend_from_slice(&[0xFF, 0xFE, b'\n']); // not UTF-8
+    bytes.extend_from_slice(b"(1.000500) can9 101#00\n"); // unknown interface
+    bytes.extend_from_slice(b"# a comment\n\n");
+    bytes.extend_from_slice(b"(1.001000) can1 201#0011223344556677\n");
+    std::fs::write(&path, bytes).expect("write");
+    let mut src = CandumpSource::open(&path, &site, Pace::AsFastAsPossible).expect("open");
+    let mut frames = Vec::new();
+    loop {
+        match src.next_event(Duration::from_millis(10)).expect("read") {
+            SourceEvent::Frame(f) => frames.push(f),
+            SourceEvent::Scan(_) | SourceEvent::Idle => {}
+            SourceEvent::End => break,
+        }
+    }
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(frames.len(), 2);
+    assert_eq!(frames[0].bus, 0);
+    assert_eq!(frames[1].bus, 1);
+    let s = src.stats();
+    assert_eq!(s.bad_lines, 2);
+    assert_eq!(s.unknown_bus_frames, 1);
+    assert_eq!(
+        src.first_bad_lines
+            .iter()
+            .map(|b| b.line)
+            .collect::<Vec<_>>(),
+        vec![2, 3]
+    );
+}
+
+#[test]
+fn lines_across_the_read_buffer_are_read_whole() {
+    // Over four read buffers of lines of varying length, the last one
+    // without its newline: every frame comes back as written.
+    let site = LoadedSite::reference().expect("site").site;
+    let path = std::env::temp_dir().join(format!("wayside-buf-{}.log", std::process::id()));
+    let id = crate::codec::CanId::standard(0x101).expect("std");
+    let mut text = String::new();
+    let mut written = Vec::new();
+    let mut k = 0u32;
+    while text.len() < 4 * 65_536 {
+        let len = (k % 9) as usize;
+        let payload: Vec<u8> = (0..len).map(|i| (k as usize + i) as u8).collect();
+        let f =
+            FrameRecord::new(1_000_000_000 + i64::from(k) * 1000, 0, id, &payload).expect("fits");
+        text.push_str(&f.to_candump_line("can0"));
+        text.push_str(if k.is_multiple_of(5) { "\r\n" } else { "\n" });
+        written.push(f);
+        k += 1;
+    }
+    text.truncate(text.trim_end().len());
+    std::fs::write(&path, &text).expect("write");
+    let mut src = CandumpSource::open(&path, &site, Pace::AsFastAsPossible).expect("open");
+    let mut frames = Vec::new();
+    while let SourceEvent::Frame(f) = src.next_event(Duration::from_millis(10)).expect("read") {
+        frames.push(f);
+    }
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(src.stats().bad_lines, 0);
+    assert_eq!(frames, written);
+}
+
+#[test]
+fn the_one_pass_parser_agrees_with_the_general_one_on_every_line_it_takes() {
+    // Canonical lines and mutations of them (a byte replaced, dropped or
+    // doubled): wherever the one-pass parser takes a line, the general
+    // parser takes it too and makes the same frame of it; the one-pass
+    // parser must take the canonical lines themselves.
+    let site = LoadedSite::reference().expect("site").site;
+    let buses = bus_lookup(&site);
+    let mut rng = 0x2545_F491_4F6C_DD1Du64;
+    let mut next = move |n: u64| {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng % n
+    };
+    let specials = b" \t#.()R0F9Gg\r\n\xC3-";
+    let (mut taken, mut refused) = (0, 0);
+    for k in 0..20_000u64 {
+        let len = next(13) as usize;
+        let payload: Vec<u8> = (0..len).map(|_| next(256) as u8).collect();
+        let id = if next(2) == 0 {
+            crate::codec::CanId::standard(next(0x800) as u16).expect("std")
+        } else {
+            crate::codec::CanId::extended(next(0x2000_0000) as u32).expect("ext")
+        };
+        let iface = ["can0", "can1", "can9"][next(3) as usize];
+        let t_ns = next(2_000_000_000) as i64 * 1000 + next(1000) as i64 * 1000;
+        let f = FrameRecord::new(t_ns, 0, id, &payload).expect("fits");
+        let mut line = f.to_candump_line(iface).into_bytes();
+        if k % 4 != 0 {
+            let at = next(line.len() as u64) as usize;
+            match next(3) {
+                0 => line[at] = specials[next(specials.len() as u64) as usize],
+                1 => {
+                    line.remove(at);
+                }
+                _ => line.insert(at, line[at]),
+            }
+        }
+        line.push(b'\n');
+        line.extend_from_slice(b"(1.0) can0 101#00\n");
+        // Into a record that still holds another frame, as the
+        // source's slot does.
+        let mut rec = FrameRecord {
+            t_ns: -1,
+            bus: 7,
+            id: crate::codec::CanId::extended(0x1ABC_DEF0).expect("id"),
+            fd: true,
+            brs: true,
+            len: crate::frame::MAX_PAYLOAD as u8,
+            data: [0xA5; crate::frame::MAX_PAYLOAD],
+        };
+        let fast = parse_canonical_line_into(&line, &buses, &mut rec).map(|used| (rec, used));
+        let nl = line.iter().position(|&b| b == b'\n').expect("newline");
+        let general = judge_line(&line[..nl], &buses);
+        match (fast, general) {
+            (Some((a, used)), Verdict::Frame(b)) => {
+                assert_eq!(a, b, "{:?}", String::from_utf8_lossy(&line[..nl]));
+                assert_eq!(used, nl + 1);
+                taken += 1;
+            }
+            (Some(_), _) => panic!(
+                "taken by the one-pass parser only: {:?}",
+                String::from_utf8_lossy(&line[..nl])
+            ),
+            (None, _) => {
+                assert!(
+                    k % 4 != 0 || iface == "can9",
+                    "canonical line refused: {:?}",
+                    String::from_utf8_lossy(&line[..nl])
+                );
+                refused += 1;
+            }
+        }
+    }
+    assert!(
+        taken > 5_000 && refused > 2_000,
+        "{taken} taken, {refused} refused"
+    );
+}
+
+#[test]
+fn ready_frames_come_without_waiting_and_only_when_due() {
+    let site = LoadedSite::reference().expect("site").site;
+    let path = std::env::temp_dir().join(format!("wayside-ready-{}.log", std::process::id()));
+    // Three frames 1 ms apart, then one 200 ms later.
+    std::fs::write(
+        &path,
+        "(1.000000) can0 101#00\n(1.001000) can0 101#01\n(1.002000) can0 101#02\n(1.202000) can0 101#03\n",
+    )
+    .expect("write");
+    let mut fast = CandumpSource::open(&path, &site, Pace::AsFastAsPossible).expect("open");
+    let mut n = 0;
+    while fast.next_ready_frame().expect("read").is_some() {
+        n += 1;
+    }
+    assert_eq!(n, 4);
+    assert_eq!(
+        fast.next_event(Duration::ZERO).expect("read"),
+        SourceEvent::End
+    );
+
+    let mut paced = CandumpSource::open(&path, &site, Pace::RealTime).expect("open");
+    let t = Instant::now();
+    assert!(matches!(
+        paced.next_event(Duration::from_millis(50)),
+        Ok(SourceEvent::Frame(_))
+    ));
+    // The next two are 1 and 2 ms off: not ready before the round ends.
+    assert_eq!(paced.next_ready_frame().expect("read"), None);
+    // They come together at the first round boundary.
+    match paced.next_event(Duration::from_millis(400)).expect("read") {
+        SourceEvent::Frame(f) => assert_eq!(f.data[0], 1),
+        other => panic!("{other:?}"),
+    }
+    assert!(t.elapsed() >= LIVE_ROUND, "{:?}", t.elapsed());
+    let mut data = Vec::new();
+    while let Some(f) = paced.next_ready_frame().expect("read") {
+        data.push(f.data[0]);
+    }
+    // The last is 200 ms off.
+    assert_eq!(data, vec![2]);
+    assert!(
+        t.elapsed() < Duration::from_millis(150),
+        "{:?}",
+        t.elapsed()
+    );
+    match paced.next_event(Duration::from_millis(400)).expect("read") {
+        SourceEvent::Frame(f) => assert_eq!(f.data[0], 3),
+        other => panic!("{other:?}"),
+    }
+    // At the round boundary after its time (202 ms: 210 ms with 30 ms
+    // rounds).
+    let due = Duration::from_millis(202);
+    let boundary = LIVE_ROUND * due.as_nanos().div_ceil(LIVE_ROUND.as_nanos()) as u32;
+    assert!(t.elapsed() >= boundary, "{:?} < {boundary:?}", t.elapsed());
+    let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn a_missing_log_names_the_file() {
+    let site = LoadedSite::reference().expect("site").site;
+    let err = CandumpSource::open(Path::new("/nonexistent/x.log"), &site, Pace::RealTime)
+        .expect_err("refused");
+    assert!(err.to_string().contains("/nonexistent/x.log"));
+}
