@@ -4,8 +4,10 @@
 use rusqlite::{OptionalExtension, params_from_iter, types::Value};
 use serde::Serialize;
 
-use crate::db::{HealthEvent, PassRow, Reader, StorageError};
+use crate::error::StorageError;
+use crate::reader::{PassRow, Reader};
 use crate::samples::{ChannelTrace, RawWindow};
+use crate::writer::HealthEvent;
 
 /// Which passes a query selects. Empty fields select everything.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]

@@ -8,7 +8,9 @@
 use rusqlite::{Connection, params};
 use serde::Serialize;
 
-use crate::db::{StorageError, Store, live_bytes};
+use crate::error::StorageError;
+use crate::schema::live_bytes;
+use crate::writer::Store;
 
 /// What one retention run did.
 #[derive(Debug, Default, Clone, PartialEq, Eq, Serialize)]
@@ -271,7 +273,7 @@ mod tests {
             .map(|ch| decimate(ch, start_ns, 500_000, &samples, 1500))
             .collect();
         let report_id = store.complete_pass_with_trace(&p, &traces).expect("pass");
-        (crate::db::uuid_text(&id), vec![report_id, alarm_id])
+        (crate::writer::uuid_text(&id), vec![report_id, alarm_id])
     }
 
     fn count(store: &mut Store, sql: &str) -> i64 {
