@@ -10,26 +10,67 @@ use std::sync::Arc;
 use rustls::pki_types::pem::PemObject as _;
 use rustls::pki_types::{CertificateDer, PrivateKeyDer};
 
-/// Why TLS or the credentials could not be set up.
+/// Why TLS or the credentials could not be set up. Each file is named by
+/// the setting that names it (e.g. `uplink.ca_file`) and its path.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SecurityError {
-    #[error("{what} {path}: {detail}")]
-    File {
-        /// Which setting named the file (e.g. `uplink.ca_file`).
+    #[error("cannot read {what} {path}")]
+    Read {
         what: &'static str,
         path: PathBuf,
-        detail: String,
+        #[source]
+        source: std::io::Error,
     },
-    #[error("TLS: {0}")]
+    #[error("cannot read {what} {path}")]
+    Pem {
+        what: &'static str,
+        path: PathBuf,
+        #[source]
+        source: rustls::pki_types::pem::Error,
+    },
+    /// The file is readable but its content is not what the setting needs.
+    #[error("{what} {path}: {problem}")]
+    Content {
+        what: &'static str,
+        path: PathBuf,
+        problem: String,
+    },
+    #[error("{what} {path} is refused by TLS")]
+    Refused {
+        what: &'static str,
+        path: PathBuf,
+        #[source]
+        source: rustls::Error,
+    },
+    #[error("cannot set up TLS")]
     Tls(#[from] rustls::Error),
 }
 
-fn file_err(what: &'static str, path: &Path, detail: impl ToString) -> SecurityError {
-    SecurityError::File {
+fn content_err(what: &'static str, path: &Path, problem: impl Into<String>) -> SecurityError {
+    SecurityError::Content {
         what,
         path: path.to_path_buf(),
-        detail: detail.to_string(),
+        problem: problem.into(),
+    }
+}
+
+fn pem_err(
+    what: &'static str,
+    path: &Path,
+) -> impl Fn(rustls::pki_types::pem::Error) -> SecurityError {
+    move |source| SecurityError::Pem {
+        what,
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn refused_err(what: &'static str, path: &Path) -> impl Fn(rustls::Error) -> SecurityError {
+    move |source| SecurityError::Refused {
+        what,
+        path: path.to_path_buf(),
+        source,
     }
 }
 
@@ -38,11 +79,11 @@ fn read_certs(
     path: &Path,
 ) -> Result<Vec<CertificateDer<'static>>, SecurityError> {
     let certs = CertificateDer::pem_file_iter(path)
-        .map_err(|e| file_err(what, path, e))?
+        .map_err(pem_err(what, path))?
         .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| file_err(what, path, e))?;
+        .map_err(pem_err(what, path))?;
     if certs.is_empty() {
-        return Err(file_err(what, path, "no PEM certificate in the file"));
+        return Err(content_err(what, path, "no PEM certificate in the file"));
     }
     Ok(certs)
 }
@@ -63,7 +104,7 @@ pub fn tls_client_config(files: &TlsFiles) -> Result<Arc<rustls::ClientConfig>, 
     for cert in read_certs("uplink.ca_file", &files.ca_file)? {
         roots
             .add(cert)
-            .map_err(|e| file_err("uplink.ca_file", &files.ca_file, e))?;
+            .map_err(refused_err("uplink.ca_file", &files.ca_file))?;
     }
     // ring rather than aws-lc-rs (rustls' default, which wants cmake and a
     // long C build on a trackside PC's toolchain); rustls marks it deprecated
@@ -77,10 +118,10 @@ pub fn tls_client_config(files: &TlsFiles) -> Result<Arc<rustls::ClientConfig>, 
         Some((cert, key)) => {
             let chain = read_certs("uplink.client_cert_file", cert)?;
             let key_der = PrivateKeyDer::from_pem_file(key)
-                .map_err(|e| file_err("uplink.client_key_file", key, e))?;
+                .map_err(pem_err("uplink.client_key_file", key))?;
             builder
                 .with_client_auth_cert(chain, key_der)
-                .map_err(|e| file_err("uplink.client_key_file", key, e))?
+                .map_err(refused_err("uplink.client_key_file", key))?
         }
         None => builder.with_no_client_auth(),
     };
@@ -109,7 +150,11 @@ impl Credentials {
     /// parser or its error messages. Warns if others may read the file.
     pub fn from_file(path: &Path) -> Result<Credentials, SecurityError> {
         const WHAT: &str = "uplink.credentials_file";
-        let text = std::fs::read_to_string(path).map_err(|e| file_err(WHAT, path, e))?;
+        let text = std::fs::read_to_string(path).map_err(|source| SecurityError::Read {
+            what: WHAT,
+            path: path.to_path_buf(),
+            source,
+        })?;
         #[cfg(unix)]
         if let Ok(meta) = std::fs::metadata(path) {
             use std::os::unix::fs::PermissionsExt as _;
@@ -124,7 +169,7 @@ impl Credentials {
             if line.is_empty() || line.starts_with('#') {
                 continue;
             }
-            let bad = |what: &str| file_err(WHAT, path, format!("line {}: {what}", n + 1));
+            let bad = |what: &str| content_err(WHAT, path, format!("line {}: {what}", n + 1));
             let (k, v) = line
                 .split_once('=')
                 .ok_or_else(|| bad("expected key = \"value\""))?;
@@ -140,8 +185,10 @@ impl Credentials {
             }
         }
         Ok(Credentials {
-            username: username.ok_or_else(|| file_err(WHAT, path, "key `username` is missing"))?,
-            password: password.ok_or_else(|| file_err(WHAT, path, "key `password` is missing"))?,
+            username: username
+                .ok_or_else(|| content_err(WHAT, path, "key `username` is missing"))?,
+            password: password
+                .ok_or_else(|| content_err(WHAT, path, "key `password` is missing"))?,
         })
     }
 }
