@@ -41,7 +41,7 @@ pub struct CoreRun {
     pub truth: Truth,
     pub events: Vec<DetectorEvent>,
     /// For each of `events`, the source time the detector had samples up
-    /// to when it emitted it ([`Detector::time_ns`]).
+    /// to when it emitted it ([`wayside_pass_detector::Detector::time_ns`]).
     pub emitted_at_ns: Vec<i64>,
     pub results: Vec<ResultMessage>,
     pub bad_lines: u64,
