@@ -11,8 +11,8 @@ type Run = CoreRun;
 fn run_scenario(file: &str) -> Run {
     let site = LoadedSite::reference().expect("reference site");
     let model = SiteModel::build(&site.site).expect("site model");
-    let path = format!("{}/scenarios/{file}", env!("CARGO_MANIFEST_DIR"));
-    let scenario = Scenario::from_file(std::path::Path::new(&path)).expect("scenario");
+    let path = crate::repo().join("scenarios").join(file);
+    let scenario = Scenario::from_file(&path).expect("scenario");
     run_cores(&site, &model, &scenario, file).expect("run")
 }
 
