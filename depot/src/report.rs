@@ -156,7 +156,7 @@ pub fn report(db: &Path, latest: usize) -> Result<DepotReport, DepotError> {
     })
 }
 
-/// The report as text, for `wayside depot report`.
+/// The report as text, for `wayside-depot report`.
 pub fn report_text(r: &DepotReport) -> String {
     use std::fmt::Write as _;
     let mut out = String::new();

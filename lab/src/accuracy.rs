@@ -349,7 +349,7 @@ pub fn evaluate_library(
     Ok(out)
 }
 
-/// The table `wayside accuracy` prints.
+/// The table `wayside-lab accuracy` prints.
 pub fn table(scores: &[TrainScore]) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();
@@ -670,7 +670,7 @@ fn run_has_flat(train: &TrainTruth, k: &AlarmKey) -> bool {
         .is_some_and(|w| w.flat.is_some())
 }
 
-/// The detection and false-alarm table `wayside accuracy` prints.
+/// The detection and false-alarm table `wayside-lab accuracy` prints.
 pub fn alarm_table(c: &AlarmComparison) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();

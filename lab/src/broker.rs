@@ -1,4 +1,4 @@
-//! An embedded MQTT broker (rumqttd) on loopback, for `wayside demo` and the
+//! An embedded MQTT broker (rumqttd) on loopback, for `wayside-lab demo` and the
 //! tests: a real broker speaking real MQTT, in-process, so that a fresh
 //! machine needs nothing installed.
 

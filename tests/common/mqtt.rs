@@ -3,7 +3,7 @@
 //! and restart.
 //!
 //! The broker is the embedded rumqttd run as a process of its own
-//! (`wayside broker`), or mosquitto when `WAYSIDE_TEST_MOSQUITTO` names its
+//! (`wayside-lab broker`), or mosquitto when `WAYSIDE_TEST_MOSQUITTO` names its
 //! binary (scripts/test.sh runs the delivery tests both ways).
 
 use std::io::{BufWriter, Read as _, Write as _};

@@ -32,7 +32,7 @@ pub use payload::{
 pub use units::{ChannelIndex, Rail, Side};
 
 /// The reference site configuration shipped with the project (the embedded
-/// default of `wayside demo` and `wayside config default`).
+/// default of `wayside-lab demo` and `wayside config default`).
 pub const REFERENCE_SITE_TOML: &str = include_str!("../../config/site.toml");
 
 /// The DBC file describing the reference site's CAN wire format.
