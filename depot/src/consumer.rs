@@ -42,7 +42,7 @@ impl DepotOptions {
             broker,
             db,
             client_id: "wayside-depot".into(),
-            topic_filter: "wayside/+/#".into(),
+            topic_filter: wayside_messages::every_site(wayside_messages::DEFAULT_TOPIC_PREFIX),
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
             credentials: None,
             tls: None,

@@ -462,7 +462,7 @@ pub struct RawUplink {
 }
 
 fn default_topic_prefix() -> String {
-    "wayside".into()
+    wayside_messages::DEFAULT_TOPIC_PREFIX.into()
 }
 fn default_keep_alive() -> u64 {
     30

@@ -361,13 +361,6 @@ pub struct Uplink {
     pub ack_timeout_s: u64,
 }
 
-impl Uplink {
-    /// `wayside/<site>/<kind>` with the configured prefix.
-    pub fn topic(&self, site_id: &str, kind: &str) -> String {
-        format!("{}/{site_id}/{kind}", self.topic_prefix)
-    }
-}
-
 /// The validated site configuration every stage runs from.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SiteConfig {
