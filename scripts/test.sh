@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it (.ci/run calls this script).
-# Needs the Rust toolchain; SQLite is bundled and the MQTT broker used by the
-# tests is embedded (rumqttd). The vcan rig installs QEMU, a Debian kernel,
+# Needs the Rust toolchain; SQLite is bundled and the MQTT broker used by most
+# tests is embedded (rumqttd). PostgreSQL and mosquitto, which the depot's
+# tests run for real, come from scripts/install-test-services.sh. The vcan rig installs QEMU, a Debian kernel,
 # can-utils and virtme-ng itself (scripts/install-vcan-deps.sh, as root);
 # fontconfig, FreeType and fonts for `wayside plot`'s PNG output come from
 # scripts/install-build-deps.sh (a no-op where they are installed); pyarrow
@@ -36,6 +37,7 @@ within() {
     return "$rc"
 }
 ./scripts/install-build-deps.sh
+./scripts/install-test-services.sh
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy -D warnings"
@@ -52,9 +54,6 @@ echo "== cargo test (profile ci: optimised, with overflow checks and debug asser
 # One optimised build serves the tests and the vcan rig (Cargo.toml, [profile.ci]).
 within 3000 cargo test --workspace --locked --profile ci
 echo "== delivery and depot tests against mosquitto"
-if [ ! -x /usr/sbin/mosquitto ]; then
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mosquitto
-fi
 WAYSIDE_TEST_MOSQUITTO=/usr/sbin/mosquitto within 900 cargo test --locked --profile ci --test tests -- delivery:: depot::
 echo "== vcan rig (real SocketCAN in a QEMU guest)"
 within 1500 ./scripts/vcan-rig.sh

@@ -1,21 +1,19 @@
 //! The consumer: one persistent MQTT session, each message checked, stored
 //! and only then acknowledged.
 
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use rumqttc::{
-    AsyncClient, Event, MqttOptions, Packet, Publish, QoS, SubscribeReasonCode, TlsConfiguration,
-    Transport,
+    AsyncClient, Event, MqttOptions, Packet, QoS, SubscribeReasonCode, TlsConfiguration, Transport,
 };
-use rusqlite::Connection;
 use wayside_messages::{BrokerAddress, Credentials, SecurityError, TlsFiles, tls_client_config};
 use wayside_messages::{Rejection, SchemaError, Topic, TopicKind, Validator, Waveform};
 
-use crate::db::{StoreError, Stored, open_db, record_reject, store, store_waveform};
-use crate::retention::{WaveformRetention, prune};
+use crate::db::{Store, StoreError, StoreUrl, Stored};
+use crate::retention::WaveformRetention;
+use crate::sql::SqlError;
 
 /// Largest message accepted by default; anything larger is rejected.
 pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 1 << 20;
@@ -24,7 +22,9 @@ pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 1 << 20;
 #[derive(Debug, Clone)]
 pub struct DepotOptions {
     pub broker: BrokerAddress,
-    pub db: PathBuf,
+    /// Where accepted messages are stored: a SQLite file (the default)
+    /// or a PostgreSQL database.
+    pub store: StoreUrl,
     /// Stable client ID: the broker keeps the session (and queues messages
     /// for it while the depot is away) under this name.
     pub client_id: String,
@@ -45,10 +45,10 @@ pub struct DepotOptions {
 pub const PRUNE_INTERVAL: Duration = Duration::from_secs(3600);
 
 impl DepotOptions {
-    pub fn new(broker: BrokerAddress, db: PathBuf) -> DepotOptions {
+    pub fn new(broker: BrokerAddress, store: impl Into<StoreUrl>) -> DepotOptions {
         DepotOptions {
             broker,
-            db,
+            store: store.into(),
             client_id: "wayside-depot".into(),
             topic_filter: wayside_messages::every_site(wayside_messages::DEFAULT_TOPIC_PREFIX),
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
@@ -78,26 +78,32 @@ pub struct DepotStats {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum DepotError {
-    #[error("depot database {path}")]
+    #[error("depot store {store}")]
     Db {
-        path: PathBuf,
+        store: String,
         #[source]
-        source: rusqlite::Error,
+        source: SqlError,
     },
-    #[error("depot database {path}: journal_mode is {got:?}, expected \"wal\"")]
-    NotWal { path: PathBuf, got: String },
-    #[error("depot database {path} has schema version {found}, newer than this build's {known}")]
+    #[error("depot store {store}")]
+    PgConfig {
+        store: String,
+        #[source]
+        source: crate::sql::PgConfigError,
+    },
+    #[error("depot store {store}: journal_mode is {got:?}, expected \"wal\"")]
+    NotWal { store: String, got: String },
+    #[error("depot store {store} has schema version {found}, newer than this build's {known}")]
     TooNew {
-        path: PathBuf,
+        store: String,
         found: i64,
         known: i64,
     },
     #[error(
-        "depot database {path} has schema version {found}, older than the {needed} this \
+        "depot store {store} has schema version {found}, older than the {needed} this \
          query needs: run `wayside-depot consume` (or `prune`) on it once to upgrade it"
     )]
     TooOld {
-        path: PathBuf,
+        store: String,
         found: i64,
         needed: i64,
     },
@@ -112,137 +118,162 @@ pub enum DepotError {
 }
 
 /// The consumer's state between messages.
-struct Consumer {
-    conn: Connection,
+struct Consumer<'s> {
+    store: Store,
     schemas: Validator,
     max_bytes: usize,
     stats: Arc<DepotStats>,
     retention: Option<WaveformRetention>,
+    stop: &'s AtomicBool,
 }
 
-impl Consumer {
+/// An error with its causes, for a log line.
+pub(crate) fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
+/// The longest wait between two tries of a message the store refused.
+const RETRY_MAX: Duration = Duration::from_secs(5);
+
+/// What became of a message the consumer took.
+enum Outcome {
+    Stored(Stored),
+    Rejected(Rejection),
+}
+
+impl Consumer<'_> {
     /// Checks and stores one message; true if it may be acknowledged.
-    fn handle(&mut self, p: &Publish) -> bool {
+    ///
+    /// A store that fails for a reason that may pass (its server
+    /// restarting, a lock, a full disk) is tried again in place, with a
+    /// growing pause, until it takes the message or the consumer is
+    /// stopped: the next message must not overtake it, and the broker
+    /// would deliver it again only after a reconnect. A failure that the
+    /// same message would meet again is a reject, kept, and acknowledged.
+    async fn handle(&mut self, topic: &str, payload: &[u8]) -> bool {
         self.stats.received.fetch_add(1, Ordering::Relaxed);
-        let topic = p.topic.as_str();
-        if Topic::parse(topic).is_ok_and(|t| t.kind == TopicKind::Waveform) {
-            return self.handle_waveform(topic, &p.payload);
-        }
-        match self.schemas.check(topic, &p.payload, self.max_bytes) {
-            Ok(a) => {
-                // `check` parsed it as JSON, so it is UTF-8.
-                let payload = String::from_utf8_lossy(&p.payload);
-                match store(&mut self.conn, topic, &a, &payload) {
-                    Ok(Stored::New) => {
-                        self.stats.stored.fetch_add(1, Ordering::Relaxed);
-                        tracing::debug!(topic, kind = a.kind.as_str(), "stored");
-                        true
-                    }
-                    Ok(Stored::Duplicate) => {
-                        self.stats.duplicates.fetch_add(1, Ordering::Relaxed);
-                        tracing::debug!(topic, "duplicate message ignored");
-                        true
-                    }
-                    Err(StoreError::Report(e)) => {
-                        self.reject(
-                            topic,
-                            &Rejection {
-                                reason: "invalid",
-                                detail: e.to_string(),
-                            },
-                            p.payload.len(),
-                        );
-                        true
-                    }
-                    Err(StoreError::Db(e)) => {
-                        // Not acknowledged: the broker delivers it again.
-                        self.stats.store_errors.fetch_add(1, Ordering::Relaxed);
-                        tracing::error!(error = %e, topic, "cannot store a message; it will be delivered again");
-                        false
-                    }
+        let mut pause = Duration::from_millis(50);
+        loop {
+            match self.try_handle(topic, payload).await {
+                Ok(Outcome::Stored(Stored::New)) => {
+                    self.stats.stored.fetch_add(1, Ordering::Relaxed);
+                    tracing::debug!(topic, "stored");
+                    return true;
                 }
-            }
-            Err(r) => {
-                self.reject(topic, &r, p.payload.len());
-                true
+                Ok(Outcome::Stored(Stored::Duplicate)) => {
+                    self.stats.duplicates.fetch_add(1, Ordering::Relaxed);
+                    tracing::debug!(topic, "duplicate message ignored");
+                    return true;
+                }
+                Ok(Outcome::Rejected(r)) => {
+                    self.reject(topic, &r, payload.len()).await;
+                    return true;
+                }
+                Err(e) if e.is_transient() => {
+                    self.stats.store_errors.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(error = %chain(&e), topic, retry_in_ms = pause.as_millis() as u64, "cannot store a message; trying again");
+                    if self.stop.load(Ordering::Relaxed) {
+                        return false;
+                    }
+                    tokio::time::sleep(pause).await;
+                    pause = (pause * 2).min(RETRY_MAX);
+                }
+                Err(e) => {
+                    self.stats.store_errors.fetch_add(1, Ordering::Relaxed);
+                    let r = Rejection {
+                        reason: "unstorable",
+                        detail: chain(&e),
+                    };
+                    self.reject(topic, &r, payload.len()).await;
+                    return true;
+                }
             }
         }
     }
 
-    /// Deletes the waveforms past the retention. A failure is logged and
+    async fn try_handle(&mut self, topic: &str, payload: &[u8]) -> Result<Outcome, SqlError> {
+        if Topic::parse(topic).is_ok_and(|t| t.kind == TopicKind::Waveform) {
+            return self.handle_waveform(topic, payload).await;
+        }
+        let a = match self.schemas.check(topic, payload, self.max_bytes) {
+            Ok(a) => a,
+            Err(r) => return Ok(Outcome::Rejected(r)),
+        };
+        // `check` parsed it as JSON, so it is UTF-8.
+        let text = String::from_utf8_lossy(payload);
+        match self.store.store(topic, &a, &text).await {
+            Ok(s) => Ok(Outcome::Stored(s)),
+            Err(StoreError::Report(e)) => Ok(Outcome::Rejected(Rejection {
+                reason: "invalid",
+                detail: e.to_string(),
+            })),
+            Err(StoreError::Db(e)) => {
+                if e.is_missing_partition() {
+                    crate::db::forget_months();
+                }
+                Err(e)
+            }
+        }
+    }
+
+    /// Deletes what is past the retention. A failure is logged and
     /// retried at the next prune: it must not stop the consumer.
-    fn prune(&mut self) {
+    async fn prune(&mut self) {
         let Some(keep) = self.retention else { return };
-        match prune(&mut self.conn, keep, std::time::SystemTime::now()) {
+        match self.store.prune(keep, std::time::SystemTime::now()).await {
             Ok(p) if p.waveforms > 0 => {
                 tracing::info!(waveforms = p.waveforms, bytes = p.bytes, before = %p.before, "old waveforms deleted");
             }
             Ok(_) => {}
-            Err(e) => tracing::error!(error = %e, "cannot delete old waveforms"),
+            Err(e) => tracing::error!(error = %chain(&e), "cannot delete old waveforms"),
         }
     }
 
     /// Counts, logs and records a rejected message (which is then
     /// acknowledged: delivering it again would not make it valid).
-    fn reject(&mut self, topic: &str, r: &Rejection, bytes: usize) {
+    async fn reject(&mut self, topic: &str, r: &Rejection, bytes: usize) {
         self.stats.rejected.fetch_add(1, Ordering::Relaxed);
         tracing::warn!(topic, reason = r.reason, detail = %r.detail.chars().take(200).collect::<String>(), bytes, "message rejected");
-        if let Err(e) = record_reject(&self.conn, topic, r, bytes) {
-            tracing::error!(error = %e, "cannot record a rejected message");
+        if let Err(e) = self.store.record_reject(topic, r, bytes).await {
+            tracing::error!(error = %chain(&e), "cannot record a rejected message");
         }
     }
-}
 
-impl Consumer {
     /// A waveform file: binary, so it is checked as an Arrow file of the
     /// waveform schema (not as JSON) from the site its topic names.
-    fn handle_waveform(&mut self, topic: &str, payload: &[u8]) -> bool {
+    async fn handle_waveform(&mut self, topic: &str, payload: &[u8]) -> Result<Outcome, SqlError> {
         let site = Topic::parse(topic).map(|t| t.site_id).unwrap_or_default();
-        let checked = if payload.len() > MAX_WAVEFORM_BYTES {
-            Err(Rejection {
+        if payload.len() > MAX_WAVEFORM_BYTES {
+            return Ok(Outcome::Rejected(Rejection {
                 reason: "oversized",
                 detail: format!("{} bytes, more than {MAX_WAVEFORM_BYTES}", payload.len()),
-            })
-        } else {
-            match Waveform::from_arrow_ipc(payload) {
-                Ok(w) if w.site_id == site => Ok(w),
-                Ok(w) => Err(Rejection {
+            }));
+        }
+        let w = match Waveform::from_arrow_ipc(payload) {
+            Ok(w) if w.site_id == site => w,
+            Ok(w) => {
+                return Ok(Outcome::Rejected(Rejection {
                     reason: "site_mismatch",
                     detail: format!("site_id {:?} on the topic of site {site:?}", w.site_id),
-                }),
-                Err(e) => Err(Rejection {
-                    reason: "invalid",
-                    detail: format!("{e:#}"),
-                }),
-            }
-        };
-        let w = match checked {
-            Ok(w) => w,
-            Err(r) => {
-                self.stats.rejected.fetch_add(1, Ordering::Relaxed);
-                tracing::warn!(topic, reason = r.reason, detail = %r.detail, bytes = payload.len(), "waveform rejected");
-                if let Err(e) = record_reject(&self.conn, topic, &r, payload.len()) {
-                    tracing::error!(error = %e, "cannot record a rejected message");
-                }
-                return true;
-            }
-        };
-        match store_waveform(&mut self.conn, &w, payload) {
-            Ok(Stored::New) => {
-                self.stats.stored.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!(topic, pass_id = %w.pass_id, bytes = payload.len(), "waveform stored");
-                true
-            }
-            Ok(Stored::Duplicate) => {
-                self.stats.duplicates.fetch_add(1, Ordering::Relaxed);
-                true
+                }));
             }
             Err(e) => {
-                self.stats.store_errors.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(error = %e, topic, "cannot store a waveform; it will be delivered again");
-                false
+                return Ok(Outcome::Rejected(Rejection {
+                    reason: "invalid",
+                    detail: format!("{e:#}"),
+                }));
             }
-        }
+        };
+        let stored = self.store.store_waveform(&w, payload).await?;
+        tracing::debug!(topic, pass_id = %w.pass_id, bytes = payload.len(), "waveform");
+        Ok(Outcome::Stored(stored))
     }
 }
 
@@ -277,6 +308,9 @@ async fn stopped(stop: &AtomicBool) {
     }
 }
 
+/// How long a starting consumer waits for its PostgreSQL server.
+const STORE_WAIT: Duration = Duration::from_secs(60);
+
 /// Runs the consumer until `stop` is raised.
 pub fn run(
     options: &DepotOptions,
@@ -284,20 +318,21 @@ pub fn run(
     stop: Arc<AtomicBool>,
 ) -> Result<(), DepotError> {
     let mqtt = mqtt_options(options)?;
-    let mut consumer = Consumer {
-        conn: open_db(&options.db, false)?,
-        schemas: Validator::new()?,
-        max_bytes: options.max_message_bytes,
-        stats: stats.clone(),
-        retention: options.waveform_retention,
-    };
-    consumer.prune();
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .map_err(DepotError::Runtime)?;
-    tracing::info!(broker = %format!("{}:{}", options.broker.host, options.broker.port), db = %options.db.display(), filter = %options.topic_filter, "depot consumer started");
     rt.block_on(async {
+        let mut consumer = Consumer {
+            store: Store::open(&options.store, STORE_WAIT).await?,
+            schemas: Validator::new()?,
+            max_bytes: options.max_message_bytes,
+            stats: stats.clone(),
+            retention: options.waveform_retention,
+            stop: &stop,
+        };
+        consumer.prune().await;
+        tracing::info!(broker = %format!("{}:{}", options.broker.host, options.broker.port), store = %options.store, filter = %options.topic_filter, "depot consumer started");
         let mut backoff = options.reconnect_min;
         let mut prune_every = tokio::time::interval_at(tokio::time::Instant::now() + PRUNE_INTERVAL, PRUNE_INTERVAL);
         prune_every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -310,7 +345,7 @@ pub fn run(
                     ev = eventloop.poll() => ev,
                     _ = stopped(&stop) => break 'connections,
                     _ = prune_every.tick(), if consumer.retention.is_some() => {
-                        consumer.prune();
+                        consumer.prune().await;
                         continue;
                     }
                 };
@@ -331,7 +366,7 @@ pub fn run(
                         }
                     }
                     Ok(Event::Incoming(Packet::Publish(p))) => {
-                        if consumer.handle(&p) && let Err(e) = client.try_ack(&p) {
+                        if consumer.handle(&p.topic, &p.payload).await && let Err(e) = client.try_ack(&p) {
                             tracing::warn!(error = %e, "cannot acknowledge; the broker will deliver the message again");
                         }
                     }
@@ -350,7 +385,8 @@ pub fn run(
                 _ = stopped(&stop) => break,
             }
         }
-    });
+        Ok::<(), DepotError>(())
+    })?;
     tracing::info!(
         received = stats.received.load(Ordering::Relaxed),
         stored = stats.stored.load(Ordering::Relaxed),

@@ -1,14 +1,12 @@
 //! A wheel's and a vehicle's history across passes and sites
 //! (`wayside-depot wheel`, `wayside-depot vehicle`), in event-time order.
 
-use std::path::{Path, PathBuf};
-
-use rusqlite::{Connection, OptionalExtension as _};
 use serde::Serialize;
 use wayside_vehicle::{VehicleNumber, VehicleNumberError, WheelKey, WheelKeyError};
 
 use crate::DepotError;
-use crate::db::open_for_reading;
+use crate::db::{Store, StoreUrl};
+use crate::sql::{Row, SqlError, Tx, args};
 
 /// The schema version that holds the wheel readings.
 const READINGS_VERSION: i64 = 3;
@@ -120,59 +118,70 @@ pub struct WheelHistory {
     pub readings: Vec<WheelReading>,
 }
 
-fn db_error(db: &Path) -> impl Fn(rusqlite::Error) -> HistoryError + '_ {
-    move |source| {
-        HistoryError::Depot(DepotError::Db {
-            path: PathBuf::from(db),
-            source,
-        })
-    }
+/// Runs a query of the store at `url` (schema [`READINGS_VERSION`] at
+/// least) in one read transaction.
+fn read<T>(
+    url: &StoreUrl,
+    f: impl for<'t> AsyncFnOnce(&mut Tx<'t>) -> Result<T, SqlError>,
+) -> Result<T, HistoryError> {
+    let run = async {
+        let mut store = Store::open_for_reading(url, READINGS_VERSION).await?;
+        let r = async {
+            let mut s = store.db.session().await?;
+            let mut tx = s.begin_read().await?;
+            f(&mut tx).await
+        }
+        .await;
+        r.map_err(|e| store.error(e))
+    };
+    crate::sql::block_on(run)
+        .map_err(DepotError::Runtime)?
+        .map_err(HistoryError::Depot)
+}
+
+fn reading(r: &Row) -> Result<WheelReading, SqlError> {
+    Ok(WheelReading {
+        time: r.get(0)?,
+        site_id: r.get(1)?,
+        pass_id: r.get(2)?,
+        message_id: r.get(3)?,
+        train_number: r.get(4)?,
+        direction: r.get(5)?,
+        speed_kmh: r.get(6)?,
+        vehicle_position: r.get(7)?,
+        orientation: r.get(8)?,
+        identity_source: r.get(9)?,
+        axle_index: r.get(10)?,
+        rail: r.get(11)?,
+        vertical_kn: r.get(12)?,
+        peak_kn: r.get(13)?,
+        lateral_kn: r.get(14)?,
+        qp: r.get(15)?,
+        impact_kn: r.get(16)?,
+        box_above_ambient_k: r.get(17)?,
+        accel_peak_mps2: r.get(18)?,
+        valid: r.get(19)?,
+    })
 }
 
 /// Every reading of the wheel `key` (see [`parse_wheel_key`] for the
 /// spellings accepted), across passes and sites, in event-time order. A
 /// wheel the depot never saw has an empty history.
-pub fn wheel_history(db: &Path, key: &str) -> Result<WheelHistory, HistoryError> {
+pub fn wheel_history(store: impl Into<StoreUrl>, key: &str) -> Result<WheelHistory, HistoryError> {
     let key = parse_wheel_key(key)?;
-    let conn = open_for_reading(db, READINGS_VERSION)?;
-    let e = db_error(db);
-    let mut st = conn
-        .prepare(
-            "SELECT time, site_id, pass_id, message_id, train_number, direction, speed_kmh,
-                 vehicle_position, orientation, identity_source, axle_index, rail, vertical_kn,
-                 peak_kn, lateral_kn, qp, impact_kn, box_above_ambient_k, accel_peak_mps2, valid
-             FROM wheel_readings WHERE wheel_key = ?1
-             ORDER BY time_ns, site_id, pass_id, message_id",
-        )
-        .map_err(&e)?;
-    let readings = st
-        .query_map([&key], |r| {
-            Ok(WheelReading {
-                time: r.get(0)?,
-                site_id: r.get(1)?,
-                pass_id: r.get(2)?,
-                message_id: r.get(3)?,
-                train_number: r.get(4)?,
-                direction: r.get(5)?,
-                speed_kmh: r.get(6)?,
-                vehicle_position: r.get(7)?,
-                orientation: r.get(8)?,
-                identity_source: r.get(9)?,
-                axle_index: r.get(10)?,
-                rail: r.get(11)?,
-                vertical_kn: r.get(12)?,
-                peak_kn: r.get(13)?,
-                lateral_kn: r.get(14)?,
-                qp: r.get(15)?,
-                impact_kn: r.get(16)?,
-                box_above_ambient_k: r.get(17)?,
-                accel_peak_mps2: r.get(18)?,
-                valid: r.get(19)?,
-            })
-        })
-        .map_err(&e)?
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(&e)?;
+    let readings = read(&store.into(), async |tx| {
+        let rows = tx
+            .query(
+                "SELECT time, site_id, pass_id, message_id, train_number, direction, speed_kmh,
+                     vehicle_position, orientation, identity_source, axle_index, rail, vertical_kn,
+                     peak_kn, lateral_kn, qp, impact_kn, box_above_ambient_k, accel_peak_mps2, valid
+                 FROM wheel_readings WHERE wheel_key = ?1
+                 ORDER BY time_ns, site_id, pass_id, message_id",
+                args![&key],
+            )
+            .await?;
+        rows.iter().map(reading).collect::<Result<Vec<_>, _>>()
+    })?;
     Ok(WheelHistory { key, readings })
 }
 
@@ -215,84 +224,89 @@ pub struct VehicleHistory {
 /// The vehicle `number` (spaces and dashes allowed) and each of its
 /// passes, in event-time order. A vehicle the depot never saw has no
 /// passes.
-pub fn vehicle_history(db: &Path, number: &str) -> Result<VehicleHistory, HistoryError> {
+pub fn vehicle_history(
+    store: impl Into<StoreUrl>,
+    number: &str,
+) -> Result<VehicleHistory, HistoryError> {
     let number = parse_vehicle_number(number)?;
-    let conn = open_for_reading(db, READINGS_VERSION)?;
-    let e = db_error(db);
-    let seen: Option<(Option<String>, Option<String>, String, String)> = conn
-        .query_row(
-            "SELECT class, owner, first_seen, last_seen FROM vehicles WHERE number = ?1",
-            [&number],
-            |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+    read(&store.into(), async |tx| {
+        let seen = tx
+            .query_opt(
+                "SELECT class, owner, first_seen, last_seen FROM vehicles WHERE number = ?1",
+                args![&number],
+            )
+            .await?;
+        let (class, owner, first_seen, last_seen) = match seen {
+            Some(r) => (r.get(0)?, r.get(1)?, Some(r.get(2)?), Some(r.get(3)?)),
+            None => (None, None, None, None),
+        };
+        let wheel_keys = strings(
+            tx,
+            "SELECT wheel_key FROM wheels WHERE vehicle_number = ?1
+             ORDER BY axle_in_vehicle, side",
+            args![&number],
         )
-        .optional()
-        .map_err(&e)?;
-    let (class, owner, first_seen, last_seen) = match seen {
-        Some((c, o, f, l)) => (c, o, Some(f), Some(l)),
-        None => (None, None, None, None),
-    };
-    let wheel_keys = strings(
-        &conn,
-        "SELECT wheel_key FROM wheels WHERE vehicle_number = ?1
-         ORDER BY axle_in_vehicle, side",
-        &[&number],
-    )
-    .map_err(&e)?;
-    let mut passes = vehicle_passes(&conn, &number).map_err(&e)?;
-    for p in &mut passes {
-        p.wheel_keys = strings(
-            &conn,
-            "SELECT wheel_key FROM wheel_readings
-             WHERE message_id = ?1 AND vehicle_position = ?2 AND wheel_key IS NOT NULL
-             ORDER BY axle_in_vehicle, wheel_key",
-            &[&p.message_id, &p.position],
-        )
-        .map_err(&e)?;
-    }
-    Ok(VehicleHistory {
-        number,
-        class,
-        owner,
-        first_seen,
-        last_seen,
-        wheel_keys,
-        passes,
+        .await?;
+        let mut passes = vehicle_passes(tx, &number).await?;
+        for p in &mut passes {
+            p.wheel_keys = strings(
+                tx,
+                "SELECT wheel_key FROM wheel_readings
+                 WHERE message_id = ?1 AND vehicle_position = ?2 AND wheel_key IS NOT NULL
+                 ORDER BY axle_in_vehicle, wheel_key",
+                args![&p.message_id, p.position],
+            )
+            .await?;
+        }
+        Ok(VehicleHistory {
+            number: number.clone(),
+            class,
+            owner,
+            first_seen,
+            last_seen,
+            wheel_keys,
+            passes,
+        })
     })
 }
 
-fn vehicle_passes(conn: &Connection, number: &str) -> rusqlite::Result<Vec<VehiclePass>> {
-    let mut st = conn.prepare(
-        "SELECT time, site_id, pass_id, message_id, train_number, direction, position,
-             orientation, identity_source, tag_reads, axle_count, load_kn, mass_t
-         FROM vehicle_passes WHERE vehicle_number = ?1
-         ORDER BY time_ns, site_id, pass_id, message_id",
-    )?;
-    st.query_map([number], |r| {
-        Ok(VehiclePass {
-            time: r.get(0)?,
-            site_id: r.get(1)?,
-            pass_id: r.get(2)?,
-            message_id: r.get(3)?,
-            train_number: r.get(4)?,
-            direction: r.get(5)?,
-            position: r.get(6)?,
-            orientation: r.get(7)?,
-            identity_source: r.get(8)?,
-            tag_reads: r.get(9)?,
-            axle_count: r.get(10)?,
-            load_kn: r.get(11)?,
-            mass_t: r.get(12)?,
-            wheel_keys: Vec::new(),
+async fn vehicle_passes(tx: &mut Tx<'_>, number: &str) -> Result<Vec<VehiclePass>, SqlError> {
+    let rows = tx
+        .query(
+            "SELECT time, site_id, pass_id, message_id, train_number, direction, position,
+                 orientation, identity_source, tag_reads, axle_count, load_kn, mass_t
+             FROM vehicle_passes WHERE vehicle_number = ?1
+             ORDER BY time_ns, site_id, pass_id, message_id",
+            args![number],
+        )
+        .await?;
+    rows.iter()
+        .map(|r| {
+            Ok(VehiclePass {
+                time: r.get(0)?,
+                site_id: r.get(1)?,
+                pass_id: r.get(2)?,
+                message_id: r.get(3)?,
+                train_number: r.get(4)?,
+                direction: r.get(5)?,
+                position: r.get(6)?,
+                orientation: r.get(7)?,
+                identity_source: r.get(8)?,
+                tag_reads: r.get(9)?,
+                axle_count: r.get(10)?,
+                load_kn: r.get(11)?,
+                mass_t: r.get(12)?,
+                wheel_keys: Vec::new(),
+            })
         })
-    })?
-    .collect()
+        .collect()
 }
 
-fn strings(
-    conn: &Connection,
+async fn strings(
+    tx: &mut Tx<'_>,
     sql: &str,
-    args: &[&dyn rusqlite::ToSql],
-) -> rusqlite::Result<Vec<String>> {
-    let mut st = conn.prepare(sql)?;
-    st.query_map(args, |r| r.get(0))?.collect()
+    args: &[crate::sql::Value],
+) -> Result<Vec<String>, SqlError> {
+    let rows = tx.query(sql, args).await?;
+    rows.iter().map(|r| r.get(0)).collect()
 }

@@ -27,7 +27,7 @@
 //!
 //! ```no_run
 //! # fn main() -> Result<(), wayside_depot::HistoryError> {
-//! let h = wayside_depot::wheel_history("depot.db".as_ref(), "21 81 2471 217-3:1:L")?;
+//! let h = wayside_depot::wheel_history(std::path::Path::new("depot.db"), "21 81 2471 217-3:1:L")?;
 //! for r in &h.readings {
 //!     println!("{} {} {:?} kN", r.time, r.site_id, r.peak_kn);
 //! }
@@ -42,6 +42,7 @@ mod history;
 mod peaks;
 mod report;
 mod retention;
+mod sql;
 #[doc(hidden)]
 pub mod testing;
 mod time;
@@ -50,7 +51,7 @@ pub use consumer::{
     DEFAULT_MAX_MESSAGE_BYTES, DepotError, DepotOptions, DepotStats, MAX_WAVEFORM_BYTES,
     PRUNE_INTERVAL, run,
 };
-pub use db::waveform_of_pass;
+pub use db::{StoreUrl, StoreUrlError, waveform_of_pass};
 pub use format::{
     peaks_csv, peaks_text, vehicle_history_csv, vehicle_history_text, wheel_history_csv,
     wheel_history_text,
@@ -62,3 +63,4 @@ pub use history::{
 pub use peaks::{PeakCheck, PeakError, WheelPeak, recompute_peaks};
 pub use report::{DepotReport, SiteSummary, TrainRow, report, report_text};
 pub use retention::{Pruned, WaveformRetention, prune_waveforms};
+pub use sql::{PgConfigError, SqlError};

@@ -8,7 +8,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand};
 use wayside_depot::{
-    DEFAULT_MAX_MESSAGE_BYTES, DepotOptions, DepotStats, WaveformRetention, report, report_text,
+    DEFAULT_MAX_MESSAGE_BYTES, DepotOptions, DepotStats, StoreUrl, WaveformRetention, report,
+    report_text,
 };
 
 /// Prints to stdout; a closed pipe (`| head`) ends the program quietly
@@ -39,9 +40,9 @@ enum Command {
     Consume(ConsumeArgs),
     /// Per-site pass counts, alarms, status and the latest trains.
     Report {
-        /// The depot's database.
-        #[arg(long)]
-        db: PathBuf,
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
         /// Trains listed per site.
         #[arg(long, default_value_t = 5)]
         latest: usize,
@@ -52,9 +53,9 @@ enum Command {
     /// Write a pass's waveform file (Apache Arrow IPC, `wayside/waveform/v1`)
     /// as the site sent it, for pyarrow, pandas or any Arrow reader.
     Waveform {
-        /// The depot's database.
-        #[arg(long)]
-        db: PathBuf,
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
         /// The site's ID.
         #[arg(long)]
         site: String,
@@ -67,9 +68,9 @@ enum Command {
     },
     /// Every reading of one wheel across passes and sites, oldest first.
     Wheel {
-        /// The depot's database.
-        #[arg(long)]
-        db: PathBuf,
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
         /// The wheel key: vehicle number, axle from the A end, side L or R
         /// (`218124712173:4:R`; the number may be written with its spaces
         /// and dash, `21 81 2471 217-3:4:R`).
@@ -80,9 +81,9 @@ enum Command {
     },
     /// Every pass of one vehicle, oldest first, with its wheel keys.
     Vehicle {
-        /// The depot's database.
-        #[arg(long)]
-        db: PathBuf,
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
         /// The vehicle number (`948004230017`, `94 80 0423 001-7`,
         /// `TTGX 123456`).
         #[arg(long)]
@@ -93,9 +94,9 @@ enum Command {
     /// Find each wheel's peak vertical force of a stored pass again in its
     /// stored waveform, beside the report's.
     Peaks {
-        /// The depot's database.
-        #[arg(long)]
-        db: PathBuf,
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
         /// The site's ID.
         #[arg(long)]
         site: String,
@@ -111,9 +112,9 @@ enum Command {
     /// Delete the waveform files of passes older than the retention (by
     /// the pass's time), keeping reports and readings.
     Prune {
-        /// The depot's database.
-        #[arg(long)]
-        db: PathBuf,
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
         /// Keep the waveforms of this many days (at least 1).
         #[arg(long, value_parser = retention_days)]
         waveform_retention_days: WaveformRetention,
@@ -161,9 +162,15 @@ struct ConsumeArgs {
     /// The broker (mqtt://HOST:PORT or mqtts://HOST:PORT).
     #[arg(long)]
     broker: String,
-    /// The depot's SQLite database (created if missing).
-    #[arg(long)]
-    db: PathBuf,
+    /// Where the depot keeps what it receives. A SQLite file, the embedded
+    /// default for one site or a laptop: `sqlite:PATH` or a plain path
+    /// (created if missing). A PostgreSQL database, the store for a whole
+    /// network with any number of consumers:
+    /// `postgres://USER:PASSWORD@HOST:PORT/DBNAME` (the schema is made or
+    /// upgraded at start; the server is waited for up to 60 s). `--db` is
+    /// the same option.
+    #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+    db: StoreUrl,
     /// Client ID of the depot's persistent session.
     #[arg(long, default_value = "wayside-depot")]
     client_id: String,
@@ -239,12 +246,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             pass,
             out,
         } => {
-            let bytes = wayside_depot::waveform_of_pass(&db, &site, &pass)?.with_context(|| {
-                format!(
-                    "no waveform of pass {pass} from site {site} in {}",
-                    db.display()
-                )
-            })?;
+            let bytes = wayside_depot::waveform_of_pass(&db, &site, &pass)?
+                .with_context(|| format!("no waveform of pass {pass} from site {site} in {db}"))?;
             std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
             print(&format!("{} bytes to {}\n", bytes.len(), out.display()));
             Ok(())

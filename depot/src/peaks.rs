@@ -3,14 +3,12 @@
 //! site's own traces, by the method `scripts/waveform_peaks.py` uses with
 //! pyarrow alone.
 
-use std::path::Path;
-
-use rusqlite::OptionalExtension as _;
 use serde::{Deserialize as _, Serialize};
 use wayside_messages::{TrainReport, Waveform, WaveformChannel, WaveformError};
 
 use crate::DepotError;
-use crate::db::open_db;
+use crate::db::{Store, StoreUrl};
+use crate::sql::{SqlError, args};
 use crate::time::parse_utc_ns;
 
 /// Why the peaks could not be found again.
@@ -92,23 +90,31 @@ impl PeakCheck {
 /// that time, in samples from `t0_ns` by `period_ns`. The wheel's peak is
 /// the highest sample above zero in the windows of its rail's bridges;
 /// lost samples (NaN) are skipped. Axles slower than 0.5 m/s have none.
-pub fn recompute_peaks(db: &Path, site_id: &str, pass_id: &str) -> Result<PeakCheck, PeakError> {
-    let conn = open_db(db, true)?;
-    let e = |source| {
-        PeakError::Depot(DepotError::Db {
-            path: db.to_path_buf(),
-            source,
-        })
-    };
-    let report: Option<(String, String)> = conn
-        .query_row(
-            "SELECT m.message_id, m.payload FROM passes p JOIN messages m ON m.message_id = p.message_id
-             WHERE p.site_id = ?1 AND p.pass_id = ?2 ORDER BY p.received_ns LIMIT 1",
-            [site_id, pass_id],
-            |r| Ok((r.get(0)?, r.get(1)?)),
-        )
-        .optional()
-        .map_err(e)?;
+pub fn recompute_peaks(
+    store: impl Into<StoreUrl>,
+    site_id: &str,
+    pass_id: &str,
+) -> Result<PeakCheck, PeakError> {
+    let db = store.into();
+    let report = crate::sql::block_on(async {
+        let mut store = Store::open_for_reading(&db, 2).await?;
+        let r = async {
+            let mut s = store.db.session().await?;
+            let mut tx = s.begin_read().await?;
+            let row = tx
+                .query_opt(
+                    "SELECT m.message_id, m.payload FROM passes p JOIN messages m ON m.message_id = p.message_id
+                     WHERE p.site_id = ?1 AND p.pass_id = ?2 ORDER BY p.received_ns LIMIT 1",
+                    args![site_id, pass_id],
+                )
+                .await?;
+            row.map(|r| Ok::<_, SqlError>((r.get::<String>(0)?, r.get::<String>(1)?)))
+                .transpose()
+        }
+        .await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)??;
     let (message_id, payload) = report.ok_or_else(|| PeakError::NoReport {
         site_id: site_id.into(),
         pass_id: pass_id.into(),
@@ -120,7 +126,7 @@ pub fn recompute_peaks(db: &Path, site_id: &str, pass_id: &str) -> Result<PeakCh
             error,
         })?;
     let bytes =
-        crate::waveform_of_pass(db, site_id, pass_id)?.ok_or_else(|| PeakError::NoWaveform {
+        crate::waveform_of_pass(&db, site_id, pass_id)?.ok_or_else(|| PeakError::NoWaveform {
             site_id: site_id.into(),
             pass_id: pass_id.into(),
         })?;

@@ -1,12 +1,10 @@
 //! The depot database summarised per site (`wayside-depot report`).
 
-use std::path::Path;
-
-use rusqlite::{OptionalExtension as _, params};
 use serde::Serialize;
 
 use crate::DepotError;
-use crate::db::open_db;
+use crate::db::{Store, StoreUrl};
+use crate::sql::{SqlError, Tx, Value, args};
 
 /// One train as the depot received it.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -50,111 +48,135 @@ pub struct DepotReport {
     pub rejected: Vec<(String, i64)>,
 }
 
-/// Summarises a depot database (read-only), with the `latest` newest trains per site.
-// Long: a run of small queries into one summary, sharing the connection
-// and their error mapping.
-pub fn report(db: &Path, latest: usize) -> Result<DepotReport, DepotError> {
-    let conn = open_db(db, true)?;
-    let e = |source| DepotError::Db {
-        path: db.to_path_buf(),
-        source,
-    };
-    let pairs = |sql: &str, arg: Option<&str>| -> Result<Vec<(String, i64)>, DepotError> {
-        let mut st = conn.prepare(sql).map_err(e)?;
-        let map = |r: &rusqlite::Row<'_>| Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)?));
-        let rows = match arg {
-            Some(a) => st.query_map([a], map),
-            None => st.query_map([], map),
+/// Summarises a depot's store (read-only), with the `latest` newest
+/// trains per site.
+pub fn report(store: impl Into<StoreUrl>, latest: usize) -> Result<DepotReport, DepotError> {
+    let url = store.into();
+    crate::sql::block_on(async {
+        let mut store = Store::open_for_reading(&url, 1).await?;
+        let r = async {
+            let mut s = store.db.session().await?;
+            let mut tx = s.begin_read().await?;
+            summarise(&mut tx, latest).await
         }
-        .map_err(e)?;
-        rows.collect::<Result<Vec<_>, _>>().map_err(e)
-    };
+        .await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)?
+}
+
+async fn pairs(tx: &mut Tx<'_>, sql: &str, args: &[Value]) -> Result<Vec<(String, i64)>, SqlError> {
+    let rows = tx.query(sql, args).await?;
+    rows.iter().map(|r| Ok((r.get(0)?, r.get(1)?))).collect()
+}
+
+async fn summarise(tx: &mut Tx<'_>, latest: usize) -> Result<DepotReport, SqlError> {
     let mut sites = Vec::new();
-    let ids: Vec<String> = {
-        let mut st = conn
-            .prepare(
-                "SELECT site_id FROM messages GROUP BY site_id
-                 UNION SELECT site_id FROM site_status ORDER BY 1",
-            )
-            .map_err(e)?;
-        st.query_map([], |r| r.get(0))
-            .map_err(e)?
-            .collect::<Result<_, _>>()
-            .map_err(e)?
-    };
-    for site in ids {
-        let count = |sql: &str| -> Result<i64, DepotError> {
-            conn.query_row(sql, [&site], |r| r.get(0)).map_err(e)
-        };
-        let passes = count("SELECT COUNT(*) FROM passes WHERE site_id = ?1")?;
-        let distinct_passes =
-            count("SELECT COUNT(DISTINCT pass_id) FROM passes WHERE site_id = ?1")?;
-        let alarms = count("SELECT COUNT(*) FROM alarms WHERE site_id = ?1")?;
-        let alarms_by_level = pairs(
-            "SELECT level_name, COUNT(*) FROM alarms WHERE site_id = ?1 GROUP BY level ORDER BY level",
-            Some(&site),
-        )?;
-        let status: Option<(String, Option<String>, String, Option<i64>)> = conn
-            .query_row(
-                "SELECT status, reason, time, outbox_pending FROM site_status WHERE site_id = ?1",
-                [&site],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
-            )
-            .optional()
-            .map_err(e)?;
-        let mut st = conn
-            .prepare(
-                "SELECT p.pass_id, p.message_id, p.start_time, p.train_number, p.axle_count, p.speed_kmh, p.mass_t,
-                        (SELECT COUNT(*) FROM alarms a WHERE a.pass_id = p.pass_id)
-                 FROM passes p WHERE p.site_id = ?1
-                 ORDER BY p.start_time DESC, p.received_ns DESC LIMIT ?2",
-            )
-            .map_err(e)?;
-        let latest_trains = st
-            .query_map(params![site, latest as i64], |r| {
-                Ok(TrainRow {
-                    pass_id: r.get(0)?,
-                    message_id: r.get(1)?,
-                    start_time: r.get(2)?,
-                    train_number: r.get(3)?,
-                    axle_count: r.get(4)?,
-                    speed_kmh: r.get(5)?,
-                    mass_t: r.get(6)?,
-                    alarms: r.get(7)?,
-                })
-            })
-            .map_err(e)?
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(e)?;
-        let (status, status_reason, status_time, outbox_pending) = match status {
-            Some((s, why, t, p)) => (Some(s), why, Some(t), p),
-            None => (None, None, None, None),
-        };
-        sites.push(SiteSummary {
-            site_id: site,
-            passes,
-            distinct_passes,
-            alarms,
-            alarms_by_level,
-            status,
-            status_reason,
-            status_time,
-            outbox_pending,
-            latest_trains,
-        });
+    let ids = tx
+        .query(
+            "SELECT site_id FROM messages GROUP BY site_id
+             UNION SELECT site_id FROM site_status ORDER BY 1",
+            &[],
+        )
+        .await?;
+    for row in ids {
+        let site: String = row.get(0)?;
+        sites.push(site_summary(tx, site, latest).await?);
     }
     let duplicates = pairs(
+        tx,
         "SELECT substr(name, 12), value FROM counters WHERE name LIKE 'duplicates.%' ORDER BY name",
-        None,
-    )?;
+        &[],
+    )
+    .await?;
     let rejected = pairs(
+        tx,
         "SELECT reason, COUNT(*) FROM rejects GROUP BY reason ORDER BY reason",
-        None,
-    )?;
+        &[],
+    )
+    .await?;
     Ok(DepotReport {
         sites,
         duplicates,
         rejected,
+    })
+}
+
+async fn site_summary(
+    tx: &mut Tx<'_>,
+    site: String,
+    latest: usize,
+) -> Result<SiteSummary, SqlError> {
+    let passes = tx
+        .scalar(
+            "SELECT COUNT(*) FROM passes WHERE site_id = ?1",
+            args![&site],
+        )
+        .await?;
+    let distinct_passes = tx
+        .scalar(
+            "SELECT COUNT(DISTINCT pass_id) FROM passes WHERE site_id = ?1",
+            args![&site],
+        )
+        .await?;
+    let alarms = tx
+        .scalar(
+            "SELECT COUNT(*) FROM alarms WHERE site_id = ?1",
+            args![&site],
+        )
+        .await?;
+    let alarms_by_level = pairs(
+        tx,
+        "SELECT level_name, COUNT(*) FROM alarms WHERE site_id = ?1
+         GROUP BY level, level_name ORDER BY level",
+        args![&site],
+    )
+    .await?;
+    let status = tx
+        .query_opt(
+            "SELECT status, reason, time, outbox_pending FROM site_status WHERE site_id = ?1",
+            args![&site],
+        )
+        .await?;
+    let rows = tx
+        .query(
+            "SELECT p.pass_id, p.message_id, p.start_time, p.train_number, p.axle_count, p.speed_kmh, p.mass_t,
+                    (SELECT COUNT(*) FROM alarms a WHERE a.pass_id = p.pass_id)
+             FROM passes p WHERE p.site_id = ?1
+             ORDER BY p.start_time DESC, p.received_ns DESC LIMIT ?2",
+            args![&site, latest as i64],
+        )
+        .await?;
+    let latest_trains = rows
+        .iter()
+        .map(|r| {
+            Ok(TrainRow {
+                pass_id: r.get(0)?,
+                message_id: r.get(1)?,
+                start_time: r.get(2)?,
+                train_number: r.get(3)?,
+                axle_count: r.get(4)?,
+                speed_kmh: r.get(5)?,
+                mass_t: r.get(6)?,
+                alarms: r.get(7)?,
+            })
+        })
+        .collect::<Result<Vec<_>, SqlError>>()?;
+    let (status, status_reason, status_time, outbox_pending) = match status {
+        Some(r) => (Some(r.get(0)?), r.get(1)?, Some(r.get(2)?), r.get(3)?),
+        None => (None, None, None, None),
+    };
+    Ok(SiteSummary {
+        site_id: site,
+        passes,
+        distinct_passes,
+        alarms,
+        alarms_by_level,
+        status,
+        status_reason,
+        status_time,
+        outbox_pending,
+        latest_trains,
     })
 }
 

@@ -3,15 +3,14 @@
 //! uplinked after an outage ages from when it was measured. Reports and
 //! wheel readings are kept: they are small, and they are the history.
 
-use std::path::Path;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use rusqlite::{Connection, params};
 use serde::Serialize;
 
 use crate::DepotError;
-use crate::db::open_db;
-use crate::time::format_utc_ms;
+use crate::db::{Store, StoreUrl};
+use crate::sql::{SqlError, args};
+use crate::time::{days_from_civil, format_utc_ms};
 
 /// How many days of waveform files to keep; at least one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,48 +42,88 @@ pub struct Pruned {
     pub before: String,
 }
 
-/// Deletes the waveform files of passes older than `keep` at `now`.
-/// Waveforms whose time is unknown (a file of no channels) are kept.
-pub(crate) fn prune(
-    conn: &mut Connection,
-    keep: WaveformRetention,
-    now: SystemTime,
-) -> rusqlite::Result<Pruned> {
-    let now_ns = now
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
-    let keep_ns = i64::try_from(keep.duration().as_nanos()).unwrap_or(i64::MAX);
-    let before = now_ns.saturating_sub(keep_ns);
-    let tx = conn.transaction()?;
-    let (waveforms, bytes): (i64, i64) = tx.query_row(
-        "SELECT COUNT(*), COALESCE(SUM(bytes), 0) FROM waveforms WHERE pass_start_ns < ?1",
-        params![before],
-        |r| Ok((r.get(0)?, r.get(1)?)),
-    )?;
-    tx.execute(
-        "DELETE FROM waveforms WHERE pass_start_ns < ?1",
-        params![before],
-    )?;
-    tx.commit()?;
-    Ok(Pruned {
-        waveforms: waveforms as u64,
-        bytes: bytes as u64,
-        before: format_utc_ms(before),
-    })
+impl Store {
+    /// Deletes the waveform files of passes older than `keep` at `now`.
+    /// Waveforms whose time is unknown (a file of no channels) are kept.
+    /// On PostgreSQL a month wholly past the retention is dropped as a
+    /// partition, and rows are deleted only from the month it cuts.
+    pub(crate) async fn prune(
+        &mut self,
+        keep: WaveformRetention,
+        now: SystemTime,
+    ) -> Result<Pruned, SqlError> {
+        let now_ns = now
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
+        let keep_ns = i64::try_from(keep.duration().as_nanos()).unwrap_or(i64::MAX);
+        let before = now_ns.saturating_sub(keep_ns);
+        let pg = self.db.is_postgres();
+        let mut s = self.db.session().await?;
+        let mut tx = s.begin().await?;
+        let row = tx
+            .query_opt(
+                "SELECT COUNT(*), CAST(COALESCE(SUM(bytes), 0) AS BIGINT) FROM waveforms
+                 WHERE pass_start_ns < ?1",
+                args![before],
+            )
+            .await?
+            .unwrap_or(crate::sql::Row(Vec::new()));
+        let (waveforms, bytes): (i64, i64) = (row.get(0)?, row.get(1)?);
+        if pg {
+            let parts = tx
+                .query(
+                    "SELECT c.relname FROM pg_inherits i JOIN pg_class c ON c.oid = i.inhrelid
+                     JOIN pg_class p ON p.oid = i.inhparent WHERE p.relname = 'waveforms'",
+                    &[],
+                )
+                .await?;
+            for r in parts {
+                let name: String = r.get(0)?;
+                if month_end_ns(&name).is_some_and(|end| end <= before) {
+                    tx.batch(&format!("DROP TABLE {name}")).await?;
+                    // Dropped with the table: a partition made again for
+                    // a late file must be made anew.
+                    crate::db::forget_months();
+                }
+            }
+        }
+        tx.exec(
+            "DELETE FROM waveforms WHERE pass_start_ns < ?1",
+            args![before],
+        )
+        .await?;
+        tx.commit().await?;
+        Ok(Pruned {
+            waveforms: waveforms as u64,
+            bytes: bytes as u64,
+            before: format_utc_ms(before),
+        })
+    }
 }
 
-/// Deletes from the depot database `db` the waveform files of passes
-/// older than `keep` at `now` (`wayside-depot prune`); the consumer does
-/// the same hourly with `--waveform-retention-days`. SQLite reuses the
-/// freed pages for new files; the file itself does not shrink.
+/// The end of the month a partition named `…_y2026m12` holds, in ns.
+fn month_end_ns(name: &str) -> Option<i64> {
+    let (_, ym) = name.rsplit_once("_y")?;
+    let (y, m) = ym.split_once('m')?;
+    let (y, m): (i64, i64) = (y.parse().ok()?, m.parse().ok()?);
+    let (ny, nm) = if m == 12 { (y + 1, 1) } else { (y, m + 1) };
+    Some(days_from_civil(ny, nm, 1) * 86_400_000_000_000)
+}
+
+/// Deletes from the depot's store the waveform files of passes older
+/// than `keep` at `now` (`wayside-depot prune`); the consumer does the
+/// same hourly with `--waveform-retention-days`. SQLite reuses the freed
+/// pages for new files; the file itself does not shrink.
 pub fn prune_waveforms(
-    db: &Path,
+    store: impl Into<StoreUrl>,
     keep: WaveformRetention,
     now: SystemTime,
 ) -> Result<Pruned, DepotError> {
-    let mut conn = open_db(db, false)?;
-    prune(&mut conn, keep, now).map_err(|source| DepotError::Db {
-        path: db.to_path_buf(),
-        source,
+    let url = store.into();
+    crate::sql::block_on(async {
+        let mut store = Store::open(&url, Duration::ZERO).await?;
+        let r = store.prune(keep, now).await;
+        r.map_err(|e| store.error(e))
     })
+    .map_err(DepotError::Runtime)?
 }

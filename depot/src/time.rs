@@ -44,6 +44,12 @@ pub(crate) fn parse_utc_ns(text: &str) -> Option<i64> {
     seconds.checked_mul(1_000_000_000)?.checked_add(nanos)
 }
 
+/// The UTC year and month (1 to 12) of nanoseconds since the UNIX epoch.
+pub(crate) fn month_of(ns: i64) -> (i64, i64) {
+    let (y, m, _) = civil_from_days(ns.div_euclid(86_400_000_000_000));
+    (y, m)
+}
+
 /// RFC 3339 UTC text of nanoseconds since the UNIX epoch, to the
 /// millisecond (for messages to people, not for storage).
 pub(crate) fn format_utc_ms(ns: i64) -> String {
@@ -74,7 +80,7 @@ fn days_in_month(y: i64, m: i64) -> i64 {
 
 /// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's
 /// `days_from_civil`).
-fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+pub(crate) fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
     let y = if m <= 2 { y - 1 } else { y };
     let era = y.div_euclid(400);
     let yoe = y - era * 400;

@@ -4,5 +4,7 @@
 mod cli;
 /// Wheel and vehicle histories across passes and sites.
 mod history;
+/// The PostgreSQL store against a private server.
+mod pg;
 /// Waveform files deleted by the event time of their pass.
 mod retention;

@@ -331,7 +331,9 @@ impl Drop for Link {
 /// The depot consumer running in this process, on its own database.
 pub struct Depot {
     pub stats: Arc<DepotStats>,
+    /// The SQLite file, for the tests that look inside it.
     pub db: PathBuf,
+    pub store: wayside_depot::StoreUrl,
     pub client_id: String,
     stop: Arc<AtomicBool>,
     handle: Option<JoinHandle<()>>,
@@ -361,7 +363,11 @@ impl Depot {
         let stats = Arc::new(DepotStats::default());
         let stop = Arc::new(AtomicBool::new(false));
         let (s, st) = (stats.clone(), stop.clone());
-        let db = o.db.clone();
+        let store = o.store.clone();
+        let db = match &store {
+            wayside_depot::StoreUrl::Sqlite(p) => p.clone(),
+            _ => PathBuf::new(),
+        };
         let client_id = o.client_id.clone();
         let handle = std::thread::spawn(move || {
             wayside_depot::run(&o, s, st).expect("the depot consumer failed");
@@ -369,6 +375,7 @@ impl Depot {
         let d = Depot {
             stats,
             db,
+            store,
             client_id,
             stop,
             handle: Some(handle),
@@ -395,7 +402,7 @@ impl Depot {
     }
 
     pub fn report(&self) -> DepotReport {
-        wayside_depot::report(&self.db, 1000).expect("depot report")
+        wayside_depot::report(&self.store, 1000).expect("depot report")
     }
 
     /// Waits until the depot holds `passes` train reports and `alarms` alarms.

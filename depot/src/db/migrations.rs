@@ -1,25 +1,34 @@
 //! The schema's versions (`PRAGMA user_version`): each migration runs once,
 //! in its own transaction with what it derives from the data already there.
 //!
-//! Migrations are never edited once released; a change is a new one. The
-//! SQL keeps to what PostgreSQL also reads (`BIGINT`, `DOUBLE PRECISION`,
-//! `BOOLEAN`, `ON CONFLICT`), for the second store behind the same
-//! interface (issue #25).
+//! Migrations are never edited once released; a change is a new one.
+//! PostgreSQL starts at version 4 from one script with the same tables
+//! ([`super::pg_schema`]); later versions are written for both.
 
-use rusqlite::{Connection, Transaction};
 use wayside_messages::Waveform;
 
 use super::readings::{derive, insert};
+use crate::sql::{SqlError, Tx, args};
+
+/// What a migration fills in from the rows already there, after its SQL.
+#[derive(Debug, Clone, Copy)]
+enum Then {
+    Nothing,
+    Backfill3,
+}
 
 /// One schema version: its SQL, then what it fills in from existing rows.
 pub(super) struct Migration {
     sql: &'static str,
-    then: Option<fn(&Transaction<'_>) -> rusqlite::Result<()>>,
+    then: Then,
 }
 
 impl Migration {
     const fn sql(sql: &'static str) -> Migration {
-        Migration { sql, then: None }
+        Migration {
+            sql,
+            then: Then::Nothing,
+        }
     }
 }
 
@@ -112,9 +121,22 @@ const MIGRATIONS: &[Migration] = &[
     // the train reports already stored; each waveform's event time.
     Migration {
         sql: MIGRATION_3,
-        then: Some(backfill_3),
+        then: Then::Backfill3,
     },
+    // 4: the network depot (issue #25): a ledger of waveform message IDs
+    // (PostgreSQL partitions waveforms by time, and a partitioned table
+    // cannot be unique on the ID alone), the event-time order of a site's
+    // status, and time indexes for retention.
+    Migration::sql(MIGRATION_4),
 ];
+
+const MIGRATION_4: &str = "CREATE TABLE waveform_ids (message_id TEXT PRIMARY KEY);
+    INSERT INTO waveform_ids (message_id) SELECT message_id FROM waveforms;
+    ALTER TABLE site_status ADD COLUMN time_ns BIGINT;
+    ALTER TABLE site_status ADD COLUMN connection_opened_ns BIGINT;
+    ALTER TABLE site_status ADD COLUMN last_of_connection INTEGER;
+    CREATE INDEX wheel_readings_by_time ON wheel_readings(time_ns);
+    CREATE INDEX vehicle_passes_by_time ON vehicle_passes(time_ns);";
 
 const MIGRATION_3: &str = "CREATE TABLE vehicles (
         number TEXT PRIMARY KEY,
@@ -192,48 +214,44 @@ const MIGRATION_3: &str = "CREATE TABLE vehicles (
 /// A stored report the derivation refuses (its identity contradicts
 /// itself) keeps its message and pass and gets no readings: it was
 /// accepted once and must not stop the depot from starting.
-fn backfill_3(tx: &Transaction<'_>) -> rusqlite::Result<()> {
+async fn backfill_3(tx: &mut Tx<'_>) -> Result<(), SqlError> {
     let mut skipped = 0u64;
-    {
-        let mut st = tx.prepare(
+    let reports = tx
+        .query(
             "SELECT message_id, payload FROM messages WHERE kind = 'train_report' ORDER BY message_id",
-        )?;
-        let mut rows = st.query([])?;
-        while let Some(row) = rows.next()? {
-            let (id, payload): (String, String) = (row.get(0)?, row.get(1)?);
-            let derived = serde_json::from_str(&payload)
-                .map_err(super::readings::ReportError::from)
-                .and_then(|m| derive(&m));
-            match derived {
-                Ok(d) => insert(tx, &d)?,
-                Err(e) => {
-                    skipped += 1;
-                    tracing::warn!(message_id = %id, error = %e, "a stored train report gives no wheel readings");
-                }
+            &[],
+        )
+        .await?;
+    for row in reports {
+        let (id, payload): (String, String) = (row.get(0)?, row.get(1)?);
+        let derived = serde_json::from_str(&payload)
+            .map_err(super::readings::ReportError::from)
+            .and_then(|m| derive(&m));
+        match derived {
+            Ok(d) => insert(tx, &d).await?,
+            Err(e) => {
+                skipped += 1;
+                tracing::warn!(message_id = %id, error = %e, "a stored train report gives no wheel readings");
             }
         }
     }
-    let mut dated = Vec::new();
-    {
-        let mut st = tx.prepare("SELECT message_id, payload FROM waveforms")?;
-        let mut rows = st.query([])?;
-        while let Some(row) = rows.next()? {
-            let (id, payload): (String, Vec<u8>) = (row.get(0)?, row.get(1)?);
-            // Stored waveforms were checked on arrival; one that no longer
-            // decodes stays undated and is never pruned.
-            if let Some(ns) = Waveform::from_arrow_ipc(&payload)
-                .ok()
-                .and_then(|w| super::first_sample_ns(&w))
-            {
-                dated.push((id, ns));
-            }
+    let files = tx
+        .query("SELECT message_id, payload FROM waveforms", &[])
+        .await?;
+    for row in files {
+        let (id, payload): (String, Vec<u8>) = (row.get(0)?, row.get(1)?);
+        // Stored waveforms were checked on arrival; one that no longer
+        // decodes stays undated and is never pruned.
+        if let Some(ns) = Waveform::from_arrow_ipc(&payload)
+            .ok()
+            .and_then(|w| super::first_sample_ns(&w))
+        {
+            tx.exec(
+                "UPDATE waveforms SET pass_start_ns = ?1 WHERE message_id = ?2",
+                args![ns, id],
+            )
+            .await?;
         }
-    }
-    for (id, ns) in dated {
-        tx.execute(
-            "UPDATE waveforms SET pass_start_ns = ?1 WHERE message_id = ?2",
-            rusqlite::params![ns, id],
-        )?;
     }
     if skipped > 0 {
         tracing::warn!(
@@ -244,19 +262,26 @@ fn backfill_3(tx: &Transaction<'_>) -> rusqlite::Result<()> {
     Ok(())
 }
 
-/// Brings the schema to this build's version.
-pub(super) fn migrate(conn: &mut Connection) -> rusqlite::Result<()> {
-    let version: i64 = conn.query_row("PRAGMA user_version", [], |r| r.get(0))?;
-    for (i, m) in MIGRATIONS.iter().enumerate().skip(version.max(0) as usize) {
-        let tx = conn.transaction()?;
-        tx.execute_batch(m.sql)?;
-        if let Some(then) = m.then {
-            then(&tx)?;
+/// Brings a SQLite database to this build's version. Each step reads the
+/// version inside its own write transaction, so two consumers starting
+/// together on one file run each migration once.
+pub(super) async fn migrate(conn: &mut rusqlite::Connection) -> Result<(), SqlError> {
+    loop {
+        let mut tx = crate::sql::Tx::Lite(
+            conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?,
+        );
+        let version: i64 = tx.scalar("PRAGMA user_version", &[]).await?;
+        let Some(m) = MIGRATIONS.get(version.max(0) as usize) else {
+            return Ok(());
+        };
+        tx.batch(m.sql).await?;
+        if let Then::Backfill3 = m.then {
+            backfill_3(&mut tx).await?;
         }
-        tx.pragma_update(None, "user_version", (i + 1) as i64)?;
-        tx.commit()?;
+        tx.batch(&format!("PRAGMA user_version = {}", version + 1))
+            .await?;
+        tx.commit().await?;
     }
-    Ok(())
 }
 
 /// The schema version this build writes.
@@ -265,7 +290,7 @@ pub(super) const VERSION: i64 = MIGRATIONS.len() as i64;
 /// Opens the database at an older schema version, for the migration
 /// tests: the migrations up to `version` only.
 #[cfg(test)]
-pub(super) fn migrate_to(conn: &mut Connection, version: usize) -> rusqlite::Result<()> {
+pub(super) fn migrate_to(conn: &mut rusqlite::Connection, version: usize) -> rusqlite::Result<()> {
     for (i, m) in MIGRATIONS.iter().enumerate().take(version) {
         let tx = conn.transaction()?;
         tx.execute_batch(m.sql)?;

@@ -10,11 +10,11 @@
 
 use std::collections::HashSet;
 
-use rusqlite::{Transaction, params};
 use serde::Deserialize as _;
 use wayside_messages::TrainReport;
 use wayside_vehicle::{VehicleNumber, VehicleNumberError, WheelKey, WheelKeyError};
 
+use crate::sql::{SqlError, Tx, Value, args};
 use crate::time::parse_utc_ns;
 
 /// A train report the depot cannot derive readings from, although its
@@ -255,45 +255,60 @@ fn checked_key(
 
 /// Writes what [`derive`] found, inside the transaction that stores the
 /// report's message.
-pub(crate) fn insert(tx: &Transaction<'_>, d: &Derived) -> rusqlite::Result<()> {
+///
+/// Vehicles and wheels are written in the order of their names, so that
+/// two consumers storing reports of the same train (two sites at once)
+/// take their row locks in one order and cannot deadlock.
+pub(crate) async fn insert(tx: &mut Tx<'_>, d: &Derived) -> Result<(), SqlError> {
     for v in &d.vehicles {
-        tx.prepare_cached(
+        tx.exec(
             "INSERT INTO vehicle_passes (message_id, position, site_id, pass_id, time, time_ns,
                  train_number, direction, vehicle_number, orientation, identity_source, tag_reads,
                  axle_count, load_kn, mass_t)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)
-             ON CONFLICT (message_id, position) DO NOTHING",
-        )?
-        .execute(params![
-            d.message_id,
-            v.position,
-            d.site_id,
-            d.pass_id,
-            v.time.as_ref().map(|t| &t.0),
-            v.time.as_ref().map(|t| t.1),
-            d.train_number,
-            d.direction,
-            v.number,
-            v.orientation,
-            v.identity_source,
-            v.tag_reads,
-            v.axle_count,
-            v.load_kn,
-            v.mass_t,
-        ])?;
-        if let (Some(number), Some((text, ns))) = (&v.number, &v.time) {
-            upsert_vehicle(tx, number, v, text, *ns)?;
-        }
+             ON CONFLICT DO NOTHING",
+            args![
+                &d.message_id,
+                v.position,
+                &d.site_id,
+                &d.pass_id,
+                v.time.as_ref().map(|t| t.0.clone()),
+                v.time.as_ref().map(|t| t.1),
+                &d.train_number,
+                &d.direction,
+                &v.number,
+                &v.orientation,
+                &v.identity_source,
+                v.tag_reads,
+                v.axle_count,
+                v.load_kn,
+                v.mass_t,
+            ],
+        )
+        .await?;
     }
-    for r in &d.readings {
-        if let Some((key, number, axle, side)) = &r.key {
-            tx.prepare_cached(
-                "INSERT INTO wheels (wheel_key, vehicle_number, axle_in_vehicle, side)
-                 VALUES (?1, ?2, ?3, ?4) ON CONFLICT (wheel_key) DO NOTHING",
-            )?
-            .execute(params![key, number, axle, side.to_string()])?;
-        }
-        insert_reading(tx, d, r)?;
+    let mut named: Vec<_> = d
+        .vehicles
+        .iter()
+        .filter_map(|v| Some((v.number.as_ref()?, v.time.as_ref()?, v)))
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(b.0));
+    for (number, (text, ns), v) in named {
+        upsert_vehicle(tx, number, v, text, *ns).await?;
+    }
+    let mut keys: Vec<_> = d.readings.iter().filter_map(|r| r.key.as_ref()).collect();
+    keys.sort_by(|a, b| a.0.cmp(&b.0));
+    keys.dedup_by(|a, b| a.0 == b.0);
+    for (key, number, axle, side) in keys {
+        tx.exec(
+            "INSERT INTO wheels (wheel_key, vehicle_number, axle_in_vehicle, side)
+             VALUES (?1, ?2, ?3, ?4) ON CONFLICT DO NOTHING",
+            args![key, number, i64::from(*axle), side.to_string()],
+        )
+        .await?;
+    }
+    for chunk in d.readings.chunks(READINGS_PER_STATEMENT) {
+        insert_readings(tx, d, chunk).await?;
     }
     Ok(())
 }
@@ -301,14 +316,14 @@ pub(crate) fn insert(tx: &Transaction<'_>, d: &Derived) -> rusqlite::Result<()> 
 /// A vehicle's class and owner come from its latest pass by event time,
 /// and its first and last sightings widen with every pass, whatever order
 /// the passes arrive in.
-fn upsert_vehicle(
-    tx: &Transaction<'_>,
+async fn upsert_vehicle(
+    tx: &mut Tx<'_>,
     number: &str,
     v: &VehiclePass,
     time: &str,
     ns: i64,
-) -> rusqlite::Result<()> {
-    tx.prepare_cached(
+) -> Result<(), SqlError> {
+    tx.exec(
         "INSERT INTO vehicles (number, class, owner, first_seen, first_seen_ns, last_seen, last_seen_ns)
          VALUES (?1, ?2, ?3, ?4, ?5, ?4, ?5)
          ON CONFLICT (number) DO UPDATE SET
@@ -324,53 +339,74 @@ fn upsert_vehicle(
                  THEN excluded.last_seen ELSE vehicles.last_seen END,
              last_seen_ns = CASE WHEN excluded.last_seen_ns > vehicles.last_seen_ns
                  THEN excluded.last_seen_ns ELSE vehicles.last_seen_ns END",
-    )?
-    .execute(
-        params![number, v.class, v.owner, time, ns],
-    )?;
+        args![number, &v.class, &v.owner, time, ns],
+    )
+    .await?;
     Ok(())
 }
 
-fn insert_reading(tx: &Transaction<'_>, d: &Derived, r: &Reading) -> rusqlite::Result<()> {
-    let vehicle = r
-        .vehicle_position
-        .and_then(|p| d.vehicles.iter().find(|v| v.position == p));
-    tx.prepare_cached(
+/// Wheel readings per `INSERT`: one statement for a whole report of
+/// usual length is what makes PostgreSQL ingest fast (one round trip, not
+/// eighty), and 64 × 26 arguments stay far below both engines' limits.
+const READINGS_PER_STATEMENT: usize = 64;
+const READING_COLUMNS: usize = 26;
+
+fn readings_statement(rows: usize) -> String {
+    let mut sql = String::from(
         "INSERT INTO wheel_readings (message_id, axle_index, rail, site_id, pass_id, time, time_ns,
              train_number, direction, speed_kmh, vehicle_number, vehicle_position, orientation,
              identity_source, axle_in_vehicle, side, wheel_key, vertical_kn, peak_kn, lateral_kn,
-             qp, impact_kn, box_above_ambient_k, accel_peak_mps2, valid, flags)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18,
-             ?19, ?20, ?21, ?22, ?23, ?24, ?25, ?26)
-         ON CONFLICT (message_id, axle_index, rail) DO NOTHING",
-    )?
-    .execute(params![
-        d.message_id,
-        r.axle_index,
-        r.rail,
-        d.site_id,
-        d.pass_id,
-        r.time,
-        r.time_ns,
-        d.train_number,
-        d.direction,
-        r.speed_kmh,
-        vehicle.and_then(|v| v.number.as_deref()),
-        r.vehicle_position,
-        vehicle.and_then(|v| v.orientation.as_deref()),
-        vehicle.and_then(|v| v.identity_source.as_deref()),
-        r.axle_in_vehicle,
-        r.side,
-        r.key.as_ref().map(|k| &k.0),
-        r.vertical_kn,
-        r.peak_kn,
-        r.lateral_kn,
-        r.qp,
-        r.impact_kn,
-        r.box_above_ambient_k,
-        r.accel_peak_mps2,
-        r.valid,
-        r.flags,
-    ])?;
+             qp, impact_kn, box_above_ambient_k, accel_peak_mps2, valid, flags) VALUES ",
+    );
+    for r in 0..rows {
+        sql.push_str(if r == 0 { "(" } else { ", (" });
+        for c in 0..READING_COLUMNS {
+            if c > 0 {
+                sql.push_str(", ");
+            }
+            sql.push_str(&format!("?{}", r * READING_COLUMNS + c + 1));
+        }
+        sql.push(')');
+    }
+    sql.push_str(" ON CONFLICT DO NOTHING");
+    sql
+}
+
+async fn insert_readings(tx: &mut Tx<'_>, d: &Derived, rows: &[Reading]) -> Result<(), SqlError> {
+    let mut values: Vec<Value> = Vec::with_capacity(rows.len() * READING_COLUMNS);
+    for r in rows {
+        let vehicle = r
+            .vehicle_position
+            .and_then(|p| d.vehicles.iter().find(|v| v.position == p));
+        values.extend_from_slice(args![
+            &d.message_id,
+            r.axle_index,
+            &r.rail,
+            &d.site_id,
+            &d.pass_id,
+            &r.time,
+            r.time_ns,
+            &d.train_number,
+            &d.direction,
+            r.speed_kmh,
+            vehicle.and_then(|v| v.number.clone()),
+            r.vehicle_position,
+            vehicle.and_then(|v| v.orientation.clone()),
+            vehicle.and_then(|v| v.identity_source.clone()),
+            r.axle_in_vehicle,
+            &r.side,
+            r.key.as_ref().map(|k| k.0.clone()),
+            r.vertical_kn,
+            r.peak_kn,
+            r.lateral_kn,
+            r.qp,
+            r.impact_kn,
+            r.box_above_ambient_k,
+            r.accel_peak_mps2,
+            r.valid,
+            &r.flags,
+        ]);
+    }
+    tx.exec(&readings_statement(rows.len()), &values).await?;
     Ok(())
 }

@@ -3,8 +3,46 @@
 use super::*;
 use crate::testing::train_report;
 use crate::{report, report_text};
+use rusqlite::{Connection, params};
 use serde_json::Value;
 use wayside_messages::Validator;
+
+/// The SQLite file as a consumer opens it, for looking inside.
+fn open_db(path: &Path, read_only: bool) -> Result<Connection, DepotError> {
+    let mut c = open_sqlite(path, read_only)?;
+    if !read_only {
+        crate::sql::block_on(migrations::migrate(&mut c))
+            .expect("a runtime")
+            .map_err(|source| DepotError::Db {
+                store: path.display().to_string(),
+                source,
+            })?;
+    }
+    Ok(c)
+}
+
+/// Stores through the store's own code on an open connection.
+fn store(
+    conn: &mut Connection,
+    topic: &str,
+    a: &Checked,
+    text: &str,
+) -> Result<Stored, StoreError> {
+    let c = std::mem::replace(conn, Connection::open_in_memory().expect("memory"));
+    let mut s = Store {
+        url: StoreUrl::Sqlite("test.db".into()),
+        db: Db::Lite(c),
+    };
+    let r = crate::sql::block_on(s.store(topic, a, text)).expect("a runtime");
+    if let Db::Lite(c) = s.db {
+        *conn = c;
+    }
+    r
+}
+
+fn open_for_reading(db: &Path, version: i64) -> Result<Store, DepotError> {
+    crate::sql::block_on(Store::open_for_reading(&db.into(), version)).expect("a runtime")
+}
 
 fn alarm(site: &str) -> Value {
     serde_json::json!({
@@ -390,8 +428,13 @@ fn migration_3_derives_the_readings_of_the_reports_already_stored() {
     let db = dir.path().join("depot.db");
     version_2_database(&db);
     drop(open_db(&db, false).expect("migrate"));
-    assert_eq!(count(&db, "PRAGMA user_version"), 3);
+    assert_eq!(count(&db, "PRAGMA user_version"), 4);
     assert_eq!(count(&db, "SELECT COUNT(*) FROM wheel_readings"), 8);
+    assert_eq!(
+        count(&db, "SELECT COUNT(*) FROM waveform_ids"),
+        1,
+        "migration 4 files the waveform's ID"
+    );
     assert_eq!(
         count(
             &db,
