@@ -5,13 +5,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use rumqttc::{
-    AsyncClient, Event, MqttOptions, Packet, QoS, SubscribeReasonCode, TlsConfiguration, Transport,
-};
-use wayside_messages::{BrokerAddress, Credentials, SecurityError, TlsFiles, tls_client_config};
+use wayside_messages::{BrokerAddress, Credentials, SecurityError, TlsFiles};
 use wayside_messages::{Rejection, SchemaError, Topic, TopicKind, Validator, Waveform};
 
 use crate::db::{Store, StoreError, StoreUrl, Stored};
+use crate::link::{Incoming, Link, MqttVersion, Options};
 use crate::retention::WaveformRetention;
 use crate::sql::SqlError;
 
@@ -26,9 +24,15 @@ pub struct DepotOptions {
     /// or a PostgreSQL database.
     pub store: StoreUrl,
     /// Stable client ID: the broker keeps the session (and queues messages
-    /// for it while the depot is away) under this name.
+    /// for it while the depot is away) under this name. Each consumer of
+    /// a shared group needs its own, kept across its restarts.
     pub client_id: String,
     pub topic_filter: String,
+    /// Share the subscription with every consumer of this group
+    /// (`$share/GROUP/FILTER`, MQTT 5): the broker gives each message to
+    /// one of them. Needs [`MqttVersion::V5`].
+    pub share_group: Option<String>,
+    pub mqtt_version: MqttVersion,
     pub max_message_bytes: usize,
     pub credentials: Option<Credentials>,
     /// Needed for an `mqtts://` broker.
@@ -51,12 +55,24 @@ impl DepotOptions {
             store: store.into(),
             client_id: "wayside-depot".into(),
             topic_filter: wayside_messages::every_site(wayside_messages::DEFAULT_TOPIC_PREFIX),
+            share_group: None,
+            mqtt_version: MqttVersion::V311,
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
             credentials: None,
             tls: None,
             reconnect_min: Duration::from_millis(100),
             reconnect_max: Duration::from_secs(10),
             waveform_retention: None,
+        }
+    }
+}
+
+impl DepotOptions {
+    /// The filter subscribed to: the topic filter, shared if in a group.
+    pub fn subscription(&self) -> String {
+        match &self.share_group {
+            Some(g) => format!("$share/{g}/{}", self.topic_filter),
+            None => self.topic_filter.clone(),
         }
     }
 }
@@ -109,6 +125,8 @@ pub enum DepotError {
     },
     #[error("an mqtts:// broker needs --ca-file")]
     NoCa,
+    #[error("a shared subscription (--share) needs MQTT 5 (--mqtt-version 5)")]
+    ShareNeedsV5,
     #[error(transparent)]
     Security(#[from] SecurityError),
     #[error("cannot start the depot runtime")]
@@ -280,28 +298,6 @@ impl Consumer<'_> {
 /// Largest waveform file accepted: the site's uplink sends at most 16 MiB.
 pub const MAX_WAVEFORM_BYTES: usize = 16 << 20;
 
-fn mqtt_options(o: &DepotOptions) -> Result<MqttOptions, DepotError> {
-    let mut m = MqttOptions::new(o.client_id.clone(), o.broker.host.clone(), o.broker.port);
-    // Big enough to read (and reject) oversized messages rather than drop
-    // the connection on them, which would make the broker deliver them
-    // again and again.
-    let limit = (o.max_message_bytes * 16).max(64 << 20);
-    m.set_keep_alive(Duration::from_secs(15))
-        .set_clean_session(false)
-        .set_manual_acks(true)
-        .set_max_packet_size(limit, limit);
-    if let Some(c) = &o.credentials {
-        m.set_credentials(c.username.clone(), c.password.clone());
-    }
-    if o.broker.tls {
-        let files = o.tls.as_ref().ok_or(DepotError::NoCa)?;
-        m.set_transport(Transport::tls_with_config(TlsConfiguration::Rustls(
-            tls_client_config(files)?,
-        )));
-    }
-    Ok(m)
-}
-
 async fn stopped(stop: &AtomicBool) {
     while !stop.load(Ordering::Relaxed) {
         tokio::time::sleep(Duration::from_millis(50)).await;
@@ -317,7 +313,10 @@ pub fn run(
     stats: Arc<DepotStats>,
     stop: Arc<AtomicBool>,
 ) -> Result<(), DepotError> {
-    let mqtt = mqtt_options(options)?;
+    if options.share_group.is_some() && options.mqtt_version != MqttVersion::V5 {
+        return Err(DepotError::ShareNeedsV5);
+    }
+    let mqtt = Options::new(options)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -332,17 +331,16 @@ pub fn run(
             stop: &stop,
         };
         consumer.prune().await;
-        tracing::info!(broker = %format!("{}:{}", options.broker.host, options.broker.port), store = %options.store, filter = %options.topic_filter, "depot consumer started");
+        tracing::info!(broker = %format!("{}:{}", options.broker.host, options.broker.port), store = %options.store, filter = %options.subscription(), client_id = %options.client_id, "depot consumer started");
         let mut backoff = options.reconnect_min;
         let mut prune_every = tokio::time::interval_at(tokio::time::Instant::now() + PRUNE_INTERVAL, PRUNE_INTERVAL);
         prune_every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let filter = options.subscription();
         'connections: while !stop.load(Ordering::Relaxed) {
-            // A fresh event loop per connection: acknowledgements of a
-            // dropped connection must not go out on the next one.
-            let (client, mut eventloop) = AsyncClient::new(mqtt.clone(), 4096);
+            let mut link = Link::new(&mqtt);
             loop {
                 let ev = tokio::select! {
-                    ev = eventloop.poll() => ev,
+                    ev = link.poll() => ev,
                     _ = stopped(&stop) => break 'connections,
                     _ = prune_every.tick(), if consumer.retention.is_some() => {
                         consumer.prune().await;
@@ -350,34 +348,34 @@ pub fn run(
                     }
                 };
                 match ev {
-                    Ok(Event::Incoming(Packet::ConnAck(ack))) => {
+                    Ok(Incoming::Connected { session_present }) => {
                         backoff = options.reconnect_min;
                         stats.connects.fetch_add(1, Ordering::Relaxed);
-                        tracing::info!(session_present = ack.session_present, "depot connected");
-                        if let Err(e) = client.try_subscribe(&options.topic_filter, QoS::AtLeastOnce) {
+                        tracing::info!(session_present, "depot connected");
+                        if let Err(e) = link.subscribe(&filter) {
                             tracing::error!(error = %e, "cannot subscribe");
                         }
                     }
-                    Ok(Event::Incoming(Packet::SubAck(ack))) => {
-                        if ack.return_codes.iter().all(|c| matches!(c, SubscribeReasonCode::Success(_))) {
-                            stats.subscribed.fetch_add(1, Ordering::Relaxed);
-                        } else {
-                            tracing::error!(filter = %options.topic_filter, "the broker refused the subscription");
-                        }
+                    Ok(Incoming::Subscribed { granted: true }) => {
+                        stats.subscribed.fetch_add(1, Ordering::Relaxed);
+                        tracing::info!(filter = %filter, "depot subscribed");
                     }
-                    Ok(Event::Incoming(Packet::Publish(p))) => {
-                        if consumer.handle(&p.topic, &p.payload).await && let Err(e) = client.try_ack(&p) {
+                    Ok(Incoming::Subscribed { granted: false }) => {
+                        tracing::error!(filter = %filter, "the broker refused the subscription");
+                    }
+                    Ok(Incoming::Message(m)) => {
+                        if consumer.handle(&m.topic(), m.payload()).await && let Err(e) = link.ack(&m) {
                             tracing::warn!(error = %e, "cannot acknowledge; the broker will deliver the message again");
                         }
                     }
-                    Ok(_) => {}
+                    Ok(Incoming::Other) => {}
                     Err(e) => {
                         tracing::warn!(error = %e, "depot connection lost");
                         break;
                     }
                 }
             }
-            drop(eventloop);
+            drop(link);
             let wait = backoff.mul_f64(0.75 + 0.5 * rand::random::<f64>());
             backoff = (backoff * 2).min(options.reconnect_max);
             tokio::select! {

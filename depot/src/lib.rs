@@ -39,6 +39,7 @@ mod consumer;
 mod db;
 mod format;
 mod history;
+mod link;
 mod peaks;
 mod report;
 mod retention;
@@ -60,6 +61,7 @@ pub use history::{
     HistoryError, VehicleHistory, VehiclePass, WheelHistory, WheelReading, parse_vehicle_number,
     parse_wheel_key, vehicle_history, wheel_history,
 };
+pub use link::{MqttVersion, SESSION_EXPIRY};
 pub use peaks::{PeakCheck, PeakError, WheelPeak, recompute_peaks};
 pub use report::{DepotReport, SiteSummary, TrainRow, report, report_text};
 pub use retention::{Pruned, WaveformRetention, prune_waveforms};

@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand};
 use wayside_depot::{
-    DEFAULT_MAX_MESSAGE_BYTES, DepotOptions, DepotStats, StoreUrl, WaveformRetention, report,
-    report_text,
+    DEFAULT_MAX_MESSAGE_BYTES, DepotOptions, DepotStats, MqttVersion, StoreUrl, WaveformRetention,
+    report, report_text,
 };
 
 /// Prints to stdout; a closed pipe (`| head`) ends the program quietly
@@ -150,6 +150,16 @@ impl Format {
     }
 }
 
+/// A share group is one topic level: no `/`, `+` or `#`.
+fn share_group(text: &str) -> Result<String, String> {
+    if text.is_empty() || text.contains(['/', '+', '#']) {
+        return Err(format!(
+            "{text:?} is not a group name (one topic level, no / + #)"
+        ));
+    }
+    Ok(text.to_string())
+}
+
 fn retention_days(text: &str) -> Result<WaveformRetention, String> {
     let days: u32 = text
         .parse()
@@ -171,12 +181,25 @@ struct ConsumeArgs {
     /// the same option.
     #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
     db: StoreUrl,
-    /// Client ID of the depot's persistent session.
+    /// Client ID of the depot's persistent session. Each consumer of a
+    /// shared group needs its own, kept across restarts (`depot-1`,
+    /// `depot-2`, ...): the broker holds a member's share of the messages
+    /// in its session until it comes back under that ID.
     #[arg(long, default_value = "wayside-depot")]
     client_id: String,
     /// Topic filter.
     #[arg(long, default_value = "wayside/+/#")]
     topic: String,
+    /// Share the subscription with every consumer started with the same
+    /// GROUP (MQTT 5 shared subscription `$share/GROUP/FILTER`): the
+    /// broker gives each message to one of them. For a network's depot on
+    /// PostgreSQL with several consumers; implies `--mqtt-version 5`.
+    #[arg(long, value_name = "GROUP", value_parser = share_group)]
+    share: Option<String>,
+    /// MQTT protocol: 3.1.1 (the default, and the embedded broker's) or 5
+    /// (sessions with an expiry of a week; needed by --share).
+    #[arg(long, value_parser = ["3.1.1", "5"])]
+    mqtt_version: Option<String>,
     /// Larger messages are rejected (and counted).
     #[arg(long, default_value_t = DEFAULT_MAX_MESSAGE_BYTES)]
     max_message_bytes: usize,
@@ -304,6 +327,13 @@ fn consume(args: ConsumeArgs) -> anyhow::Result<()> {
     let mut o = DepotOptions::new(broker, args.db);
     o.client_id = args.client_id;
     o.topic_filter = args.topic;
+    o.mqtt_version = match args.mqtt_version.as_deref() {
+        Some("5") => MqttVersion::V5,
+        Some(_) => MqttVersion::V311,
+        None if args.share.is_some() => MqttVersion::V5,
+        None => MqttVersion::V311,
+    };
+    o.share_group = args.share;
     o.max_message_bytes = args.max_message_bytes;
     o.waveform_retention = args.waveform_retention_days;
     if let Some(path) = &args.credentials {

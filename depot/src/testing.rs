@@ -375,3 +375,64 @@ impl Drop for PgServer {
         self.stop(false);
     }
 }
+
+/// A message ID made from two numbers (UUID-shaped, as the schemas want).
+pub fn message_id(high: u64, low: u64) -> String {
+    format!(
+        "0190{:04x}-{:04x}-7000-8000-{:012x}",
+        (high >> 16) & 0xffff,
+        high & 0xffff,
+        low & 0xffff_ffff_ffff
+    )
+}
+
+/// A version 2 report of a train of `vehicles` named four-axle wagons
+/// from site `site`, its `seq`th pass of the day 2026-12-01 (one every
+/// two minutes), under IDs of its own: the wagons are the same ones at
+/// every site, so that their histories cross sites as a fleet's do.
+pub fn site_train(site: &str, site_index: u64, seq: u64, vehicles: usize) -> Value {
+    let mut r = train_report(2);
+    let start_ns = 1_764_547_200_000_000_000i64 + seq as i64 * 120_000_000_000;
+    let id = message_id(site_index, seq);
+    r = at_time(r, &id, &crate::time::format_utc_ms(start_ns), 40);
+    r["site_id"] = Value::from(site);
+    r["pass_id"] = Value::from(message_id(site_index | 0x8000, seq));
+    let wagon = r["vehicles"][0].clone();
+    let first_axle = r["axles"][0].clone();
+    let mut vs = Vec::new();
+    let mut axles = Vec::new();
+    for v in 0..vehicles {
+        let number = wayside_vehicle::Evn::with_check_digit(31_806_654_000 + v as u64)
+            .expect("a wagon number")
+            .compact();
+        let mut w = wagon.clone();
+        w["index"] = Value::from(v + 1);
+        w["position"] = Value::from(v + 1);
+        w["first_axle"] = Value::from(4 * v + 1);
+        w["axle_count"] = Value::from(4);
+        w["number"] = Value::from(number.clone());
+        w["orientation"] = Value::from("a_leading");
+        w["bogies"] = serde_json::json!([w["bogies"][0].clone(), w["bogies"][0].clone()]);
+        vs.push(w);
+        for a in 0..4 {
+            let index = 4 * v + a + 1;
+            let mut x = first_axle.clone();
+            x["index"] = Value::from(index);
+            x["vehicle"] = Value::from(v + 1);
+            x["axle_in_vehicle"] = Value::from(a + 1);
+            x["spacing_m"] = Value::from(if index == 1 { 0.0 } else { 2.5 });
+            x["time"] = Value::from(crate::time::format_utc_ms(
+                start_ns + index as i64 * 40_000_000,
+            ));
+            for (w, side) in [(0, "L"), (1, "R")] {
+                x["wheels"][w]["key"] = Value::from(format!("{number}:{}:{side}", a + 1));
+            }
+            axles.push(x);
+        }
+    }
+    r["axle_count"] = Value::from(axles.len());
+    r["vehicle_count"] = Value::from(vehicles);
+    r["vehicles"] = Value::from(vs);
+    r["axles"] = Value::from(axles);
+    r
+}

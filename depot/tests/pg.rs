@@ -197,3 +197,14 @@ fn a_store_url_names_its_engine_and_hides_its_password() {
     let e = "mysql://x".parse::<StoreUrl>().expect_err("no such store");
     assert!(e.to_string().contains("postgres://"), "{e}");
 }
+
+#[test]
+fn a_long_train_of_named_wagons_is_stored_with_every_wheel() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let lite = StoreUrl::from(dir.path().join("depot.db"));
+    let r = wayside_depot::testing::site_train("S07", 7, 3, 20);
+    assert!(store_message(&lite, "wayside/S07/pass", &r));
+    let h = vehicle_history(&lite, "318066540002").expect("history");
+    assert_eq!(h.passes.len(), 1);
+    assert_eq!(h.wheel_keys.len(), 8);
+}

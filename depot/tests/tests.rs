@@ -8,3 +8,5 @@ mod history;
 mod pg;
 /// Waveform files deleted by the event time of their pass.
 mod retention;
+/// Three consumers on one shared subscription, killed and restarted.
+mod scale;
