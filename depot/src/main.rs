@@ -25,7 +25,12 @@ fn print(text: &str) {
 #[command(
     name = "wayside-depot",
     version,
-    about = "The wayside depot: every site's train reports, alarms and health"
+    about = "The wayside depot: every site's train reports, alarms and health",
+    long_about = "The wayside depot: every site's train reports, alarms and health.\n\n\
+        Every command takes --store: a SQLite file (sqlite:PATH or a path; the \
+        embedded default for one site) or a PostgreSQL database \
+        (postgres://USER:PASSWORD@HOST:PORT/DBNAME; for a network, with any \
+        number of consumers sharing the broker's load: consume --share GROUP)."
 )]
 struct Cli {
     #[command(subcommand)]

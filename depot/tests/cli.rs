@@ -18,6 +18,51 @@ fn help_lists_the_depot_commands() {
 }
 
 #[test]
+fn help_names_both_stores_and_the_shared_group() {
+    let out = Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+        .args(["consume", "--help"])
+        .output()
+        .expect("run wayside-depot");
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for what in ["sqlite:PATH", "postgres://", "--share", "--mqtt-version"] {
+        assert!(text.contains(what), "{what} missing from:\n{text}");
+    }
+}
+
+#[test]
+fn a_store_of_no_known_engine_is_a_usage_error_naming_it() {
+    let out = Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+        .args(["report", "--store", "mysql://db/depot"])
+        .output()
+        .expect("run wayside-depot");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("mysql://db/depot") && err.contains("postgres://"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_share_group_is_one_topic_level() {
+    let out = Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+        .args([
+            "consume",
+            "--broker",
+            "mqtt://127.0.0.1:9",
+            "--db",
+            "x.db",
+            "--share",
+            "a/b",
+        ])
+        .output()
+        .expect("run wayside-depot");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a group name"));
+}
+
+#[test]
 fn a_report_of_a_missing_database_names_it_and_fails() {
     let dir = tempfile::tempdir().expect("tmp");
     let db = dir.path().join("none.db");

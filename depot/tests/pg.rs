@@ -202,9 +202,53 @@ fn a_store_url_names_its_engine_and_hides_its_password() {
 fn a_long_train_of_named_wagons_is_stored_with_every_wheel() {
     let dir = tempfile::tempdir().expect("tmp");
     let lite = StoreUrl::from(dir.path().join("depot.db"));
-    let r = wayside_depot::testing::site_train("S07", 7, 3, 20);
+    let r = wayside_depot::testing::site_train("S07", 7, 3, 20, 654_000);
     assert!(store_message(&lite, "wayside/S07/pass", &r));
     let h = vehicle_history(&lite, "318066540002").expect("history");
     assert_eq!(h.passes.len(), 1);
     assert_eq!(h.wheel_keys.len(), 8);
+}
+
+#[test]
+fn retention_drops_months_wholly_past_it_and_deletes_rows_in_the_month_it_cuts() {
+    use std::time::{Duration, UNIX_EPOCH};
+    let pg = PgServer::start();
+    let day = 86_400_000_000_000i64;
+    // 2026-12-24T00:00:00Z, and the retention of 30 days cuts 2026-11-24.
+    let now_ns = 1_798_070_400_000_000_000i64;
+    let now = UNIX_EPOCH + Duration::from_nanos(now_ns as u64);
+    for t in [
+        now_ns - 400 * day,
+        now_ns - 34 * day,
+        now_ns - 26 * day,
+        now_ns - day,
+    ] {
+        assert!(store_waveform_file(pg.store(), &waveform(t)));
+    }
+    let parts = "SELECT string_agg(c.relname, ',' ORDER BY c.relname) FROM pg_inherits i
+                 JOIN pg_class c ON c.oid = i.inhrelid JOIN pg_class p ON p.oid = i.inhparent
+                 WHERE p.relname = 'waveforms'";
+    assert_eq!(
+        psql(&pg, parts),
+        "waveforms_undated,waveforms_y2025m11,waveforms_y2026m11,waveforms_y2026m12"
+    );
+    let keep = wayside_depot::WaveformRetention::days(30).expect("30 days");
+    let p = wayside_depot::prune_waveforms(pg.store(), keep, now).expect("prune");
+    assert_eq!(p.waveforms, 2);
+    assert_eq!(p.before, "2026-11-24T00:00:00.000Z");
+    assert_eq!(
+        psql(&pg, parts),
+        "waveforms_undated,waveforms_y2026m11,waveforms_y2026m12",
+        "November 2025 dropped whole"
+    );
+    assert_eq!(psql(&pg, "SELECT COUNT(*) FROM waveforms"), "2");
+    assert_eq!(
+        psql(&pg, "SELECT COUNT(*) FROM waveform_ids"),
+        "4",
+        "a pruned file's ID still makes a late copy a duplicate"
+    );
+    assert!(!store_waveform_file(
+        pg.store(),
+        &waveform(now_ns - 400 * day)
+    ));
 }

@@ -170,7 +170,14 @@ const BASELINE_SQL: &str = "CREATE TABLE schema_version (version BIGINT NOT NULL
     ) PARTITION BY RANGE (time_ns);
     CREATE INDEX wheel_readings_by_key ON wheel_readings(wheel_key, time_ns);
     CREATE INDEX wheel_readings_by_site ON wheel_readings(site_id, time_ns);
-    INSERT INTO schema_version (version) VALUES (4);";
+    INSERT INTO schema_version (version) VALUES (4);
+    -- A report's JSON compresses with LZ4 at a fraction of pglz's cost,
+    -- where the server has it; a waveform file is LZ4 inside already.
+    DO $$ BEGIN
+        ALTER TABLE messages ALTER COLUMN payload SET COMPRESSION lz4;
+    EXCEPTION WHEN OTHERS THEN NULL;
+    END $$;
+    ALTER TABLE waveforms ALTER COLUMN payload SET STORAGE EXTERNAL;";
 
 /// Migrations after the baseline, shared with SQLite from version 5 on.
 const LATER: &[&str] = &[];

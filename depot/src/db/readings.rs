@@ -254,19 +254,18 @@ fn checked_key(
 }
 
 /// Writes what [`derive`] found, inside the transaction that stores the
-/// report's message.
+/// report's message: one multi-row statement per table, so that a report
+/// of a hundred wheels costs PostgreSQL a handful of round trips, not a
+/// few hundred.
 ///
 /// Vehicles and wheels are written in the order of their names, so that
-/// two consumers storing reports of the same train (two sites at once)
-/// take their row locks in one order and cannot deadlock.
+/// two consumers storing reports of the same vehicles at once take their
+/// row locks in one order and cannot deadlock.
 pub(crate) async fn insert(tx: &mut Tx<'_>, d: &Derived) -> Result<(), SqlError> {
-    for v in &d.vehicles {
-        tx.exec(
-            "INSERT INTO vehicle_passes (message_id, position, site_id, pass_id, time, time_ns,
-                 train_number, direction, vehicle_number, orientation, identity_source, tag_reads,
-                 axle_count, load_kn, mass_t)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)
-             ON CONFLICT DO NOTHING",
+    let passes: Vec<Vec<Value>> = d
+        .vehicles
+        .iter()
+        .map(|v| {
             args![
                 &d.message_id,
                 v.position,
@@ -283,130 +282,147 @@ pub(crate) async fn insert(tx: &mut Tx<'_>, d: &Derived) -> Result<(), SqlError>
                 v.axle_count,
                 v.load_kn,
                 v.mass_t,
-            ],
-        )
-        .await?;
-    }
+            ]
+            .to_vec()
+        })
+        .collect();
+    insert_rows(
+        tx,
+        "INSERT INTO vehicle_passes (message_id, position, site_id, pass_id, time, time_ns,
+             train_number, direction, vehicle_number, orientation, identity_source, tag_reads,
+             axle_count, load_kn, mass_t) VALUES ",
+        &passes,
+        " ON CONFLICT DO NOTHING",
+    )
+    .await?;
     let mut named: Vec<_> = d
         .vehicles
         .iter()
         .filter_map(|v| Some((v.number.as_ref()?, v.time.as_ref()?, v)))
         .collect();
-    named.sort_by(|a, b| a.0.cmp(b.0));
-    for (number, (text, ns), v) in named {
-        upsert_vehicle(tx, number, v, text, *ns).await?;
-    }
+    named.sort_by(|a, b| a.0.cmp(b.0).then(a.1.1.cmp(&b.1.1)));
+    // One row per number: a statement may not update a row twice.
+    named.dedup_by(|a, b| a.0 == b.0);
+    let vehicles: Vec<Vec<Value>> = named
+        .iter()
+        .map(|(number, (text, ns), v)| {
+            args![*number, &v.class, &v.owner, text, *ns, text, *ns].to_vec()
+        })
+        .collect();
+    insert_rows(tx, VEHICLES_INSERT, &vehicles, VEHICLES_UPSERT).await?;
     let mut keys: Vec<_> = d.readings.iter().filter_map(|r| r.key.as_ref()).collect();
     keys.sort_by(|a, b| a.0.cmp(&b.0));
     keys.dedup_by(|a, b| a.0 == b.0);
-    for (key, number, axle, side) in keys {
-        tx.exec(
-            "INSERT INTO wheels (wheel_key, vehicle_number, axle_in_vehicle, side)
-             VALUES (?1, ?2, ?3, ?4) ON CONFLICT DO NOTHING",
-            args![key, number, i64::from(*axle), side.to_string()],
-        )
-        .await?;
-    }
-    for chunk in d.readings.chunks(READINGS_PER_STATEMENT) {
-        insert_readings(tx, d, chunk).await?;
-    }
-    Ok(())
+    let wheels: Vec<Vec<Value>> = keys
+        .iter()
+        .map(|(key, number, axle, side)| {
+            args![key, number, i64::from(*axle), side.to_string()].to_vec()
+        })
+        .collect();
+    insert_rows(
+        tx,
+        "INSERT INTO wheels (wheel_key, vehicle_number, axle_in_vehicle, side) VALUES ",
+        &wheels,
+        " ON CONFLICT DO NOTHING",
+    )
+    .await?;
+    let readings: Vec<Vec<Value>> = d.readings.iter().map(|r| reading_row(d, r)).collect();
+    insert_rows(tx, READINGS_INSERT, &readings, " ON CONFLICT DO NOTHING").await
 }
+
+const VEHICLES_INSERT: &str = "INSERT INTO vehicles (number, class, owner, first_seen, \
+    first_seen_ns, last_seen, last_seen_ns) VALUES ";
 
 /// A vehicle's class and owner come from its latest pass by event time,
 /// and its first and last sightings widen with every pass, whatever order
 /// the passes arrive in.
-async fn upsert_vehicle(
+const VEHICLES_UPSERT: &str = " ON CONFLICT (number) DO UPDATE SET
+    class = CASE WHEN excluded.last_seen_ns >= vehicles.last_seen_ns
+        THEN COALESCE(excluded.class, vehicles.class) ELSE COALESCE(vehicles.class, excluded.class) END,
+    owner = CASE WHEN excluded.last_seen_ns >= vehicles.last_seen_ns
+        THEN COALESCE(excluded.owner, vehicles.owner) ELSE COALESCE(vehicles.owner, excluded.owner) END,
+    first_seen = CASE WHEN excluded.first_seen_ns < vehicles.first_seen_ns
+        THEN excluded.first_seen ELSE vehicles.first_seen END,
+    first_seen_ns = CASE WHEN excluded.first_seen_ns < vehicles.first_seen_ns
+        THEN excluded.first_seen_ns ELSE vehicles.first_seen_ns END,
+    last_seen = CASE WHEN excluded.last_seen_ns > vehicles.last_seen_ns
+        THEN excluded.last_seen ELSE vehicles.last_seen END,
+    last_seen_ns = CASE WHEN excluded.last_seen_ns > vehicles.last_seen_ns
+        THEN excluded.last_seen_ns ELSE vehicles.last_seen_ns END";
+
+const READINGS_INSERT: &str = "INSERT INTO wheel_readings (message_id, axle_index, rail, site_id, \
+    pass_id, time, time_ns, train_number, direction, speed_kmh, vehicle_number, vehicle_position, \
+    orientation, identity_source, axle_in_vehicle, side, wheel_key, vertical_kn, peak_kn, \
+    lateral_kn, qp, impact_kn, box_above_ambient_k, accel_peak_mps2, valid, flags) VALUES ";
+
+/// Arguments per statement at most: far below both engines' limits
+/// (SQLite 32,766, PostgreSQL 65,535), and a whole report of usual length
+/// in one statement.
+const MAX_ARGS: usize = 4096;
+
+/// `head` + `(?1, ?2, …), (…)` + `tail` for every row, in as few
+/// statements as the argument limit allows.
+async fn insert_rows(
     tx: &mut Tx<'_>,
-    number: &str,
-    v: &VehiclePass,
-    time: &str,
-    ns: i64,
+    head: &str,
+    rows: &[Vec<Value>],
+    tail: &str,
 ) -> Result<(), SqlError> {
-    tx.exec(
-        "INSERT INTO vehicles (number, class, owner, first_seen, first_seen_ns, last_seen, last_seen_ns)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?4, ?5)
-         ON CONFLICT (number) DO UPDATE SET
-             class = CASE WHEN excluded.last_seen_ns >= vehicles.last_seen_ns
-                 THEN COALESCE(excluded.class, vehicles.class) ELSE COALESCE(vehicles.class, excluded.class) END,
-             owner = CASE WHEN excluded.last_seen_ns >= vehicles.last_seen_ns
-                 THEN COALESCE(excluded.owner, vehicles.owner) ELSE COALESCE(vehicles.owner, excluded.owner) END,
-             first_seen = CASE WHEN excluded.first_seen_ns < vehicles.first_seen_ns
-                 THEN excluded.first_seen ELSE vehicles.first_seen END,
-             first_seen_ns = CASE WHEN excluded.first_seen_ns < vehicles.first_seen_ns
-                 THEN excluded.first_seen_ns ELSE vehicles.first_seen_ns END,
-             last_seen = CASE WHEN excluded.last_seen_ns > vehicles.last_seen_ns
-                 THEN excluded.last_seen ELSE vehicles.last_seen END,
-             last_seen_ns = CASE WHEN excluded.last_seen_ns > vehicles.last_seen_ns
-                 THEN excluded.last_seen_ns ELSE vehicles.last_seen_ns END",
-        args![number, &v.class, &v.owner, time, ns],
-    )
-    .await?;
-    Ok(())
-}
-
-/// Wheel readings per `INSERT`: one statement for a whole report of
-/// usual length is what makes PostgreSQL ingest fast (one round trip, not
-/// eighty), and 64 × 26 arguments stay far below both engines' limits.
-const READINGS_PER_STATEMENT: usize = 64;
-const READING_COLUMNS: usize = 26;
-
-fn readings_statement(rows: usize) -> String {
-    let mut sql = String::from(
-        "INSERT INTO wheel_readings (message_id, axle_index, rail, site_id, pass_id, time, time_ns,
-             train_number, direction, speed_kmh, vehicle_number, vehicle_position, orientation,
-             identity_source, axle_in_vehicle, side, wheel_key, vertical_kn, peak_kn, lateral_kn,
-             qp, impact_kn, box_above_ambient_k, accel_peak_mps2, valid, flags) VALUES ",
-    );
-    for r in 0..rows {
-        sql.push_str(if r == 0 { "(" } else { ", (" });
-        for c in 0..READING_COLUMNS {
-            if c > 0 {
-                sql.push_str(", ");
+    let Some(columns) = rows.first().map(Vec::len) else {
+        return Ok(());
+    };
+    for chunk in rows.chunks((MAX_ARGS / columns).max(1)) {
+        let mut sql = String::from(head);
+        let mut n = 0;
+        for (r, row) in chunk.iter().enumerate() {
+            sql.push_str(if r == 0 { "(" } else { ", (" });
+            for c in 0..row.len() {
+                n += 1;
+                if c > 0 {
+                    sql.push_str(", ");
+                }
+                sql.push_str(&format!("?{n}"));
             }
-            sql.push_str(&format!("?{}", r * READING_COLUMNS + c + 1));
+            sql.push(')');
         }
-        sql.push(')');
+        sql.push_str(tail);
+        let values: Vec<Value> = chunk.iter().flatten().cloned().collect();
+        tx.exec(&sql, &values).await?;
     }
-    sql.push_str(" ON CONFLICT DO NOTHING");
-    sql
+    Ok(())
 }
 
-async fn insert_readings(tx: &mut Tx<'_>, d: &Derived, rows: &[Reading]) -> Result<(), SqlError> {
-    let mut values: Vec<Value> = Vec::with_capacity(rows.len() * READING_COLUMNS);
-    for r in rows {
-        let vehicle = r
-            .vehicle_position
-            .and_then(|p| d.vehicles.iter().find(|v| v.position == p));
-        values.extend_from_slice(args![
-            &d.message_id,
-            r.axle_index,
-            &r.rail,
-            &d.site_id,
-            &d.pass_id,
-            &r.time,
-            r.time_ns,
-            &d.train_number,
-            &d.direction,
-            r.speed_kmh,
-            vehicle.and_then(|v| v.number.clone()),
-            r.vehicle_position,
-            vehicle.and_then(|v| v.orientation.clone()),
-            vehicle.and_then(|v| v.identity_source.clone()),
-            r.axle_in_vehicle,
-            &r.side,
-            r.key.as_ref().map(|k| k.0.clone()),
-            r.vertical_kn,
-            r.peak_kn,
-            r.lateral_kn,
-            r.qp,
-            r.impact_kn,
-            r.box_above_ambient_k,
-            r.accel_peak_mps2,
-            r.valid,
-            &r.flags,
-        ]);
-    }
-    tx.exec(&readings_statement(rows.len()), &values).await?;
-    Ok(())
+fn reading_row(d: &Derived, r: &Reading) -> Vec<Value> {
+    let vehicle = r
+        .vehicle_position
+        .and_then(|p| d.vehicles.iter().find(|v| v.position == p));
+    args![
+        &d.message_id,
+        r.axle_index,
+        &r.rail,
+        &d.site_id,
+        &d.pass_id,
+        &r.time,
+        r.time_ns,
+        &d.train_number,
+        &d.direction,
+        r.speed_kmh,
+        vehicle.and_then(|v| v.number.clone()),
+        r.vehicle_position,
+        vehicle.and_then(|v| v.orientation.clone()),
+        vehicle.and_then(|v| v.identity_source.clone()),
+        r.axle_in_vehicle,
+        &r.side,
+        r.key.as_ref().map(|k| k.0.clone()),
+        r.vertical_kn,
+        r.peak_kn,
+        r.lateral_kn,
+        r.qp,
+        r.impact_kn,
+        r.box_above_ambient_k,
+        r.accel_peak_mps2,
+        r.valid,
+        &r.flags,
+    ]
+    .to_vec()
 }
