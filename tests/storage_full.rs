@@ -378,7 +378,7 @@ fn wait_for_health(sub: &Subscriber, state: &str) -> serde_json::Value {
             .filter_map(|(_, m)| serde_json::from_slice::<serde_json::Value>(m).ok())
             .find(|m| m["storage"]["state"] == state);
         if let Some(m) = found {
-            assert_matches_schema("health.v1.schema.json", &m);
+            assert_matches_schema("health.v2.schema.json", &m);
             return m;
         }
         assert!(

@@ -10,3 +10,5 @@ mod pg;
 mod retention;
 /// Three consumers on one shared subscription, killed and restarted.
 mod scale;
+/// A site's status by event time, in every order of arrival.
+mod status;

@@ -1,14 +1,20 @@
-//! The site's health (`wayside/health/v1`) and status (`wayside/status/v1`),
+//! The site's health (`wayside/health/v2`) and status (`wayside/status/v2`),
 //! both on the retained topic `<prefix>/<site>/health`; the uplink writes
-//! them itself. Their JSON Schemas are `schemas/health.v1.schema.json` and
-//! `schemas/status.v1.schema.json`.
+//! them itself. Their JSON Schemas are `schemas/health.v2.schema.json` and
+//! `schemas/status.v2.schema.json`; version 2 adds `connection_opened`, by
+//! which the depot orders a site's status whatever order its messages
+//! arrive in. The depot still accepts version 1.
 
 use serde::{Deserialize, Serialize};
 
 /// Schema name and version of the health message.
-pub const HEALTH_SCHEMA: &str = "wayside/health/v1";
+pub const HEALTH_SCHEMA: &str = "wayside/health/v2";
+/// The health message before `connection_opened`.
+pub const HEALTH_SCHEMA_V1: &str = "wayside/health/v1";
 /// Schema name and version of the status message (and the last will).
-pub const STATUS_SCHEMA: &str = "wayside/status/v1";
+pub const STATUS_SCHEMA: &str = "wayside/status/v2";
+/// The status message before `connection_opened`.
+pub const STATUS_SCHEMA_V1: &str = "wayside/status/v1";
 
 /// The site is up: its bridges as the pass detector sees them and the
 /// uplink's backlog.
@@ -29,6 +35,10 @@ pub struct HealthMessage {
     /// Each stage's own figures, as it last reported them (every second).
     #[serde(default)]
     pub stages: Vec<StageReport>,
+    /// When the connection it was sent on was opened (version 2; stamped
+    /// as it is sent, since a snapshot may go out on a later connection).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub connection_opened: Option<String>,
 }
 
 /// A stage's own figures (its `StageHealth` snapshot).
@@ -108,4 +118,8 @@ pub struct StatusMessage {
     /// When the message was made (for the last will: when the connection it
     /// guards was opened).
     pub time: String,
+    /// When the connection it was sent on (for the last will: the one it
+    /// guards) was opened (version 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub connection_opened: Option<String>,
 }

@@ -42,8 +42,8 @@ mod waveform;
 pub use alarm::{ALARM_SCHEMA, AlarmMessage};
 pub use broker::{BrokerAddress, BrokerUrlError, parse_broker, parse_broker_url};
 pub use health::{
-    ChannelHealthReport, HEALTH_SCHEMA, HealthMessage, STATUS_SCHEMA, StageReport, StatusMessage,
-    StatusReason, StorageHealthReport,
+    ChannelHealthReport, HEALTH_SCHEMA, HEALTH_SCHEMA_V1, HealthMessage, STATUS_SCHEMA,
+    STATUS_SCHEMA_V1, StageReport, StatusMessage, StatusReason, StorageHealthReport,
 };
 #[cfg(feature = "validate")]
 pub use schema::{Checked, InvalidMessage, SchemaError, Validator};

@@ -20,8 +20,10 @@ pub fn schema_text_of(schema: &str) -> Option<&'static str> {
         crate::TRAIN_REPORT_SCHEMA => include_str!("../../schemas/train-report.v2.schema.json"),
         crate::TRAIN_REPORT_SCHEMA_V1 => include_str!("../../schemas/train-report.v1.schema.json"),
         crate::ALARM_SCHEMA => include_str!("../../schemas/alarm.v1.schema.json"),
-        crate::HEALTH_SCHEMA => include_str!("../../schemas/health.v1.schema.json"),
-        crate::STATUS_SCHEMA => include_str!("../../schemas/status.v1.schema.json"),
+        crate::HEALTH_SCHEMA => include_str!("../../schemas/health.v2.schema.json"),
+        crate::HEALTH_SCHEMA_V1 => include_str!("../../schemas/health.v1.schema.json"),
+        crate::STATUS_SCHEMA => include_str!("../../schemas/status.v2.schema.json"),
+        crate::STATUS_SCHEMA_V1 => include_str!("../../schemas/status.v1.schema.json"),
         _ => return None,
     })
 }

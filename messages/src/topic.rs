@@ -1,7 +1,8 @@
 //! The topic layout: `<prefix>/<site>/<leaf>`, one leaf per kind of message.
 
 use crate::{
-    ALARM_SCHEMA, HEALTH_SCHEMA, STATUS_SCHEMA, TRAIN_REPORT_SCHEMA, TRAIN_REPORT_SCHEMA_V1,
+    ALARM_SCHEMA, HEALTH_SCHEMA, HEALTH_SCHEMA_V1, STATUS_SCHEMA, STATUS_SCHEMA_V1,
+    TRAIN_REPORT_SCHEMA, TRAIN_REPORT_SCHEMA_V1,
 };
 
 /// The topic prefix of a site that configures none.
@@ -97,8 +98,8 @@ impl MessageKind {
         match self {
             MessageKind::TrainReport => &[TRAIN_REPORT_SCHEMA, TRAIN_REPORT_SCHEMA_V1],
             MessageKind::Alarm => &[ALARM_SCHEMA],
-            MessageKind::Health => &[HEALTH_SCHEMA],
-            MessageKind::Status => &[STATUS_SCHEMA],
+            MessageKind::Health => &[HEALTH_SCHEMA, HEALTH_SCHEMA_V1],
+            MessageKind::Status => &[STATUS_SCHEMA, STATUS_SCHEMA_V1],
         }
     }
 

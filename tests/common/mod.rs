@@ -194,8 +194,10 @@ pub fn schema_file(topic: &str, message: &serde_json::Value) -> &'static str {
     match (topic.rsplit('/').next(), message["schema"].as_str()) {
         (Some("pass"), _) => "train-report.v2.schema.json",
         (Some("alarm"), _) => "alarm.v1.schema.json",
+        (Some("health"), Some("wayside/status/v2")) => "status.v2.schema.json",
         (Some("health"), Some("wayside/status/v1")) => "status.v1.schema.json",
-        (Some("health"), _) => "health.v1.schema.json",
+        (Some("health"), Some("wayside/health/v1")) => "health.v1.schema.json",
+        (Some("health"), _) => "health.v2.schema.json",
         _ => panic!("a message on an unexpected topic {topic}: {message}"),
     }
 }

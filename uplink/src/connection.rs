@@ -24,6 +24,9 @@ pub(crate) enum Link<C = AsyncClient> {
     Up {
         epoch: u64,
         client: C,
+        /// When the attempt began (wall clock): the connection's
+        /// `connection_opened`, in its will and in all sent on it.
+        opened_ns: i64,
     },
     Event {
         epoch: u64,
@@ -48,10 +51,10 @@ pub(crate) struct Connector {
 }
 
 impl Connector {
-    fn options(&self) -> MqttOptions {
+    fn options(&self, opened_ns: i64) -> MqttOptions {
         let mut opts = self.base.clone();
         // A fresh will (and so a fresh message ID) for every connection.
-        let will = status_message(&self.site, false, StatusReason::ConnectionLost);
+        let will = status_message(&self.site, false, StatusReason::ConnectionLost, opened_ns);
         let payload = serde_json::to_vec(&will).unwrap_or_default();
         opts.set_last_will(LastWill::new(
             self.health_topic.clone(),
@@ -75,8 +78,17 @@ pub(crate) async fn drive(
     let mut epoch = 0u64;
     while !*shutdown.borrow() {
         epoch += 1;
-        let (client, mut eventloop) = AsyncClient::new(conn.options(), conn.request_capacity);
-        if tx.send(Link::Up { epoch, client }).is_err() {
+        let opened_ns = wayside_types::units::now_ns();
+        let (client, mut eventloop) =
+            AsyncClient::new(conn.options(opened_ns), conn.request_capacity);
+        if tx
+            .send(Link::Up {
+                epoch,
+                client,
+                opened_ns,
+            })
+            .is_err()
+        {
             return;
         }
         let mut was_connected = false;

@@ -89,17 +89,30 @@ pub fn health_message(
         channels,
         storage: storage.map(storage_report),
         stages: stages.iter().map(stage_report).collect(),
+        connection_opened: None,
     }
 }
 
-/// A status message made now.
-pub fn status_message(site: &SiteConfig, online: bool, reason: StatusReason) -> StatusMessage {
+/// A status message made now, to be sent on the connection opened at
+/// `opened_ns`. The last will is dated by that connection's opening.
+pub fn status_message(
+    site: &SiteConfig,
+    online: bool,
+    reason: StatusReason,
+    opened_ns: i64,
+) -> StatusMessage {
+    let time = if reason == StatusReason::ConnectionLost {
+        opened_ns
+    } else {
+        now_ns()
+    };
     StatusMessage {
         schema: STATUS_SCHEMA.into(),
         message_id: new_message_id(),
         site_id: site.site.id.clone(),
         status: if online { "online" } else { "offline" }.into(),
         reason,
-        time: format_rfc3339_utc(now_ns()),
+        time: format_rfc3339_utc(time),
+        connection_opened: Some(format_rfc3339_utc(opened_ns)),
     }
 }

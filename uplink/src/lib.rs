@@ -16,8 +16,8 @@
 //! session off, a stable client ID).
 //!
 //! The site's health goes to `wayside/<site>/health`, retained: the newest
-//! bridge-health snapshot of the pass detector (`wayside/health/v1`), or an
-//! `online` status (`wayside/status/v1`) on connecting before the first
+//! bridge-health snapshot of the pass detector (`wayside/health/v2`), or an
+//! `online` status (`wayside/status/v2`) on connecting before the first
 //! snapshot, and `offline` when the uplink stops. The broker publishes the
 //! last will, an `offline` status, when the connection is lost.
 

@@ -94,7 +94,7 @@ enum Delivery {
 /// The newest health snapshot as a message.
 struct Health {
     id: String,
-    payload: String,
+    message: wayside_messages::HealthMessage,
     state: Delivery,
 }
 
@@ -110,6 +110,8 @@ pub(crate) struct Uplink<'a, S: Storage, C: Client> {
     /// Outbox IDs published at least once and not yet removed (to count re-sends).
     ever_sent: HashSet<String>,
     epoch: u64,
+    /// When the current connection was opened (its `connection_opened`).
+    opened_ns: i64,
     client: Option<C>,
     connected: bool,
     health: Option<Health>,
@@ -146,6 +148,7 @@ impl<'a, S: Storage, C: Client> Uplink<'a, S, C> {
             tracker: Tracker::new(window),
             ever_sent: HashSet::new(),
             epoch: 0,
+            opened_ns: 0,
             client: None,
             connected: false,
             health: None,
@@ -184,8 +187,13 @@ impl<'a, S: Storage, C: Client> Uplink<'a, S, C> {
     /// gone are ignored.
     pub(crate) fn on_link(&mut self, link: Link<C>) {
         match link {
-            Link::Up { epoch, client } => {
+            Link::Up {
+                epoch,
+                client,
+                opened_ns,
+            } => {
                 self.epoch = epoch;
+                self.opened_ns = opened_ns;
                 self.client = Some(client);
                 self.connected = false;
             }
@@ -341,17 +349,12 @@ impl<'a, S: Storage, C: Client> Uplink<'a, S, C> {
                 .collect::<Vec<_>>(),
             pending,
         );
-        match serde_json::to_string(&msg) {
-            Ok(payload) => {
-                self.health = Some(Health {
-                    id: msg.message_id,
-                    payload,
-                    state: Delivery::Unsent,
-                });
-                self.announce = false;
-            }
-            Err(e) => tracing::warn!(error = %e, "cannot encode a health message"),
-        }
+        self.health = Some(Health {
+            id: msg.message_id.clone(),
+            message: msg,
+            state: Delivery::Unsent,
+        });
+        self.announce = false;
     }
 
     /// Publishes what the window has room for: health first (small, and
@@ -362,7 +365,7 @@ impl<'a, S: Storage, C: Client> Uplink<'a, S, C> {
         }
         let topic = self.health_topic.clone();
         if self.announce && self.tracker.has_room() {
-            let msg = status_message(self.site, true, StatusReason::Connected);
+            let msg = status_message(self.site, true, StatusReason::Connected, self.opened_ns);
             let payload = serde_json::to_vec(&msg).unwrap_or_default();
             if self.publish(Item::Health(msg.message_id), &topic, true, payload) {
                 self.announce = false;
@@ -372,7 +375,15 @@ impl<'a, S: Storage, C: Client> Uplink<'a, S, C> {
             && h.state == Delivery::Unsent
             && self.tracker.has_room()
         {
-            let (id, payload) = (h.id.clone(), h.payload.clone().into_bytes());
+            // Stamped with the connection it goes out on, which may be a
+            // later one than the snapshot's.
+            let mut message = h.message.clone();
+            message.connection_opened =
+                Some(wayside_types::units::format_rfc3339_utc(self.opened_ns));
+            let (id, payload) = (
+                h.id.clone(),
+                serde_json::to_vec(&message).unwrap_or_default(),
+            );
             if self.publish(Item::Health(id), &topic, true, payload)
                 && let Some(h) = &mut self.health
             {
@@ -497,7 +508,7 @@ impl<'a, S: Storage, C: Client> Uplink<'a, S, C> {
     /// Publishes the retained `offline` status of a clean stop (a clean
     /// disconnect suppresses the last will); whether it was handed over.
     pub(crate) fn say_farewell(&mut self) -> bool {
-        let msg = status_message(self.site, false, StatusReason::Shutdown);
+        let msg = status_message(self.site, false, StatusReason::Shutdown, self.opened_ns);
         let payload = serde_json::to_vec(&msg).unwrap_or_default();
         self.farewell = Some((msg.message_id.clone(), false));
         let topic = self.health_topic.clone();

@@ -168,6 +168,7 @@ fn connect(up: &mut TestUplink<'_>, epoch: u64) -> FakeClient {
     up.on_link(Link::Up {
         epoch,
         client: client.clone(),
+        opened_ns: 1_767_225_600_000_000_000 + epoch as i64 * 1_000_000_000,
     });
     event(up, epoch, conn_ack());
     client
@@ -298,6 +299,7 @@ fn the_health_message_waits_for_a_connection_and_goes_again_after_a_reconnect() 
     up.on_link(Link::Up {
         epoch: 1,
         client: first.clone(),
+        opened_ns: 1_767_225_601_000_000_000,
     });
     up.pump();
     assert!(first.sent().is_empty());
@@ -319,11 +321,20 @@ fn the_health_message_waits_for_a_connection_and_goes_again_after_a_reconnect() 
     up.pump();
     assert_eq!(first.sent().len(), 1, "acknowledged: not sent again");
 
-    // The broker may have restarted without its retained state.
+    // The broker may have restarted without its retained state: the same
+    // message goes again, stamped with the connection it goes out on.
     lose(&mut up, 1);
     let second = connect(&mut up, 2);
     up.pump();
-    assert_eq!(second.sent(), sent);
+    let again = second.sent();
+    assert_eq!(again.len(), 1);
+    let json = |p: &str| serde_json::from_str::<serde_json::Value>(p).expect("json");
+    let (mut a, mut b) = (json(&sent[0].payload), json(&again[0].payload));
+    assert_eq!(a["connection_opened"], "2026-01-01T00:00:01.000000Z");
+    assert_eq!(b["connection_opened"], "2026-01-01T00:00:02.000000Z");
+    a["connection_opened"] = serde_json::Value::Null;
+    b["connection_opened"] = serde_json::Value::Null;
+    assert_eq!(a, b, "the same message, under its message ID");
 }
 
 #[test]
