@@ -276,7 +276,7 @@ async fn vehicle_passes(tx: &mut Tx<'_>, number: &str) -> Result<Vec<VehiclePass
             "SELECT time, site_id, pass_id, message_id, train_number, direction, position,
                  orientation, identity_source, tag_reads, axle_count, load_kn, mass_t
              FROM vehicle_passes WHERE vehicle_number = ?1
-             ORDER BY time_ns, site_id, pass_id, message_id",
+             ORDER BY time_ns NULLS FIRST, site_id, pass_id, message_id",
             args![number],
         )
         .await?;

@@ -3,7 +3,10 @@
 //! The consumer ([`run`]) subscribes to every site (`wayside/+/#`) with a
 //! persistent session and QoS 1, checks every message against the JSON
 //! Schema of its kind (`wayside-messages`), de-duplicates by message ID and
-//! stores what it accepts in a SQLite database of its own. A message is
+//! stores what it accepts in its store: a SQLite file (the embedded
+//! default) or a PostgreSQL database, where any number of consumers may
+//! share the load through an MQTT 5 shared subscription ([`StoreUrl`],
+//! [`DepotOptions::share_group`]). A message is
 //! acknowledged (PUBACK, sent by hand) only once it is committed, so a depot
 //! that dies loses nothing: the broker delivers it again. A malformed,
 //! oversized or unexpected message is counted, logged and recorded in the

@@ -140,7 +140,7 @@ impl Options {
                     .set_clean_start(false)
                     .set_session_expiry_interval(Some(SESSION_EXPIRY.as_secs() as u32))
                     .set_manual_acks(true)
-                    .set_max_packet_size(Some(limit as u32));
+                    .set_max_packet_size(Some(u32::try_from(limit).unwrap_or(u32::MAX)));
                 if let Some(c) = &o.credentials {
                     m.set_credentials(c.username.clone(), c.password.clone());
                 }
@@ -176,10 +176,12 @@ impl Link {
                     session_present: a.session_present,
                 },
                 Event::Incoming(Packet::SubAck(a)) => Incoming::Subscribed {
+                    // QoS 0 would be no redelivery of what a dying
+                    // consumer had taken: not what was asked for.
                     granted: a
                         .return_codes
                         .iter()
-                        .all(|c| matches!(c, SubscribeReasonCode::Success(_))),
+                        .all(|c| matches!(c, SubscribeReasonCode::Success(QoS::AtLeastOnce))),
                 },
                 Event::Incoming(Packet::Publish(p)) => Incoming::Message(Message::V4(p)),
                 _ => Incoming::Other,
@@ -192,7 +194,9 @@ impl Link {
                     granted: a.return_codes.iter().all(|c| {
                         matches!(
                             c,
-                            rumqttc::v5::mqttbytes::v5::SubscribeReasonCode::Success(_)
+                            rumqttc::v5::mqttbytes::v5::SubscribeReasonCode::Success(
+                                rumqttc::v5::mqttbytes::QoS::AtLeastOnce
+                            )
                         )
                     }),
                 },

@@ -143,7 +143,7 @@ async fn site_summary(
             "SELECT p.pass_id, p.message_id, p.start_time, p.train_number, p.axle_count, p.speed_kmh, p.mass_t,
                     (SELECT COUNT(*) FROM alarms a WHERE a.pass_id = p.pass_id)
              FROM passes p WHERE p.site_id = ?1
-             ORDER BY p.start_time DESC, p.received_ns DESC LIMIT ?2",
+             ORDER BY p.start_time DESC NULLS LAST, p.received_ns DESC LIMIT ?2",
             args![&site, latest as i64],
         )
         .await?;

@@ -60,6 +60,22 @@ impl Store {
         let pg = self.db.is_postgres();
         let mut s = self.db.session().await?;
         let mut tx = s.begin().await?;
+        // One member of a group prunes at a time; the others find the
+        // work done. Dropping a month waits for no more than 10 s for the
+        // inserts under way, so as not to stall new ones behind it.
+        if pg {
+            let free: bool = tx
+                .scalar("SELECT pg_try_advisory_xact_lock(?1)", args![PRUNE_LOCK])
+                .await?;
+            if !free {
+                return Ok(Pruned {
+                    waveforms: 0,
+                    bytes: 0,
+                    before: format_utc_ms(before),
+                });
+            }
+            tx.batch("SET LOCAL lock_timeout = '10s'").await?;
+        }
         let row = tx
             .query_opt(
                 "SELECT COUNT(*), CAST(COALESCE(SUM(bytes), 0) AS BIGINT) FROM waveforms
@@ -73,7 +89,7 @@ impl Store {
             let parts = tx
                 .query(
                     "SELECT c.relname FROM pg_inherits i JOIN pg_class c ON c.oid = i.inhrelid
-                     JOIN pg_class p ON p.oid = i.inhparent WHERE p.relname = 'waveforms'",
+                     WHERE i.inhparent = 'waveforms'::regclass",
                     &[],
                 )
                 .await?;
@@ -100,6 +116,9 @@ impl Store {
         })
     }
 }
+
+/// Any number, to serialise the prunes of a group's members.
+const PRUNE_LOCK: i64 = 0x7761_7973_6964_6532;
 
 /// The end of the month a partition named `…_y2026m12` holds, in ns.
 fn month_end_ns(name: &str) -> Option<i64> {

@@ -198,15 +198,23 @@ fn a_store_url_names_its_engine_and_hides_its_password() {
     assert!(e.to_string().contains("postgres://"), "{e}");
 }
 
+/// A train longer than one statement's arguments (160 wheels, two
+/// statements of readings): every wheel on both stores.
 #[test]
-fn a_long_train_of_named_wagons_is_stored_with_every_wheel() {
+fn a_long_train_of_named_wagons_is_stored_with_every_wheel_on_both_stores() {
+    let pg = PgServer::start();
     let dir = tempfile::tempdir().expect("tmp");
     let lite = StoreUrl::from(dir.path().join("depot.db"));
     let r = wayside_depot::testing::site_train("S07", 7, 3, 20, 654_000);
-    assert!(store_message(&lite, "wayside/S07/pass", &r));
-    let h = vehicle_history(&lite, "318066540002").expect("history");
-    assert_eq!(h.passes.len(), 1);
-    assert_eq!(h.wheel_keys.len(), 8);
+    for store in [lite, pg.store()] {
+        assert!(store_message(&store, "wayside/S07/pass", &r));
+        let h = vehicle_history(&store, "318066540002").expect("history");
+        assert_eq!(h.passes.len(), 1);
+        assert_eq!(h.wheel_keys.len(), 8);
+        let last = wheel_history(&store, "318066540184:4:R").expect("the last wagon");
+        assert_eq!(last.readings.len(), 1, "{store}");
+    }
+    assert_eq!(psql(&pg, "SELECT COUNT(*) FROM wheel_readings"), "160");
 }
 
 #[test]

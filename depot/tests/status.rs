@@ -122,3 +122,47 @@ fn a_sites_status_is_the_same_whatever_the_order_of_arrival_on_postgres() {
     let pg = PgServer::start();
     check(&pg.store());
 }
+
+fn health(site: &str, n: u64, time: &str, opened: &str) -> Value {
+    json!({
+        "schema": "wayside/health/v2", "message_id": message_id(8, n), "site_id": site,
+        "status": "online", "time": time, "outbox_pending": 0, "channels": [],
+        "storage": null, "connection_opened": opened
+    })
+}
+
+/// A site's health snapshot goes out again on its next connection under
+/// the same message ID, stamped with that connection: the copy is a
+/// duplicate, and still says the site is up again.
+fn resent_snapshot(store: &StoreUrl) {
+    let topic = "wayside/R01/health";
+    let snapshot = "2026-12-01T08:30:00Z";
+    assert!(store_message(store, topic, &health("R01", 1, snapshot, A)));
+    assert!(store_message(
+        store,
+        topic,
+        &status("R01", 2, "offline", "connection_lost", A, A)
+    ));
+    assert!(
+        !store_message(store, topic, &health("R01", 1, snapshot, B)),
+        "the same ID"
+    );
+    let r = report(store, 1).expect("report");
+    let s = r
+        .sites
+        .iter()
+        .find(|s| s.site_id == "R01")
+        .expect("the site");
+    assert_eq!(
+        (s.status.as_deref(), s.status_reason.as_deref()),
+        (Some("online"), None)
+    );
+}
+
+#[test]
+fn a_snapshot_sent_again_on_a_new_connection_brings_the_site_back_on_both_stores() {
+    let dir = tempfile::tempdir().expect("tmp");
+    resent_snapshot(&StoreUrl::from(dir.path().join("depot.db")));
+    let pg = PgServer::start();
+    resent_snapshot(&pg.store());
+}

@@ -66,6 +66,8 @@ impl fmt::Display for StoreUrl {
         match self {
             StoreUrl::Sqlite(p) => write!(f, "sqlite:{}", p.display()),
             StoreUrl::Postgres(u) => {
+                // The query may carry a password too (`?password=`).
+                let u = u.split('?').next().unwrap_or_default();
                 let (scheme, rest) = u.split_once("://").unwrap_or(("postgres", u));
                 match rest.split_once('@') {
                     Some((user, host)) => {
@@ -106,7 +108,8 @@ impl From<&StoreUrl> for StoreUrl {
     }
 }
 
-/// Connections a consumer's pool keeps: one stores, one prunes.
+/// Connections a consumer's pool keeps: it stores one message at a time,
+/// and prunes between messages, so a few are plenty.
 const POOL_SIZE: usize = 4;
 
 /// An open store and where it is.
@@ -414,6 +417,12 @@ impl Store {
             .await?;
         if n == 0 {
             bump(&mut tx, &format!("duplicates.{}", a.kind.as_str())).await?;
+            // A site sends its health snapshot again on each new
+            // connection under the same ID, stamped with that connection:
+            // the copy still says the site is up on it.
+            if matches!(a.kind, MessageKind::Health | MessageKind::Status) {
+                upsert_status(&mut tx, id, a, now).await?;
+            }
             tx.commit().await?;
             return Ok(Stored::Duplicate);
         }

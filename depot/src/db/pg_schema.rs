@@ -4,8 +4,9 @@
 //!
 //! `wheel_readings` (one row per wheel per pass: about 1.6 million a day
 //! for 100 sites) is partitioned by `time_ns`, `waveforms` (the largest
-//! by bytes) by `pass_start_ns`. Retention drops a whole month at once
-//! and deletes rows only in the month it cuts through. A month's
+//! by bytes) by `pass_start_ns`. Waveform retention drops a whole month
+//! at once and deletes rows only in the month it cuts through; readings
+//! are kept (a month of them can be dropped by hand, as a table). A month's
 //! partition is made just before its first row ([`ensure_month`]);
 //! undated waveforms go to a default partition of their own.
 
@@ -233,9 +234,11 @@ pub(crate) fn month_bounds(ns: i64) -> (i64, i64, String) {
     let (y, m) = month_of(ns);
     let (ny, nm) = if m == 12 { (y + 1, 1) } else { (y, m + 1) };
     let day_ns = 86_400_000_000_000i64;
+    // Saturating: the last month that nanoseconds reach (April 2262)
+    // ends past them.
     (
-        days_from_civil(y, m, 1) * day_ns,
-        days_from_civil(ny, nm, 1) * day_ns,
+        days_from_civil(y, m, 1).saturating_mul(day_ns),
+        days_from_civil(ny, nm, 1).saturating_mul(day_ns),
         format!("y{y:04}m{m:02}"),
     )
 }
@@ -257,10 +260,14 @@ pub(crate) async fn ensure_month(
     let (from, to, name) = month_bounds(ns);
     let part = format!("{table}_{name}");
     let key = format!("{server} {part}");
-    if MADE
-        .lock()
-        .map(|m| m.as_ref().is_some_and(|s| s.contains(&key)))
-        .unwrap_or(false)
+    // Waveforms are looked up every time (one per pass): their default
+    // partition would take a row of a month dropped behind this process's
+    // back, silently, where readings fail and are retried.
+    if table != "waveforms"
+        && MADE
+            .lock()
+            .map(|m| m.as_ref().is_some_and(|s| s.contains(&key)))
+            .unwrap_or(false)
     {
         return Ok(());
     }

@@ -47,12 +47,22 @@ pub(super) fn query(t: &Transaction<'_>, sql: &str, args: &[Value]) -> Result<Ve
     Ok(out)
 }
 
-/// Busy and locked outlast the busy timeout only under a long writer;
-/// an I/O error may be a full disk that is freed. Both are worth a retry.
-pub(super) fn is_transient(e: &rusqlite::Error) -> bool {
+/// The message's own fault: a constraint, a value of the wrong type or
+/// out of range, too big a value. Busy, locked, I/O, full, read-only or
+/// damaged is the store's, and the message waits for it.
+pub(super) fn is_message_fault(e: &rusqlite::Error) -> bool {
     use rusqlite::ffi::ErrorCode::*;
-    matches!(
-        e.sqlite_error_code(),
-        Some(DatabaseBusy | DatabaseLocked | SystemIoFailure | DiskFull | CannotOpen)
-    )
+    match e {
+        rusqlite::Error::SqliteFailure(f, _) => {
+            matches!(
+                f.code,
+                ConstraintViolation | TypeMismatch | TooBig | ParameterOutOfRange
+            )
+        }
+        rusqlite::Error::FromSqlConversionFailure(..)
+        | rusqlite::Error::IntegralValueOutOfRange(..)
+        | rusqlite::Error::InvalidColumnType(..)
+        | rusqlite::Error::ToSqlConversionFailure(_) => true,
+        _ => false,
+    }
 }

@@ -187,17 +187,19 @@ pub enum SqlError {
 }
 
 impl SqlError {
-    /// True for a failure that a retry of the same work may not meet:
-    /// a lost connection, a server restarting, a lock, a deadlock or a
-    /// serialisation conflict between consumers. A constraint or type
-    /// error is not: the same work fails the same way.
+    /// True unless the message itself is at fault (a value the store
+    /// refuses: a constraint, a type, a size), which the same message
+    /// would meet again. Everything else is the store's (a lost
+    /// connection, a server restarting or read-only, a lock, a deadlock, a
+    /// full or damaged disk, even a fault of ours that every message
+    /// meets): the message waits, unacknowledged, for the store to take it.
     pub(crate) fn is_transient(&self) -> bool {
         if self.is_missing_partition() {
             return true;
         }
         match self {
-            SqlError::Sqlite(e) => lite::is_transient(e),
-            SqlError::Postgres(e) => pg::is_transient(e),
+            SqlError::Sqlite(e) => !lite::is_message_fault(e),
+            SqlError::Postgres(e) => !pg::is_message_fault(e),
             SqlError::Pool(_) => true,
             SqlError::Type { .. } => false,
         }
@@ -207,11 +209,14 @@ impl SqlError {
 impl SqlError {
     /// PostgreSQL found no month partition for a row: one made earlier
     /// was dropped (by retention or by hand). Made again, the row fits.
+    /// (A check violation that names no constraint: a CHECK of ours
+    /// always has one.)
     pub(crate) fn is_missing_partition(&self) -> bool {
         match self {
-            SqlError::Postgres(e) => e
-                .as_db_error()
-                .is_some_and(|d| d.message().starts_with("no partition of relation")),
+            SqlError::Postgres(e) => e.as_db_error().is_some_and(|d| {
+                *d.code() == tokio_postgres::error::SqlState::CHECK_VIOLATION
+                    && d.constraint().is_none()
+            }),
             _ => false,
         }
     }

@@ -8,7 +8,6 @@ use std::time::Duration;
 use bytes::BytesMut;
 use deadpool_postgres::{Manager, ManagerConfig, Pool, RecyclingMethod, Runtime, Transaction};
 use tokio_postgres::NoTls;
-use tokio_postgres::error::SqlState;
 use tokio_postgres::types::{IsNull, ToSql, Type, to_sql_checked};
 
 use super::{Row, SqlError, Value};
@@ -48,6 +47,22 @@ pub(crate) fn connect(url: &str, size: usize) -> Result<Pool, PgConfigError> {
         .map_err(PgConfigError::Pool)
 }
 
+/// A value bound to a column of another type: refused, never sent as
+/// the bytes of the wrong type.
+#[derive(Debug, thiserror::Error)]
+#[error("{value} bound to a column of type {column}")]
+struct Mismatch {
+    value: &'static str,
+    column: String,
+}
+
+fn mismatch(v: &Value, ty: &Type) -> Box<dyn Error + Sync + Send> {
+    Box::new(Mismatch {
+        value: v.kind(),
+        column: ty.name().to_string(),
+    })
+}
+
 impl ToSql for Value {
     /// The column's type decides the wire form: the depot's integers
     /// serve `BIGINT`, `INTEGER` and `BOOLEAN` columns alike, as they do
@@ -61,17 +76,20 @@ impl ToSql for Value {
             Value::Null => Ok(IsNull::Yes),
             Value::Int(i) => match *ty {
                 Type::BOOL => (*i != 0).to_sql(ty, out),
+                Type::INT8 => i.to_sql(ty, out),
                 Type::INT4 => i32::try_from(*i)?.to_sql(ty, out),
                 Type::INT2 => i16::try_from(*i)?.to_sql(ty, out),
                 Type::FLOAT8 => (*i as f64).to_sql(ty, out),
-                _ => i.to_sql(ty, out),
+                _ => Err(mismatch(self, ty)),
             },
             Value::Real(f) => match *ty {
+                Type::FLOAT8 => f.to_sql(ty, out),
                 Type::FLOAT4 => (*f as f32).to_sql(ty, out),
-                _ => f.to_sql(ty, out),
+                _ => Err(mismatch(self, ty)),
             },
-            Value::Text(s) => s.as_str().to_sql(ty, out),
-            Value::Blob(b) => b.as_slice().to_sql(ty, out),
+            Value::Text(s) if <&str as ToSql>::accepts(ty) => s.as_str().to_sql(ty, out),
+            Value::Blob(b) if *ty == Type::BYTEA => b.as_slice().to_sql(ty, out),
+            Value::Text(_) | Value::Blob(_) => Err(mismatch(self, ty)),
         }
     }
 
@@ -134,28 +152,22 @@ fn row(r: &tokio_postgres::Row) -> Result<Row, SqlError> {
     Ok(Row(out))
 }
 
-/// A closed connection (the server restarted), a server shutting down
-/// or not yet accepting, and conflicts between concurrent consumers
-/// (deadlock, serialisation) all pass if the work is done again.
-pub(super) fn is_transient(e: &tokio_postgres::Error) -> bool {
+/// The message's own fault: a data exception or an integrity violation
+/// (SQLSTATE classes 22 and 23), or a value that does not convert. Any
+/// other server error, and every failure of the connection, is the
+/// store's.
+pub(super) fn is_message_fault(e: &tokio_postgres::Error) -> bool {
     if e.is_closed() {
-        return true;
+        return false;
     }
-    let Some(code) = e.code() else {
-        // No server error: the connection itself failed (I/O, timeout).
-        return true;
-    };
-    [
-        SqlState::T_R_DEADLOCK_DETECTED,
-        SqlState::T_R_SERIALIZATION_FAILURE,
-        SqlState::ADMIN_SHUTDOWN,
-        SqlState::CRASH_SHUTDOWN,
-        SqlState::CANNOT_CONNECT_NOW,
-        SqlState::CONNECTION_FAILURE,
-        SqlState::CONNECTION_EXCEPTION,
-        SqlState::TOO_MANY_CONNECTIONS,
-        SqlState::LOCK_NOT_AVAILABLE,
-        SqlState::DISK_FULL,
-    ]
-    .contains(code)
+    match e.code() {
+        Some(code) => {
+            let class = &code.code()[..2];
+            class == "22" || class == "23"
+        }
+        // No server error: a value that did not convert carries its cause;
+        // a failed connection carries an I/O error, or nothing.
+        None => std::error::Error::source(e)
+            .is_some_and(|s| s.downcast_ref::<std::io::Error>().is_none()),
+    }
 }
