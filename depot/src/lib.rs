@@ -38,6 +38,7 @@
 //! # }
 //! ```
 
+pub mod cases;
 mod consumer;
 mod db;
 mod format;

@@ -1,0 +1,127 @@
+//! Alarm cases (issue #26): what the depot makes of a wheel's, a
+//! bearing's or a vehicle's readings across passes and sites.
+//!
+//! This is the pure core, with no store: [`Limits`] judge one reading to
+//! a level, [`fold`] turns a subject's judged readings, repairs and
+//! people's actions, in event-time order, into its cases with their
+//! lifecycle (open, escalate, acknowledge, close after a repair, after
+//! clean passes or by hand), and [`trend`] fits a reading history and
+//! predicts when it crosses a limit. Folding again over the same history
+//! gives the same cases, whatever order the readings arrived in.
+
+mod fold;
+pub mod trend;
+
+pub use fold::{Action, ActionKind, Case, CaseEvent, CloseReason, Judged, fold};
+
+use serde::{Deserialize, Serialize};
+
+/// What a case is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CaseKind {
+    /// A wheel's impact (peak) load: a flat or a tread defect.
+    WheelImpact,
+    /// An axlebox's temperature above ambient, or rising.
+    HotBearing,
+    /// A wheel's derailment coefficient Q/P.
+    HighQp,
+    /// A wheel's vertical (static) load.
+    Overload,
+    /// A vehicle's left/right load imbalance.
+    Imbalance,
+}
+
+impl CaseKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CaseKind::WheelImpact => "wheel_impact",
+            CaseKind::HotBearing => "hot_bearing",
+            CaseKind::HighQp => "high_qp",
+            CaseKind::Overload => "overload",
+            CaseKind::Imbalance => "imbalance",
+        }
+    }
+
+    /// The unit of the value judged.
+    pub fn unit(self) -> &'static str {
+        match self {
+            CaseKind::WheelImpact | CaseKind::Overload => "kN",
+            CaseKind::HotBearing => "K",
+            CaseKind::HighQp => "1",
+            CaseKind::Imbalance => "%",
+        }
+    }
+}
+
+/// The levels of a case: 1 advisory, 2 maintenance, 3 stop.
+pub const LEVEL_NAMES: [&str; 4] = ["clean", "advisory", "maintenance", "stop"];
+
+/// The limits one reading is judged by, each a rising list of levels
+/// from 1 (a level without a limit is skipped). The defaults are the
+/// appliance's reference site's `[thresholds]`: Network Rail's 200 kN
+/// action and FRA's 80 and 90 kips (356, 400 kN) for impact; 94.4 and
+/// 111 K above ambient for a box (level 2 and 3; level 1 is a trend, see
+/// [`trend`]); Q/P 0.6 and 0.8; wheel load 150, 200 and 350 kN; 10 %
+/// imbalance (MLIT).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    pub impact_peak_kn: Vec<Option<f64>>,
+    pub box_above_ambient_k: Vec<Option<f64>>,
+    pub qp: Vec<Option<f64>>,
+    pub wheel_load_kn: Vec<Option<f64>>,
+    pub imbalance_percent: Vec<Option<f64>>,
+    /// Below this speed impact readings are not judged (unreliable).
+    pub impact_min_speed_kmh: f64,
+    /// Consecutive clean readings that close an open case.
+    pub clean_passes_to_close: u32,
+}
+
+impl Default for Limits {
+    fn default() -> Limits {
+        Limits {
+            impact_peak_kn: vec![Some(200.0), Some(356.0), Some(400.0)],
+            box_above_ambient_k: vec![None, Some(94.4), Some(111.0)],
+            qp: vec![Some(0.6), Some(0.8)],
+            wheel_load_kn: vec![Some(150.0), Some(200.0), Some(350.0)],
+            imbalance_percent: vec![None, Some(10.0)],
+            impact_min_speed_kmh: 10.0,
+            clean_passes_to_close: 5,
+        }
+    }
+}
+
+impl Limits {
+    fn levels(&self, kind: CaseKind) -> &[Option<f64>] {
+        match kind {
+            CaseKind::WheelImpact => &self.impact_peak_kn,
+            CaseKind::HotBearing => &self.box_above_ambient_k,
+            CaseKind::HighQp => &self.qp,
+            CaseKind::Overload => &self.wheel_load_kn,
+            CaseKind::Imbalance => &self.imbalance_percent,
+        }
+    }
+
+    /// The level of a reading of `value` (0 below every limit); `None`
+    /// when the reading cannot be judged (no value, or not finite).
+    pub fn level(&self, kind: CaseKind, value: Option<f64>) -> Option<u8> {
+        let v = value.filter(|v| v.is_finite())?;
+        let mut level = 0;
+        for (i, limit) in self.levels(kind).iter().enumerate() {
+            if limit.is_some_and(|l| v >= l) {
+                level = i as u8 + 1;
+            }
+        }
+        Some(level.min(3))
+    }
+
+    /// The limit of `level`, for predictions (`None`: no such limit).
+    pub fn limit(&self, kind: CaseKind, level: u8) -> Option<f64> {
+        let i = usize::from(level).checked_sub(1)?;
+        self.levels(kind).get(i).copied().flatten()
+    }
+}
+
+#[cfg(test)]
+mod tests;

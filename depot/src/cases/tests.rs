@@ -1,0 +1,238 @@
+//! The cases' pure core: judging, the fold and the trends.
+
+use super::trend::{daily_maxima, fit, rising};
+use super::*;
+
+const DAY: i64 = 86_400_000_000_000;
+
+fn judged(day: f64, value: f64, limits: &Limits) -> Judged {
+    let time_ns = (day * DAY as f64) as i64;
+    Judged {
+        time_ns,
+        message_id: format!("m{time_ns:020}"),
+        site_id: "K12".into(),
+        value: Some(value),
+        level: limits.level(CaseKind::WheelImpact, Some(value)),
+    }
+}
+
+#[test]
+fn a_reading_is_judged_to_the_highest_limit_it_reaches() {
+    let l = Limits::default();
+    let impact = |v| l.level(CaseKind::WheelImpact, Some(v));
+    assert_eq!(
+        [
+            impact(199.9),
+            impact(200.0),
+            impact(356.0),
+            impact(400.0),
+            impact(900.0)
+        ],
+        [Some(0), Some(1), Some(2), Some(3), Some(3)]
+    );
+    // A box has no level 1 limit: level 1 is a rise (trend).
+    assert_eq!(l.level(CaseKind::HotBearing, Some(94.3)), Some(0));
+    assert_eq!(l.level(CaseKind::HotBearing, Some(94.4)), Some(2));
+    assert_eq!(l.level(CaseKind::HotBearing, Some(111.0)), Some(3));
+    assert_eq!(l.level(CaseKind::HighQp, Some(0.85)), Some(2));
+    assert_eq!(l.level(CaseKind::WheelImpact, None), None);
+    assert_eq!(l.level(CaseKind::WheelImpact, Some(f64::NAN)), None);
+    assert_eq!(l.limit(CaseKind::WheelImpact, 2), Some(356.0));
+    assert_eq!(l.limit(CaseKind::HotBearing, 1), None);
+    assert_eq!(l.limit(CaseKind::HotBearing, 0), None);
+}
+
+/// A flat's impacts: clean, advisory, maintenance, a miss, then clean
+/// after the wheel is turned.
+fn flat_history(l: &Limits) -> Vec<Judged> {
+    [
+        150.0, 210.0, 250.0, 360.0, 120.0, 380.0, 90.0, 95.0, 92.0, 91.0, 93.0, 94.0,
+    ]
+    .iter()
+    .enumerate()
+    .map(|(i, v)| judged(i as f64, *v, l))
+    .collect()
+}
+
+#[test]
+fn a_case_opens_escalates_counts_and_closes_after_clean_passes() {
+    let l = Limits::default();
+    let cases = fold(CaseKind::WheelImpact, "w", &flat_history(&l), &[], 5);
+    assert_eq!(cases.len(), 1);
+    let c = &cases[0];
+    assert_eq!((c.level, c.level_name), (2, "maintenance"));
+    assert_eq!(c.opened_ns, DAY);
+    assert_eq!(c.first_exceedance_ns, DAY);
+    assert_eq!(c.last_exceedance_ns, 5 * DAY);
+    assert_eq!(c.counts, [4, 2, 0], "readings at or above each level");
+    assert_eq!(c.max_value, Some(380.0));
+    assert_eq!(c.close_reason, Some(CloseReason::CleanPasses));
+    assert_eq!(
+        c.closed_ns,
+        Some(10 * DAY),
+        "the fifth clean reading after the last exceedance"
+    );
+    let what: Vec<_> = c.events.iter().map(|e| (e.what, e.level)).collect();
+    assert_eq!(what, [("opened", 1), ("escalated", 2), ("closed", 2)]);
+    // The 120 kN miss between two exceedances reset nothing but the run.
+    assert_eq!(c.readings.len(), 10);
+}
+
+#[test]
+fn the_same_history_in_any_order_gives_the_same_cases() {
+    let l = Limits::default();
+    let h = flat_history(&l);
+    let sorted = fold(CaseKind::WheelImpact, "w", &h, &[], 5);
+    for k in 0..h.len() {
+        let mut shuffled = h.clone();
+        shuffled.rotate_left(k);
+        if k % 2 == 1 {
+            shuffled.reverse();
+        }
+        assert_eq!(
+            fold(CaseKind::WheelImpact, "w", &shuffled, &[], 5),
+            sorted,
+            "order {k}"
+        );
+    }
+}
+
+fn action(day: f64, kind: ActionKind) -> Action {
+    Action {
+        time_ns: (day * DAY as f64) as i64,
+        who: "fitter 7".into(),
+        kind,
+        comment: None,
+    }
+}
+
+#[test]
+fn a_repair_closes_the_case_and_a_later_exceedance_opens_another() {
+    let l = Limits::default();
+    let mut h = flat_history(&l);
+    h.push(judged(20.0, 230.0, &l));
+    let repair = action(4.5, ActionKind::Repair("wheel_turning".into()));
+    let cases = fold(CaseKind::WheelImpact, "w", &h, &[repair], 5);
+    assert_eq!(
+        cases.len(),
+        3,
+        "before the repair, the 380 kN after it, day 20"
+    );
+    assert_eq!(cases[0].close_reason, Some(CloseReason::Repair));
+    assert_eq!(cases[0].closed_ns, Some(DAY * 9 / 2));
+    assert_eq!(
+        cases[0].events.last().and_then(|e| e.comment.as_deref()),
+        Some("wheel_turning")
+    );
+    assert_eq!(cases[1].opened_ns, 5 * DAY);
+    assert_eq!(cases[1].close_reason, Some(CloseReason::CleanPasses));
+    assert!(cases[2].is_open());
+    assert_eq!(cases[2].level, 1);
+}
+
+#[test]
+fn an_acknowledgement_keeps_the_level_it_saw_and_a_person_may_close() {
+    let l = Limits::default();
+    let h = flat_history(&l);
+    let acts = [
+        action(2.5, ActionKind::Acknowledge),
+        action(6.5, ActionKind::Close),
+        // Nothing open then: no effect.
+        action(30.0, ActionKind::Acknowledge),
+    ];
+    let cases = fold(CaseKind::WheelImpact, "w", &h, &acts, 5);
+    assert_eq!(cases.len(), 1);
+    assert_eq!(
+        cases[0].acknowledged_level,
+        Some(1),
+        "acknowledged before it escalated"
+    );
+    assert_eq!(cases[0].level, 2);
+    assert_eq!(cases[0].close_reason, Some(CloseReason::Manual));
+    assert_eq!(
+        cases[0].events.last().map(|e| e.who.as_str()),
+        Some("fitter 7")
+    );
+}
+
+#[test]
+fn readings_that_cannot_be_judged_are_neither_clean_nor_exceedances() {
+    let l = Limits::default();
+    let mut h = vec![judged(0.0, 260.0, &l)];
+    for d in 1..10 {
+        let mut slow = judged(f64::from(d), 0.0, &l);
+        slow.level = None;
+        h.push(slow);
+    }
+    let cases = fold(CaseKind::WheelImpact, "w", &h, &[], 5);
+    assert!(cases[0].is_open(), "nine unjudged passes close nothing");
+    assert_eq!(cases[0].readings.len(), 1);
+}
+
+#[test]
+fn theil_sen_finds_the_rise_through_missed_hits() {
+    // 10 kN a day from 100 kN, and two days where the flat was missed.
+    let mut p: Vec<(i64, f64)> = (0..12)
+        .map(|d| (d * DAY, 100.0 + 10.0 * d as f64))
+        .collect();
+    p[4].1 = 40.0;
+    p[9].1 = 55.0;
+    let f = fit(&p).expect("a fit");
+    assert!((f.per_day - 10.0).abs() < 1e-9, "{f:?}");
+    assert!((f.at(0) - 100.0).abs() < 1e-9, "{f:?}");
+    assert!(f.kendall_z > 2.0, "significant through the misses: {f:?}");
+    // 356 kN (80 kips) at day 25.6.
+    let t = f.crossing(356.0, 11 * DAY).expect("a crossing");
+    assert!(((t as f64 / DAY as f64) - 25.6).abs() < 1e-6);
+    assert_eq!(
+        f.crossing(150.0, 11 * DAY),
+        Some(11 * DAY),
+        "past it already"
+    );
+    let flat: Vec<(i64, f64)> = (0..8).map(|d| (d * DAY, 50.0 - d as f64)).collect();
+    assert_eq!(fit(&flat).and_then(|f| f.crossing(356.0, 7 * DAY)), None);
+    assert!(fit(&p[..2]).is_none(), "two points are no trend");
+}
+
+#[test]
+fn a_day_counts_by_its_squarest_hit() {
+    let p = [
+        (DAY + 5, 120.0),
+        (DAY + 9, 180.0),
+        (2 * DAY + 1, 90.0),
+        (DAY + 7, 150.0),
+    ];
+    assert_eq!(
+        daily_maxima(&p),
+        vec![(DAY + 9, 180.0), (2 * DAY + 1, 90.0)]
+    );
+}
+
+#[test]
+fn a_warming_box_is_a_case_before_it_trips_and_a_steady_one_is_not() {
+    // 95 K · (t / 4 days)², read every 8 hours from day 1.
+    let warming: Vec<(i64, f64)> = (3..10)
+        .map(|i| {
+            let t = i as f64 / 3.0;
+            ((t * DAY as f64) as i64, 95.0 * (t / 4.0).powi(2))
+        })
+        .collect();
+    assert!(warming.iter().all(|p| p.1 < 94.4), "no reading has tripped");
+    let (f, t) = rising(&warming, 5, 10.0, 94.4, 3.0).expect("a rise");
+    assert!(f.per_day > 10.0);
+    let last = warming.last().map(|p| p.0).unwrap_or_default();
+    assert!(
+        t > last && t - last < 3 * DAY,
+        "predicted within three days"
+    );
+    // Noise about a steady 30 K is no rise.
+    let steady: Vec<(i64, f64)> = (0..12)
+        .map(|i| {
+            (
+                i * DAY / 3,
+                30.0 + [2.0, -1.5, 0.5, -2.5, 1.0, 3.0][i as usize % 6],
+            )
+        })
+        .collect();
+    assert!(rising(&steady, 5, 10.0, 94.4, 3.0).is_none());
+}

@@ -1,0 +1,128 @@
+//! Trends of a reading history and the date a trend crosses a limit.
+//!
+//! The fit is Theil–Sen (the median of all pairwise slopes, Sen 1968),
+//! which a few bad readings do not move: a wayside history has missed
+//! impacts (a flat not hit squarely reads low) and the odd outlier. Its
+//! significance is Kendall's S against its standard deviation under no
+//! trend, √(n(n−1)(2n+5)/18).
+
+use serde::Serialize;
+
+const DAY_NS: f64 = 86_400e9;
+
+/// A straight line through a history: value = `at_t0` + `per_day` ·
+/// (t − `t0_ns`) / day.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Fit {
+    pub t0_ns: i64,
+    pub at_t0: f64,
+    pub per_day: f64,
+    /// Readings it rests on.
+    pub n: usize,
+    /// Kendall's S / σ_S: above 2, a rise (or fall) that chance would
+    /// rarely give.
+    pub kendall_z: f64,
+}
+
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    Some(if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        (v[m - 1] + v[m]) / 2.0
+    })
+}
+
+/// The Theil–Sen line through `points` (time ns, value); `None` for
+/// fewer than 3 finite points or all at one time.
+pub fn fit(points: &[(i64, f64)]) -> Option<Fit> {
+    let p: Vec<(i64, f64)> = points.iter().copied().filter(|p| p.1.is_finite()).collect();
+    if p.len() < 3 {
+        return None;
+    }
+    let t0_ns = p.iter().map(|p| p.0).min()?;
+    let x = |t: i64| (t - t0_ns) as f64 / DAY_NS;
+    let mut slopes = Vec::with_capacity(p.len() * (p.len() - 1) / 2);
+    let mut s = 0i64;
+    for (i, a) in p.iter().enumerate() {
+        for b in &p[i + 1..] {
+            let dy = b.1 - a.1;
+            let dx = x(b.0) - x(a.0);
+            if dx != 0.0 {
+                slopes.push(dy / dx);
+                s += (dy * dx).signum() as i64;
+            }
+        }
+    }
+    let per_day = median(&mut slopes)?;
+    let mut offsets: Vec<f64> = p.iter().map(|q| q.1 - per_day * x(q.0)).collect();
+    let at_t0 = median(&mut offsets)?;
+    let n = p.len() as f64;
+    let sigma = (n * (n - 1.0) * (2.0 * n + 5.0) / 18.0).sqrt();
+    Some(Fit {
+        t0_ns,
+        at_t0,
+        per_day,
+        n: p.len(),
+        kendall_z: s as f64 / sigma,
+    })
+}
+
+impl Fit {
+    /// The line's value at `t_ns`.
+    pub fn at(&self, t_ns: i64) -> f64 {
+        self.at_t0 + self.per_day * (t_ns - self.t0_ns) as f64 / DAY_NS
+    }
+
+    /// When a rising line reaches `limit` (now, if it is past it already
+    /// at `from_ns`); `None` for a line that does not rise.
+    pub fn crossing(&self, limit: f64, from_ns: i64) -> Option<i64> {
+        if self.at(from_ns) >= limit {
+            return Some(from_ns);
+        }
+        if self.per_day <= 0.0 {
+            return None;
+        }
+        let days = (limit - self.at_t0) / self.per_day;
+        let t = self.t0_ns as f64 + days * DAY_NS;
+        (t.is_finite() && t < i64::MAX as f64).then_some(t as i64)
+    }
+}
+
+/// Each UTC day's highest reading, at the time it was read: a flat shows
+/// in the squarest hit of the day, not in the mean of hits and misses.
+pub fn daily_maxima(points: &[(i64, f64)]) -> Vec<(i64, f64)> {
+    let mut by_day: Vec<(i64, i64, f64)> = points
+        .iter()
+        .filter(|p| p.1.is_finite())
+        .map(|p| (p.0.div_euclid(DAY_NS as i64), p.0, p.1))
+        .collect();
+    by_day.sort_by(|a, b| a.0.cmp(&b.0).then(b.2.total_cmp(&a.2)));
+    by_day.dedup_by_key(|d| d.0);
+    by_day.into_iter().map(|d| (d.1, d.2)).collect()
+}
+
+/// A rise worth a case before any limit trips: at least `min_readings`
+/// in the history, a fit rising by at least `min_per_day` and
+/// significant (Kendall z ≥ 2), which reaches `limit` within
+/// `horizon_days` of the last reading. The fit and its predicted
+/// crossing, if so.
+pub fn rising(
+    points: &[(i64, f64)],
+    min_readings: usize,
+    min_per_day: f64,
+    limit: f64,
+    horizon_days: f64,
+) -> Option<(Fit, i64)> {
+    let f = fit(points)?;
+    let last = points.iter().map(|p| p.0).max()?;
+    if f.n < min_readings || f.per_day < min_per_day || f.kendall_z < 2.0 {
+        return None;
+    }
+    let t = f.crossing(limit, last)?;
+    ((t - last) as f64 <= horizon_days * DAY_NS).then_some((f, t))
+}
