@@ -260,6 +260,84 @@ pub fn peaks_csv(c: &PeakCheck) -> String {
     out
 }
 
+fn utc(ns: i64) -> String {
+    crate::time::format_utc_ms(ns)
+}
+
+/// `wayside-depot cases list`: one line per case. (A `Vec`: the
+/// command prints every format from one value.)
+#[allow(clippy::ptr_arg)]
+pub fn cases_text(cases: &Vec<crate::cases::CaseRow>) -> String {
+    let mut out = String::new();
+    if cases.is_empty() {
+        out.push_str("no cases\n");
+        return out;
+    }
+    let _ = writeln!(
+        out,
+        "{:<13}  {:<24}  {:<6}  {:<11}  {:<24}  {:<24}  {:>5}  {:>5}  {:>5}  {:>9}  closed",
+        "kind", "subject", "state", "level", "opened", "last exceedance", "≥1", "≥2", "≥3", "max"
+    );
+    for c in cases {
+        let closed = match (c.closed_ns, &c.close_reason) {
+            (Some(t), Some(r)) => format!("{} ({})", utc(t), r.replace('_', " ")),
+            _ => "-".into(),
+        };
+        let _ = writeln!(
+            out,
+            "{:<13}  {:<24}  {:<6}  {:<11}  {:<24}  {:<24}  {:>5}  {:>5}  {:>5}  {:>9}  {closed}",
+            c.kind,
+            c.subject,
+            c.state,
+            c.level_name,
+            utc(c.opened_ns),
+            utc(c.last_exceedance_ns),
+            c.counts[0],
+            c.counts[1],
+            c.counts[2],
+            format!("{} {}", num(c.max_value, 2), c.unit),
+        );
+    }
+    out
+}
+
+/// `wayside-depot cases list --csv`.
+#[allow(clippy::ptr_arg)]
+pub fn cases_csv(cases: &Vec<crate::cases::CaseRow>) -> String {
+    let mut out = String::from(
+        "case_id,kind,subject,vehicle_number,state,level,level_name,acknowledged_level,opened,\
+         first_exceedance,last_exceedance,closed,close_reason,count_l1,count_l2,count_l3,readings,\
+         max_value,unit\n",
+    );
+    for c in cases {
+        csv_line(
+            &mut out,
+            vec![
+                some(&c.case_id),
+                some(&c.kind),
+                some(&c.subject),
+                some(&c.vehicle_number),
+                some(&c.state),
+                some(c.level),
+                some(&c.level_name),
+                c.acknowledged_level.map(|l| l.to_string()),
+                some(utc(c.opened_ns)),
+                some(utc(c.first_exceedance_ns)),
+                some(utc(c.last_exceedance_ns)),
+                c.closed_ns.map(utc),
+                c.close_reason.clone(),
+                some(c.counts[0]),
+                some(c.counts[1]),
+                some(c.counts[2]),
+                some(c.readings),
+                c.max_value.map(|v| v.to_string()),
+                some(&c.unit),
+            ],
+        );
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

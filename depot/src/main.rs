@@ -114,6 +114,10 @@ enum Command {
         #[command(flatten)]
         format: Format,
     },
+    /// Alarm cases: each wheel's exceedances across passes and sites, with
+    /// their lifecycle.
+    #[command(subcommand)]
+    Cases(CasesCommand),
     /// Delete the waveform files of passes older than the retention (by
     /// the pass's time), keeping reports and readings.
     Prune {
@@ -123,6 +127,34 @@ enum Command {
         /// Keep the waveforms of this many days (at least 1).
         #[arg(long, value_parser = retention_days)]
         waveform_retention_days: WaveformRetention,
+    },
+}
+
+#[derive(Subcommand)]
+enum CasesCommand {
+    /// Fold again every wheel's cases from its stored readings (impact,
+    /// hot box, Q/P, wheel load, by the reference limits).
+    Rebuild {
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
+    },
+    /// The cases, newest opened first.
+    List {
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
+        /// Closed cases too.
+        #[arg(long)]
+        all: bool,
+        /// Only this kind.
+        #[arg(long, value_parser = ["wheel_impact", "hot_bearing", "high_qp", "overload", "imbalance"])]
+        kind: Option<String>,
+        /// Only this vehicle (as stored: `218124712173`).
+        #[arg(long)]
+        vehicle: Option<String>,
+        #[command(flatten)]
+        format: Format,
     },
 }
 
@@ -308,6 +340,29 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 ),
                 _ => Ok(()),
             }
+        }
+        Command::Cases(CasesCommand::Rebuild { db }) => {
+            let r =
+                wayside_depot::cases::rebuild_cases(&db, &wayside_depot::cases::Limits::default())?;
+            print(&format!(
+                "{} wheels folded again: {} cases, {} open\n",
+                r.subjects, r.cases, r.open
+            ));
+            Ok(())
+        }
+        Command::Cases(CasesCommand::List {
+            db,
+            all,
+            kind,
+            vehicle,
+            format,
+        }) => {
+            let kind = kind.and_then(|k| {
+                serde_json::from_value::<wayside_depot::cases::CaseKind>(serde_json::Value::from(k))
+                    .ok()
+            });
+            let cases = wayside_depot::cases::list_cases(&db, !all, kind, vehicle.as_deref())?;
+            format.print(&cases, wayside_depot::cases_text, wayside_depot::cases_csv)
         }
         Command::Prune {
             db,

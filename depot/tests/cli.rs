@@ -137,3 +137,44 @@ fn peaks_are_set_beside_the_reports_and_judged_by_the_tolerance() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("2 peaks not found"), "{err}");
 }
+
+/// `wayside-depot cases rebuild` then `cases list`: a wheel past 200 kN
+/// is one open advisory case, in text and CSV.
+#[test]
+fn cases_are_rebuilt_and_listed_from_the_command_line() {
+    use wayside_depot::testing::{store_message, train_report};
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("depot.db");
+    let mut r = train_report(2);
+    r["axles"][0]["wheels"][0]["peak_kn"] = serde_json::json!(230.0);
+    assert!(store_message(&db, "wayside/K12/pass", &r));
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+            .args(args)
+            .arg("--store")
+            .arg(&db)
+            .output()
+            .expect("run wayside-depot");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    assert_eq!(
+        run(&["cases", "rebuild"]),
+        "1 wheels folded again: 1 cases, 1 open\n"
+    );
+    let text = run(&["cases", "list"]);
+    assert!(
+        text.contains("218124712173:2:R") && text.contains("advisory"),
+        "{text}"
+    );
+    let csv = run(&["cases", "list", "--csv", "--kind", "wheel_impact"]);
+    assert_eq!(csv.lines().count(), 2, "{csv}");
+    assert_eq!(
+        run(&["cases", "list", "--kind", "hot_bearing"]),
+        "no cases\n"
+    );
+}

@@ -132,7 +132,7 @@ fn consumers_starting_together_make_the_schema_once() {
         .map(|t| usize::from(t.join().expect("join")))
         .sum();
     assert_eq!(new, 1, "one of four stores of one message is new");
-    assert_eq!(psql(&pg, "SELECT version FROM schema_version"), "4");
+    assert_eq!(psql(&pg, "SELECT version FROM schema_version"), "5");
     assert_eq!(psql(&pg, "SELECT COUNT(*) FROM messages"), "1");
     assert_eq!(
         psql(

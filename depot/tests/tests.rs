@@ -1,5 +1,7 @@
 //! The depot as its users run it.
 
+/// Alarm cases from stored readings, on both stores.
+mod cases;
 /// `wayside-depot` on the command line.
 mod cli;
 /// Wheel and vehicle histories across passes and sites.

@@ -10,9 +10,43 @@
 //! gives the same cases, whatever order the readings arrived in.
 
 mod fold;
+mod store;
 pub mod trend;
 
 pub use fold::{Action, ActionKind, Case, CaseEvent, CloseReason, Judged, fold};
+pub use store::{CaseRow, Rebuilt};
+
+use crate::DepotError;
+use crate::db::{Store, StoreUrl};
+
+/// Folds again, in the store at `store`, the cases of every wheel that
+/// ever reached a limit (`wayside-depot cases rebuild`).
+pub fn rebuild_cases(store: impl Into<StoreUrl>, limits: &Limits) -> Result<Rebuilt, DepotError> {
+    let url = store.into();
+    crate::sql::block_on(async {
+        let mut store = Store::open(&url, std::time::Duration::ZERO).await?;
+        let r = store.rebuild_cases(limits).await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)?
+}
+
+/// The cases in the store, newest opened first (`wayside-depot cases
+/// list`): all, or only open ones, of one kind, of one vehicle.
+pub fn list_cases(
+    store: impl Into<StoreUrl>,
+    open_only: bool,
+    kind: Option<CaseKind>,
+    vehicle: Option<&str>,
+) -> Result<Vec<CaseRow>, DepotError> {
+    let url = store.into();
+    crate::sql::block_on(async {
+        let mut store = Store::open_for_reading(&url, 5).await?;
+        let r = store.cases(open_only, kind, vehicle).await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)?
+}
 
 use serde::{Deserialize, Serialize};
 

@@ -128,7 +128,63 @@ const MIGRATIONS: &[Migration] = &[
     // cannot be unique on the ID alone), the event-time order of a site's
     // status, and time indexes for retention.
     Migration::sql(MIGRATION_4),
+    // 5: alarm cases (issue #26), derived from the readings and people's
+    // actions; the same on PostgreSQL.
+    Migration::sql(MIGRATION_5),
 ];
+
+/// Schema 5, for both stores.
+pub(super) const MIGRATION_5: &str = "CREATE TABLE cases (
+        case_id TEXT PRIMARY KEY,
+        kind TEXT NOT NULL CHECK (kind IN ('wheel_impact', 'hot_bearing', 'high_qp', 'overload', 'imbalance')),
+        subject TEXT NOT NULL,
+        vehicle_number TEXT NOT NULL,
+        state TEXT NOT NULL CHECK (state IN ('open', 'closed')),
+        level BIGINT NOT NULL,
+        level_name TEXT NOT NULL,
+        acknowledged_level BIGINT,
+        opened_ns BIGINT NOT NULL,
+        first_exceedance_ns BIGINT NOT NULL,
+        last_exceedance_ns BIGINT NOT NULL,
+        closed_ns BIGINT,
+        close_reason TEXT CHECK (close_reason IN ('repair', 'clean_passes', 'manual')),
+        count_l1 BIGINT NOT NULL,
+        count_l2 BIGINT NOT NULL,
+        count_l3 BIGINT NOT NULL,
+        clean_run BIGINT NOT NULL,
+        readings BIGINT NOT NULL,
+        max_value DOUBLE PRECISION,
+        last_value DOUBLE PRECISION,
+        unit TEXT NOT NULL,
+        predicted_level BIGINT,
+        predicted_ns BIGINT,
+        prediction_basis TEXT
+    );
+    CREATE INDEX cases_by_subject ON cases(kind, subject, opened_ns);
+    CREATE INDEX cases_by_vehicle ON cases(vehicle_number, opened_ns);
+    CREATE INDEX cases_by_state ON cases(state, level, last_exceedance_ns);
+    CREATE TABLE case_events (
+        case_id TEXT NOT NULL,
+        seq BIGINT NOT NULL,
+        time_ns BIGINT NOT NULL,
+        what TEXT NOT NULL,
+        level BIGINT NOT NULL,
+        who TEXT NOT NULL,
+        comment TEXT,
+        PRIMARY KEY (case_id, seq)
+    );
+    CREATE TABLE case_actions (
+        action_id TEXT PRIMARY KEY,
+        kind TEXT NOT NULL,
+        subject TEXT NOT NULL,
+        time_ns BIGINT NOT NULL,
+        recorded_ns BIGINT NOT NULL,
+        who TEXT NOT NULL,
+        action TEXT NOT NULL CHECK (action IN ('acknowledge', 'close', 'repair')),
+        repair TEXT,
+        comment TEXT
+    );
+    CREATE INDEX case_actions_by_subject ON case_actions(kind, subject, time_ns);";
 
 const MIGRATION_4: &str = "CREATE TABLE waveform_ids (message_id TEXT PRIMARY KEY);
     INSERT INTO waveform_ids (message_id) SELECT message_id FROM waveforms;

@@ -181,7 +181,7 @@ const BASELINE_SQL: &str = "CREATE TABLE schema_version (version BIGINT NOT NULL
     ALTER TABLE waveforms ALTER COLUMN payload SET STORAGE EXTERNAL;";
 
 /// Migrations after the baseline, shared with SQLite from version 5 on.
-const LATER: &[&str] = &[];
+const LATER: &[&str] = &[super::migrations::MIGRATION_5];
 
 /// The schema version this build writes on PostgreSQL.
 pub(super) const VERSION: i64 = BASELINE + LATER.len() as i64;

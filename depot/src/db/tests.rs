@@ -428,7 +428,7 @@ fn migration_3_derives_the_readings_of_the_reports_already_stored() {
     let db = dir.path().join("depot.db");
     version_2_database(&db);
     drop(open_db(&db, false).expect("migrate"));
-    assert_eq!(count(&db, "PRAGMA user_version"), 4);
+    assert_eq!(count(&db, "PRAGMA user_version"), 5);
     assert_eq!(count(&db, "SELECT COUNT(*) FROM wheel_readings"), 8);
     assert_eq!(
         count(&db, "SELECT COUNT(*) FROM waveform_ids"),

@@ -1,0 +1,304 @@
+//! Cases in the depot's store: each subject's cases folded again from
+//! its stored readings and its people's actions, and the cases listed.
+
+use serde::Serialize;
+
+use super::{Action, ActionKind, Case, CaseKind, Judged, Limits, fold};
+use crate::db::Store;
+use crate::sql::{Row, SqlError, Tx, Value, args};
+
+/// The wheel kinds judged from each wheel's readings, with the column
+/// each judges.
+const WHEEL_KINDS: [(CaseKind, &str); 4] = [
+    (CaseKind::WheelImpact, "peak_kn"),
+    (CaseKind::HotBearing, "box_above_ambient_k"),
+    (CaseKind::HighQp, "qp"),
+    (CaseKind::Overload, "vertical_kn"),
+];
+
+/// What a rebuild did.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct Rebuilt {
+    /// Wheels with an exceedance or an action, folded again.
+    pub subjects: u64,
+    pub cases: u64,
+    pub open: u64,
+}
+
+/// A case as listed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CaseRow {
+    pub case_id: String,
+    pub kind: String,
+    pub subject: String,
+    pub vehicle_number: String,
+    pub state: String,
+    pub level: i64,
+    pub level_name: String,
+    pub acknowledged_level: Option<i64>,
+    pub opened_ns: i64,
+    pub first_exceedance_ns: i64,
+    pub last_exceedance_ns: i64,
+    pub closed_ns: Option<i64>,
+    pub close_reason: Option<String>,
+    pub counts: [i64; 3],
+    pub readings: i64,
+    pub max_value: Option<f64>,
+    pub unit: String,
+}
+
+/// The lowest limit of a kind, for finding the wheels that reached one.
+fn lowest(limits: &Limits, kind: CaseKind) -> f64 {
+    (1..=3)
+        .filter_map(|l| limits.limit(kind, l))
+        .fold(f64::INFINITY, f64::min)
+}
+
+impl Store {
+    /// Folds again the cases of every wheel that ever reached a limit or
+    /// has a person's action, each wheel in a transaction of its own.
+    pub(crate) async fn rebuild_cases(&mut self, limits: &Limits) -> Result<Rebuilt, SqlError> {
+        let mut s = self.db.session().await?;
+        let mut tx = s.begin_read().await?;
+        let mut sql = String::from(
+            "SELECT wheel_key FROM wheel_readings WHERE wheel_key IS NOT NULL AND valid AND (",
+        );
+        let mut bounds: Vec<Value> = Vec::new();
+        for (i, (kind, column)) in WHEEL_KINDS.iter().enumerate() {
+            // A kind with no limit at all finds nothing.
+            let l = lowest(limits, *kind);
+            if i > 0 {
+                sql.push_str(" OR ");
+            }
+            sql.push_str(&format!("{column} >= ?{}", i + 1));
+            bounds.push(Value::Real(if l.is_finite() { l } else { f64::MAX }));
+        }
+        sql.push_str(") UNION SELECT subject FROM case_actions ORDER BY 1");
+        let subjects: Vec<String> = tx
+            .query(&sql, &bounds)
+            .await?
+            .iter()
+            .map(|r| r.get(0))
+            .collect::<Result<_, _>>()?;
+        drop(tx);
+        drop(s);
+        let mut done = Rebuilt::default();
+        for subject in subjects {
+            let mut s = self.db.session().await?;
+            let mut tx = s.begin().await?;
+            for c in refold(&mut tx, &subject, limits).await? {
+                done.cases += 1;
+                done.open += u64::from(c.is_open());
+            }
+            tx.commit().await?;
+            done.subjects += 1;
+        }
+        Ok(done)
+    }
+
+    /// The cases, newest opened first, optionally only open ones, of one
+    /// kind or of one vehicle.
+    pub(crate) async fn cases(
+        &mut self,
+        open_only: bool,
+        kind: Option<CaseKind>,
+        vehicle: Option<&str>,
+    ) -> Result<Vec<CaseRow>, SqlError> {
+        let mut s = self.db.session().await?;
+        let mut tx = s.begin_read().await?;
+        let rows = tx
+            .query(
+                "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
+                     acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns,
+                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit
+                 FROM cases
+                 WHERE (?1 = 0 OR state = 'open') AND (?2 = '' OR kind = ?2)
+                     AND (?3 = '' OR vehicle_number = ?3)
+                 ORDER BY opened_ns DESC, case_id",
+                args![
+                    i64::from(open_only),
+                    kind.map_or("", CaseKind::as_str),
+                    vehicle.unwrap_or_default()
+                ],
+            )
+            .await?;
+        rows.iter().map(case_row).collect()
+    }
+}
+
+fn case_row(r: &Row) -> Result<CaseRow, SqlError> {
+    Ok(CaseRow {
+        case_id: r.get(0)?,
+        kind: r.get(1)?,
+        subject: r.get(2)?,
+        vehicle_number: r.get(3)?,
+        state: r.get(4)?,
+        level: r.get(5)?,
+        level_name: r.get(6)?,
+        acknowledged_level: r.get(7)?,
+        opened_ns: r.get(8)?,
+        first_exceedance_ns: r.get(9)?,
+        last_exceedance_ns: r.get(10)?,
+        closed_ns: r.get(11)?,
+        close_reason: r.get(12)?,
+        counts: [r.get(13)?, r.get(14)?, r.get(15)?],
+        readings: r.get(16)?,
+        max_value: r.get(17)?,
+        unit: r.get(18)?,
+    })
+}
+
+/// One wheel's cases of every kind, folded from its readings and actions
+/// and written in place of the ones stored.
+async fn refold(tx: &mut Tx<'_>, subject: &str, limits: &Limits) -> Result<Vec<Case>, SqlError> {
+    let rows = tx
+        .query(
+            "SELECT time_ns, message_id, site_id, speed_kmh, valid, vehicle_number, peak_kn,
+                 box_above_ambient_k, qp, vertical_kn
+             FROM wheel_readings WHERE wheel_key = ?1 ORDER BY time_ns, message_id",
+            args![subject],
+        )
+        .await?;
+    let vehicle: String = match rows.first() {
+        Some(r) => r.get::<Option<String>>(5)?.unwrap_or_default(),
+        None => String::new(),
+    };
+    let mut all = Vec::new();
+    for (k, (kind, _)) in WHEEL_KINDS.iter().enumerate() {
+        let mut judged = Vec::with_capacity(rows.len());
+        for r in &rows {
+            let value: Option<f64> = r.get(6 + k)?;
+            let speed: Option<f64> = r.get(3)?;
+            let slow = *kind == CaseKind::WheelImpact
+                && speed.is_none_or(|v| v < limits.impact_min_speed_kmh);
+            let valid: bool = r.get(4)?;
+            judged.push(Judged {
+                time_ns: r.get(0)?,
+                message_id: r.get(1)?,
+                site_id: r.get(2)?,
+                value,
+                level: if valid && !slow {
+                    limits.level(*kind, value)
+                } else {
+                    None
+                },
+            });
+        }
+        let actions = actions(tx, *kind, subject).await?;
+        let cases = fold(
+            *kind,
+            subject,
+            &judged,
+            &actions,
+            limits.clean_passes_to_close,
+        );
+        replace(tx, *kind, subject, &vehicle, &cases).await?;
+        all.extend(cases);
+    }
+    Ok(all)
+}
+
+async fn actions(tx: &mut Tx<'_>, kind: CaseKind, subject: &str) -> Result<Vec<Action>, SqlError> {
+    let rows = tx
+        .query(
+            "SELECT time_ns, who, action, repair, comment FROM case_actions
+             WHERE kind = ?1 AND subject = ?2 ORDER BY time_ns, action_id",
+            args![kind.as_str(), subject],
+        )
+        .await?;
+    let mut out = Vec::with_capacity(rows.len());
+    for r in rows {
+        let what: String = r.get(2)?;
+        let kind = match what.as_str() {
+            "acknowledge" => ActionKind::Acknowledge,
+            "close" => ActionKind::Close,
+            _ => ActionKind::Repair(r.get::<Option<String>>(3)?.unwrap_or(what)),
+        };
+        out.push(Action {
+            time_ns: r.get(0)?,
+            who: r.get(1)?,
+            kind,
+            comment: r.get(4)?,
+        });
+    }
+    Ok(out)
+}
+
+/// The stored cases of a subject and kind replaced by `cases`. A case's
+/// ID is its kind, subject and opening time: the same on every rebuild
+/// and on both stores.
+async fn replace(
+    tx: &mut Tx<'_>,
+    kind: CaseKind,
+    subject: &str,
+    vehicle: &str,
+    cases: &[Case],
+) -> Result<(), SqlError> {
+    let pattern = format!("{}:{subject}:%", kind.as_str());
+    tx.exec(
+        "DELETE FROM case_events WHERE case_id LIKE ?1",
+        args![&pattern],
+    )
+    .await?;
+    tx.exec(
+        "DELETE FROM cases WHERE kind = ?1 AND subject = ?2",
+        args![kind.as_str(), subject],
+    )
+    .await?;
+    for c in cases {
+        let id = format!("{}:{subject}:{}", kind.as_str(), c.opened_ns);
+        tx.exec(
+            "INSERT INTO cases (case_id, kind, subject, vehicle_number, state, level, level_name,
+                 acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns, closed_ns,
+                 close_reason, count_l1, count_l2, count_l3, clean_run, readings, max_value,
+                 last_value, unit)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17,
+                 ?18, ?19, ?20, ?21)",
+            args![
+                &id,
+                kind.as_str(),
+                subject,
+                vehicle,
+                if c.is_open() { "open" } else { "closed" },
+                i64::from(c.level),
+                c.level_name,
+                c.acknowledged_level.map(i64::from),
+                c.opened_ns,
+                c.first_exceedance_ns,
+                c.last_exceedance_ns,
+                c.closed_ns,
+                c.close_reason.map(|r| match r {
+                    super::CloseReason::Repair => "repair",
+                    super::CloseReason::CleanPasses => "clean_passes",
+                    super::CloseReason::Manual => "manual",
+                }),
+                i64::from(c.counts[0]),
+                i64::from(c.counts[1]),
+                i64::from(c.counts[2]),
+                i64::from(c.clean_run),
+                c.readings.len() as i64,
+                c.max_value,
+                c.last_value,
+                kind.unit(),
+            ],
+        )
+        .await?;
+        for (seq, e) in c.events.iter().enumerate() {
+            tx.exec(
+                "INSERT INTO case_events (case_id, seq, time_ns, what, level, who, comment)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                args![
+                    &id,
+                    seq as i64,
+                    e.time_ns,
+                    e.what,
+                    i64::from(e.level),
+                    &e.who,
+                    &e.comment
+                ],
+            )
+            .await?;
+        }
+    }
+    Ok(())
+}
