@@ -275,8 +275,18 @@ pub fn cases_text(cases: &Vec<crate::cases::CaseRow>) -> String {
     }
     let _ = writeln!(
         out,
-        "{:<13}  {:<24}  {:<6}  {:<11}  {:<24}  {:<24}  {:>5}  {:>5}  {:>5}  {:>9}  closed",
-        "kind", "subject", "state", "level", "opened", "last exceedance", "≥1", "≥2", "≥3", "max"
+        "{:<13}  {:<24}  {:<6}  {:<11}  {:<24}  {:<24}  {:>5}  {:>5}  {:>5}  {:>9}  {:<46}  case",
+        "kind",
+        "subject",
+        "state",
+        "level",
+        "opened",
+        "last exceedance",
+        "≥1",
+        "≥2",
+        "≥3",
+        "max",
+        "closed"
     );
     for c in cases {
         let closed = match (c.closed_ns, &c.close_reason) {
@@ -285,7 +295,7 @@ pub fn cases_text(cases: &Vec<crate::cases::CaseRow>) -> String {
         };
         let _ = writeln!(
             out,
-            "{:<13}  {:<24}  {:<6}  {:<11}  {:<24}  {:<24}  {:>5}  {:>5}  {:>5}  {:>9}  {closed}",
+            "{:<13}  {:<24}  {:<6}  {:<11}  {:<24}  {:<24}  {:>5}  {:>5}  {:>5}  {:>9}  {closed:<46}  {}",
             c.kind,
             c.subject,
             c.state,
@@ -296,6 +306,7 @@ pub fn cases_text(cases: &Vec<crate::cases::CaseRow>) -> String {
             c.counts[1],
             c.counts[2],
             format!("{} {}", num(c.max_value, 2), c.unit),
+            c.case_id,
         );
     }
     out

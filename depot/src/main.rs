@@ -139,6 +139,26 @@ enum CasesCommand {
         #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
         db: StoreUrl,
     },
+    /// Acknowledge an open case at its level.
+    Ack(ActArgs),
+    /// Close an open case by hand, saying why.
+    Close {
+        #[command(flatten)]
+        act: ActArgs,
+        /// Why it is closed.
+        #[arg(long)]
+        reason: String,
+    },
+    /// Record a repair of the case's wheel: it closes the wheel's open
+    /// cases that the repair ends (a bearing change its hot box, a wheel
+    /// its impact, Q/P and load, a wheelset all of them).
+    Repair {
+        #[command(flatten)]
+        act: ActArgs,
+        /// What was done.
+        #[arg(long, value_parser = ["wheel_turning", "wheel_change", "wheelset_change", "bearing_change", "other"])]
+        kind: String,
+    },
     /// The cases, newest opened first.
     List {
         /// The depot's store (see `consume --help`).
@@ -156,6 +176,58 @@ enum CasesCommand {
         #[command(flatten)]
         format: Format,
     },
+}
+
+/// Who acts on which case, and when.
+#[derive(Args)]
+struct ActArgs {
+    /// The depot's store (see `consume --help`).
+    #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+    db: StoreUrl,
+    /// The case (`cases list` shows its ID).
+    #[arg(long)]
+    id: String,
+    /// Who acts (kept in the case's events).
+    #[arg(long)]
+    who: String,
+    /// A comment kept with the action.
+    #[arg(long)]
+    comment: Option<String>,
+    /// When (UTC, `2026-12-24T10:00:00Z`); now if not given.
+    #[arg(long, value_parser = utc_time)]
+    time: Option<i64>,
+}
+
+fn utc_time(text: &str) -> Result<i64, String> {
+    wayside_depot::cases::parse_time(text)
+        .ok_or_else(|| format!("{text:?} is not a UTC time (2026-12-24T10:00:00Z)"))
+}
+
+fn act(
+    a: ActArgs,
+    kind: wayside_depot::cases::ActionKind,
+    extra: Option<String>,
+) -> anyhow::Result<()> {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0);
+    let comment = match (extra, a.comment) {
+        (Some(x), Some(c)) => Some(format!("{x}: {c}")),
+        (x, c) => x.or(c),
+    };
+    let act = wayside_depot::cases::Act {
+        case_id: a.id,
+        who: a.who,
+        kind,
+        comment,
+        time_ns: a.time.unwrap_or(now),
+        recorded_ns: now,
+    };
+    let c =
+        wayside_depot::cases::act_on_case(&a.db, &act, &wayside_depot::cases::Limits::default())?;
+    print(&wayside_depot::cases_text(&vec![c]));
+    Ok(())
 }
 
 /// How a history or check is printed: text for people by default.
@@ -349,6 +421,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 r.subjects, r.cases, r.open
             ));
             Ok(())
+        }
+        Command::Cases(CasesCommand::Ack(a)) => {
+            act(a, wayside_depot::cases::ActionKind::Acknowledge, None)
+        }
+        Command::Cases(CasesCommand::Close { act: a, reason }) => {
+            act(a, wayside_depot::cases::ActionKind::Close, Some(reason))
+        }
+        Command::Cases(CasesCommand::Repair { act: a, kind }) => {
+            act(a, wayside_depot::cases::ActionKind::Repair(kind), None)
         }
         Command::Cases(CasesCommand::List {
             db,

@@ -74,3 +74,55 @@ fn a_growing_flat_opens_escalates_closes_and_returns_alike_on_both_stores() {
         "{csv}"
     );
 }
+
+#[test]
+fn a_case_is_acknowledged_then_closed_by_a_repair_that_a_rebuild_keeps() {
+    use wayside_depot::cases::{Act, ActError, ActionKind, act_on_case};
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = StoreUrl::from(dir.path().join("depot.db"));
+    let cases = cases_of(&store, false);
+    let open = cases[0].case_id.clone();
+    let act = |kind: ActionKind, day: u32| Act {
+        case_id: open.clone(),
+        who: "controller 3".into(),
+        kind,
+        comment: None,
+        time_ns: wayside_depot::cases::parse_time(&format!("2026-11-{day:02}T12:00:00Z"))
+            .expect("a time"),
+        recorded_ns: 0,
+    };
+    let l = Limits::default();
+    let c = act_on_case(&store, &act(ActionKind::Acknowledge, 10), &l).expect("ack");
+    assert_eq!((c.acknowledged_level, c.state.as_str()), (Some(3), "open"));
+    let c = act_on_case(
+        &store,
+        &act(ActionKind::Repair("wheel_turning".into()), 11),
+        &l,
+    )
+    .expect("repair");
+    assert_eq!(
+        (c.state.as_str(), c.close_reason.as_deref()),
+        ("closed", Some("repair"))
+    );
+    assert_eq!(c.case_id, open, "a case keeps its ID through its life");
+    match act_on_case(&store, &act(ActionKind::Acknowledge, 12), &l) {
+        Err(ActError::Closed(id)) => assert_eq!(id, open),
+        other => panic!("acknowledged a closed case: {other:?}"),
+    }
+    let mut none = act(ActionKind::Close, 12);
+    none.case_id = "wheel_impact:nothing:0".into();
+    assert!(matches!(
+        act_on_case(&store, &none, &l),
+        Err(ActError::NoSuchCase(_))
+    ));
+    // The actions are history: folding again keeps their effect.
+    rebuild_cases(&store, &l).expect("rebuild");
+    let after = list_cases(&store, false, None, None).expect("list");
+    assert_eq!(after[0].close_reason.as_deref(), Some("repair"));
+    assert_eq!(after[0].acknowledged_level, Some(3));
+    assert!(
+        list_cases(&store, true, None, None)
+            .expect("open")
+            .is_empty()
+    );
+}

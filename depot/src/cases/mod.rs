@@ -14,7 +14,7 @@ mod store;
 pub mod trend;
 
 pub use fold::{Action, ActionKind, Case, CaseEvent, CloseReason, Judged, fold};
-pub use store::{CaseRow, Rebuilt};
+pub use store::{Act, ActError, CaseRow, Rebuilt};
 
 use crate::DepotError;
 use crate::db::{Store, StoreUrl};
@@ -29,6 +29,27 @@ pub fn rebuild_cases(store: impl Into<StoreUrl>, limits: &Limits) -> Result<Rebu
         r.map_err(|e| store.error(e))
     })
     .map_err(DepotError::Runtime)?
+}
+
+/// A UTC time as the schemas write it (`2026-12-24T10:00:00Z`), in ns.
+pub fn parse_time(text: &str) -> Option<i64> {
+    crate::time::parse_utc_ns(text)
+}
+
+/// Takes a person's action on an open case (`wayside-depot cases ack`,
+/// `close`, `repair`) and gives the case as it is after.
+pub fn act_on_case(
+    store: impl Into<StoreUrl>,
+    act: &Act,
+    limits: &Limits,
+) -> Result<CaseRow, ActError> {
+    let url = store.into();
+    crate::sql::block_on(async {
+        let mut store = Store::open(&url, std::time::Duration::ZERO).await?;
+        let r = store.act(act, limits).await;
+        r.map_err(|e| ActError::Depot(store.error(e)))?
+    })
+    .map_err(|e| ActError::Depot(DepotError::Runtime(e)))?
 }
 
 /// The cases in the store, newest opened first (`wayside-depot cases
