@@ -36,9 +36,14 @@ fn cases_of(store: &StoreUrl, reverse: bool) -> Vec<CaseRow> {
     for r in &p {
         assert!(store_message(store, "wayside/K12/pass", r));
     }
+    // Folded as each report was stored ...
+    let stored = list_cases(store, false, None, None).expect("list");
     let r = rebuild_cases(store, &Limits::default()).expect("rebuild");
     assert_eq!((r.subjects, r.cases, r.open), (1, 2, 1));
-    list_cases(store, false, None, None).expect("list")
+    // ... as a rebuild from the whole history folds them.
+    let rebuilt = list_cases(store, false, None, None).expect("list");
+    assert_eq!(stored, rebuilt, "reverse: {reverse}");
+    rebuilt
 }
 
 #[test]

@@ -14,6 +14,7 @@ mod store;
 pub mod trend;
 
 pub use fold::{Action, ActionKind, Case, CaseEvent, CloseReason, Judged, fold};
+pub(crate) use store::after_report;
 pub use store::{Act, ActError, CaseRow, Rebuilt};
 
 use crate::DepotError;

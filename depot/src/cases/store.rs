@@ -54,6 +54,74 @@ fn lowest(limits: &Limits, kind: CaseKind) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// The level a reading reaches for a kind, judged as a fold judges it:
+/// invalid readings and impacts below the speed limit are not judged.
+fn judge(
+    limits: &Limits,
+    kind: CaseKind,
+    value: Option<f64>,
+    valid: bool,
+    speed: Option<f64>,
+) -> Option<u8> {
+    let slow =
+        kind == CaseKind::WheelImpact && speed.is_none_or(|v| v < limits.impact_min_speed_kmh);
+    if valid && !slow {
+        limits.level(kind, value)
+    } else {
+        None
+    }
+}
+
+/// Keys per query of a report's wheels with open cases.
+const KEYS_PER_QUERY: usize = 500;
+
+/// Folds again, inside a new report's transaction, the cases of its
+/// wheels that reached a limit in it or have a case open: a case follows
+/// every reading of its wheel as it is stored. (A late reading that is
+/// clean and falls inside a closed case moves that case only at the next
+/// rebuild.) On PostgreSQL each wheel is locked for the fold, so two
+/// consumers storing reports of one wheel fold it one after the other.
+pub(crate) async fn after_report(
+    tx: &mut Tx<'_>,
+    d: &crate::db::readings::Derived,
+    limits: &Limits,
+    postgres: bool,
+) -> Result<(), SqlError> {
+    let mut keys: Vec<&str> = Vec::new();
+    let mut subjects = std::collections::BTreeSet::new();
+    for r in &d.readings {
+        let Some((key, ..)) = &r.key else { continue };
+        keys.push(key);
+        let values = [r.peak_kn, r.box_above_ambient_k, r.qp, r.vertical_kn];
+        if WHEEL_KINDS.iter().zip(values).any(|((kind, _), v)| {
+            judge(limits, *kind, v, r.valid, r.speed_kmh).is_some_and(|l| l > 0)
+        }) {
+            subjects.insert(key.to_string());
+        }
+    }
+    keys.sort_unstable();
+    keys.dedup();
+    for chunk in keys.chunks(KEYS_PER_QUERY) {
+        let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("?{i}")).collect();
+        let sql = format!(
+            "SELECT DISTINCT subject FROM cases WHERE state = 'open' AND subject IN ({})",
+            marks.join(", ")
+        );
+        let args: Vec<Value> = chunk.iter().map(|k| Value::from(*k)).collect();
+        for row in tx.query(&sql, &args).await? {
+            subjects.insert(row.get(0)?);
+        }
+    }
+    for s in subjects {
+        if postgres {
+            tx.exec("SELECT pg_advisory_xact_lock(hashtext(?1))", args![&s])
+                .await?;
+        }
+        refold(tx, &s, limits).await?;
+    }
+    Ok(())
+}
+
 impl Store {
     /// Folds again the cases of every wheel that ever reached a limit or
     /// has a person's action, each wheel in a transaction of its own.
@@ -169,19 +237,13 @@ async fn refold(tx: &mut Tx<'_>, subject: &str, limits: &Limits) -> Result<Vec<C
         for r in &rows {
             let value: Option<f64> = r.get(6 + k)?;
             let speed: Option<f64> = r.get(3)?;
-            let slow = *kind == CaseKind::WheelImpact
-                && speed.is_none_or(|v| v < limits.impact_min_speed_kmh);
             let valid: bool = r.get(4)?;
             judged.push(Judged {
                 time_ns: r.get(0)?,
                 message_id: r.get(1)?,
                 site_id: r.get(2)?,
                 value,
-                level: if valid && !slow {
-                    limits.level(*kind, value)
-                } else {
-                    None
-                },
+                level: judge(limits, *kind, value, valid, speed),
             });
         }
         let actions = actions(tx, *kind, subject).await?;

@@ -163,6 +163,7 @@ pub(super) const MIGRATION_5: &str = "CREATE TABLE cases (
     CREATE INDEX cases_by_subject ON cases(kind, subject, opened_ns);
     CREATE INDEX cases_by_vehicle ON cases(vehicle_number, opened_ns);
     CREATE INDEX cases_by_state ON cases(state, level, last_exceedance_ns);
+    CREATE INDEX cases_open_by_subject ON cases(subject, state);
     CREATE TABLE case_events (
         case_id TEXT NOT NULL,
         seq BIGINT NOT NULL,

@@ -406,6 +406,7 @@ impl Store {
             self.partitions("wheel_readings", &times).await?;
         }
         let now = now_ns();
+        let postgres = self.db.is_postgres();
         let mut s = self.db.session().await.map_err(StoreError::Db)?;
         let mut tx = s.begin().await?;
         let n = tx
@@ -431,6 +432,13 @@ impl Store {
                 insert_pass(&mut tx, id, a, now).await?;
                 if let Some(d) = &derived {
                     readings::insert(&mut tx, d).await?;
+                    crate::cases::after_report(
+                        &mut tx,
+                        d,
+                        &crate::cases::Limits::default(),
+                        postgres,
+                    )
+                    .await?;
                 }
             }
             MessageKind::Alarm => insert_alarm(&mut tx, id, a, now).await?,
