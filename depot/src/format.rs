@@ -318,7 +318,7 @@ pub fn cases_csv(cases: &Vec<crate::cases::CaseRow>) -> String {
     let mut out = String::from(
         "case_id,kind,subject,vehicle_number,state,level,level_name,acknowledged_level,opened,\
          first_exceedance,last_exceedance,closed,close_reason,count_l1,count_l2,count_l3,readings,\
-         max_value,unit\n",
+         max_value,unit,predicted_level,predicted,prediction_basis\n",
     );
     for c in cases {
         csv_line(
@@ -343,6 +343,9 @@ pub fn cases_csv(cases: &Vec<crate::cases::CaseRow>) -> String {
                 some(c.readings),
                 c.max_value.map(|v| v.to_string()),
                 some(&c.unit),
+                c.predicted_level.map(|l| l.to_string()),
+                c.predicted_ns.map(utc),
+                c.prediction_basis.clone(),
             ],
         );
     }

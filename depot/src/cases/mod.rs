@@ -132,6 +132,98 @@ pub struct Limits {
     pub impact_min_speed_kmh: f64,
     /// Consecutive clean readings that close an open case.
     pub clean_passes_to_close: u32,
+    /// A box that warms this way is an advisory case before any reading
+    /// reaches a limit.
+    pub bearing_trend: BearingTrend,
+}
+
+/// A box's rise worth a case (level 1): over the last `window_hours`, at
+/// least `min_readings`, rising by at least `min_k_per_day` (Theil–Sen,
+/// significant), and heading past the box's first limit within
+/// `horizon_days` (see [`trend::rising`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BearingTrend {
+    pub window_hours: f64,
+    pub min_readings: usize,
+    pub min_k_per_day: f64,
+    pub horizon_days: f64,
+}
+
+impl Default for BearingTrend {
+    fn default() -> BearingTrend {
+        BearingTrend {
+            window_hours: 72.0,
+            min_readings: 5,
+            min_k_per_day: 10.0,
+            horizon_days: 3.0,
+        }
+    }
+}
+
+/// Raises to level 1 each clean box reading that ends a rise worth a case
+/// (`judged` in time order): the trend case of a bearing that warms
+/// before any single reading trips.
+pub fn mark_trends(judged: &mut [Judged], limits: &Limits) {
+    let Some(limit) = (1..=3).find_map(|l| limits.limit(CaseKind::HotBearing, l)) else {
+        return;
+    };
+    let t = &limits.bearing_trend;
+    let window = (t.window_hours * 3.6e12) as i64;
+    for i in 0..judged.len() {
+        if judged[i].level != Some(0) {
+            continue;
+        }
+        let end = judged[i].time_ns;
+        let points: Vec<(i64, f64)> = judged[..=i]
+            .iter()
+            .filter(|r| r.level.is_some() && r.time_ns >= end - window)
+            .filter_map(|r| Some((r.time_ns, r.value?)))
+            .collect();
+        if trend::rising(
+            &points,
+            t.min_readings,
+            t.min_k_per_day,
+            limit,
+            t.horizon_days,
+        )
+        .is_some()
+        {
+            judged[i].level = Some(1);
+        }
+    }
+}
+
+/// When an open case's readings, if they go on as they have, reach the
+/// next level: a Theil–Sen line through the daily highest readings since
+/// it opened (at least 3 days, rising significantly). The level, the
+/// time, and what it rests on.
+pub fn predict(case: &Case, judged: &[Judged], limits: &Limits) -> Option<(u8, i64, String)> {
+    if !case.is_open() || case.level >= 3 {
+        return None;
+    }
+    let next = case.level + 1;
+    let limit = limits.limit(case.kind, next)?;
+    let points: Vec<(i64, f64)> = judged
+        .iter()
+        .filter(|r| r.level.is_some() && r.time_ns >= case.opened_ns)
+        .filter_map(|r| Some((r.time_ns, r.value?)))
+        .collect();
+    let days = trend::daily_maxima(&points);
+    let f = trend::fit(&days)?;
+    if f.kendall_z < 2.0 {
+        return None;
+    }
+    let last = days.iter().map(|d| d.0).max()?;
+    let t = f.crossing(limit, last)?;
+    let basis = format!(
+        "Theil-Sen over {} daily maxima, {:+.2} {}/day, to {limit} {}",
+        f.n,
+        f.per_day,
+        case.kind.unit(),
+        case.kind.unit()
+    );
+    Some((next, t, basis))
 }
 
 impl Default for Limits {
@@ -144,6 +236,7 @@ impl Default for Limits {
             imbalance_percent: vec![None, Some(10.0)],
             impact_min_speed_kmh: 10.0,
             clean_passes_to_close: 5,
+            bearing_trend: BearingTrend::default(),
         }
     }
 }

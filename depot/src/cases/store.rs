@@ -45,6 +45,11 @@ pub struct CaseRow {
     pub readings: i64,
     pub max_value: Option<f64>,
     pub unit: String,
+    /// The next level and when the readings, going on as they have,
+    /// reach it (open cases with a significant rise).
+    pub predicted_level: Option<i64>,
+    pub predicted_ns: Option<i64>,
+    pub prediction_basis: Option<String>,
 }
 
 /// The lowest limit of a kind, for finding the wheels that reached one.
@@ -178,7 +183,8 @@ impl Store {
             .query(
                 "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
                      acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns,
-                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit
+                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit,
+                     predicted_level, predicted_ns, prediction_basis
                  FROM cases
                  WHERE (?1 = 0 OR state = 'open') AND (?2 = '' OR kind = ?2)
                      AND (?3 = '' OR vehicle_number = ?3)
@@ -213,6 +219,9 @@ fn case_row(r: &Row) -> Result<CaseRow, SqlError> {
         readings: r.get(16)?,
         max_value: r.get(17)?,
         unit: r.get(18)?,
+        predicted_level: r.get(19)?,
+        predicted_ns: r.get(20)?,
+        prediction_basis: r.get(21)?,
     })
 }
 
@@ -246,6 +255,9 @@ async fn refold(tx: &mut Tx<'_>, subject: &str, limits: &Limits) -> Result<Vec<C
                 level: judge(limits, *kind, value, valid, speed),
             });
         }
+        if *kind == CaseKind::HotBearing {
+            super::mark_trends(&mut judged, limits);
+        }
         let actions = actions(tx, *kind, subject).await?;
         let cases = fold(
             *kind,
@@ -254,7 +266,11 @@ async fn refold(tx: &mut Tx<'_>, subject: &str, limits: &Limits) -> Result<Vec<C
             &actions,
             limits.clean_passes_to_close,
         );
-        replace(tx, *kind, subject, &vehicle, &cases).await?;
+        let predictions: Vec<_> = cases
+            .iter()
+            .map(|c| super::predict(c, &judged, limits))
+            .collect();
+        replace(tx, *kind, subject, &vehicle, &cases, &predictions).await?;
         all.extend(cases);
     }
     Ok(all)
@@ -295,6 +311,7 @@ async fn replace(
     subject: &str,
     vehicle: &str,
     cases: &[Case],
+    predictions: &[Option<(u8, i64, String)>],
 ) -> Result<(), SqlError> {
     let pattern = format!("{}:{subject}:%", kind.as_str());
     tx.exec(
@@ -307,15 +324,15 @@ async fn replace(
         args![kind.as_str(), subject],
     )
     .await?;
-    for c in cases {
+    for (c, p) in cases.iter().zip(predictions) {
         let id = format!("{}:{subject}:{}", kind.as_str(), c.opened_ns);
         tx.exec(
             "INSERT INTO cases (case_id, kind, subject, vehicle_number, state, level, level_name,
                  acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns, closed_ns,
                  close_reason, count_l1, count_l2, count_l3, clean_run, readings, max_value,
-                 last_value, unit)
+                 last_value, unit, predicted_level, predicted_ns, prediction_basis)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17,
-                 ?18, ?19, ?20, ?21)",
+                 ?18, ?19, ?20, ?21, ?22, ?23, ?24)",
             args![
                 &id,
                 kind.as_str(),
@@ -342,6 +359,9 @@ async fn replace(
                 c.max_value,
                 c.last_value,
                 kind.unit(),
+                p.as_ref().map(|p| i64::from(p.0)),
+                p.as_ref().map(|p| p.1),
+                p.as_ref().map(|p| p.2.clone()),
             ],
         )
         .await?;
@@ -461,7 +481,8 @@ impl Store {
             .query_opt(
                 "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
                      acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns,
-                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit
+                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit,
+                     predicted_level, predicted_ns, prediction_basis
                  FROM cases WHERE case_id = ?1",
                 args![&a.case_id],
             )

@@ -236,3 +236,88 @@ fn a_warming_box_is_a_case_before_it_trips_and_a_steady_one_is_not() {
         .collect();
     assert!(rising(&steady, 5, 10.0, 94.4, 3.0).is_none());
 }
+
+#[test]
+fn a_warming_bearing_opens_an_advisory_case_before_any_reading_trips() {
+    let l = Limits::default();
+    // Read every 8 hours: 25 K for two days, then 95 K · (Δt / 4 days)²
+    // more, the warming of a failing bearing.
+    let mut judged: Vec<Judged> = (0..30)
+        .map(|i| {
+            let day = f64::from(i) / 3.0;
+            let warm = if day > 2.0 {
+                95.0 * ((day - 2.0) / 4.0).powi(2)
+            } else {
+                0.0
+            };
+            let value = 25.0 + warm;
+            Judged {
+                time_ns: (day * DAY as f64) as i64,
+                message_id: format!("m{i:03}"),
+                site_id: "K12".into(),
+                value: Some(value),
+                level: l.level(CaseKind::HotBearing, Some(value)),
+            }
+        })
+        .collect();
+    let tripped = judged
+        .iter()
+        .find(|r| r.level >= Some(2))
+        .map(|r| r.time_ns)
+        .expect("the box trips at last");
+    mark_trends(&mut judged, &l);
+    let cases = fold(CaseKind::HotBearing, "b", &judged, &[], 5);
+    assert_eq!(cases.len(), 1);
+    let c = &cases[0];
+    assert!(
+        c.opened_ns < tripped,
+        "opened {:.2} d, tripped {:.2} d",
+        c.opened_ns as f64 / DAY as f64,
+        tripped as f64 / DAY as f64
+    );
+    assert_eq!(c.events[0].level, 1, "opened as a trend");
+    assert!(c.level >= 2, "and escalated when a reading tripped");
+    // A steady box makes no trend case.
+    let mut steady: Vec<Judged> = (0..30)
+        .map(|i| Judged {
+            time_ns: i64::from(i) * DAY / 3,
+            message_id: format!("s{i:03}"),
+            site_id: "K12".into(),
+            value: Some(30.0 + f64::from(i % 5)),
+            level: Some(0),
+        })
+        .collect();
+    mark_trends(&mut steady, &l);
+    assert!(fold(CaseKind::HotBearing, "b", &steady, &[], 5).is_empty());
+}
+
+#[test]
+fn a_growing_flat_is_predicted_to_reach_the_next_level_a_week_ahead() {
+    let l = Limits::default();
+    // 210 kN on day 0, 12 kN more a day: 356 kN (level 2) on day 12.17.
+    // Four passes a day; a third of them miss the flat (60 % of it).
+    let truth = (356.0 - 210.0) / 12.0;
+    let readings: Vec<Judged> = (0..4 * 6)
+        .map(|i| {
+            let day = f64::from(i) / 4.0;
+            let full = 210.0 + 12.0 * day;
+            let value = if i % 3 == 2 { 0.6 * full } else { full };
+            judged(day, value, &l)
+        })
+        .collect();
+    let cases = fold(CaseKind::WheelImpact, "w", &readings, &[], 5);
+    assert_eq!(cases.len(), 1);
+    let (level, t, basis) = predict(&cases[0], &readings, &l).expect("a prediction");
+    assert_eq!(level, 2);
+    let days = t as f64 / DAY as f64;
+    // Six days of readings, about a week before the crossing.
+    assert!(
+        (days - truth).abs() <= 0.2 * (truth - 6.0),
+        "predicted {days:.2} d, truth {truth:.2} d"
+    );
+    assert!(basis.contains("daily maxima"), "{basis}");
+    // A closed case predicts nothing.
+    let mut closed = cases[0].clone();
+    closed.closed_ns = Some(7 * DAY);
+    assert!(predict(&closed, &readings, &l).is_none());
+}
