@@ -131,3 +131,23 @@ fn a_case_is_acknowledged_then_closed_by_a_repair_that_a_rebuild_keeps() {
             .is_empty()
     );
 }
+
+/// A box 70 K above ambient is below every absolute limit, but 58 K
+/// hotter than the other box of its axle: a maintenance case, at ingest.
+#[test]
+fn a_box_much_hotter_than_its_axles_other_is_a_case_on_both_stores() {
+    let pg = PgServer::start();
+    let dir = tempfile::tempdir().expect("tmp");
+    let mut r = train_report(2);
+    // axles[0] is the wagon's axle 2: wheels[0] its right wheel.
+    r["axles"][0]["wheels"][0]["box_above_ambient_k"] = Value::from(70.0);
+    for store in [StoreUrl::from(dir.path().join("depot.db")), pg.store()] {
+        assert!(store_message(&store, "wayside/K12/pass", &r));
+        let cases = list_cases(&store, true, None, None).expect("list");
+        assert_eq!(cases.len(), 1, "{store}: {cases:?}");
+        assert_eq!(cases[0].kind, "hot_bearing");
+        assert_eq!(cases[0].subject, "218124712173:2:R");
+        assert_eq!(cases[0].level, 2);
+        assert_eq!(cases[0].max_value, Some(70.0));
+    }
+}

@@ -118,13 +118,16 @@ pub const LEVEL_NAMES: [&str; 4] = ["clean", "advisory", "maintenance", "stop"];
 /// appliance's reference site's `[thresholds]`: Network Rail's 200 kN
 /// action and FRA's 80 and 90 kips (356, 400 kN) for impact; 94.4 and
 /// 111 K above ambient for a box (level 2 and 3; level 1 is a trend, see
-/// [`trend`]); Q/P 0.6 and 0.8; wheel load 150, 200 and 350 kN; 10 %
+/// [`trend`]), and 52.8 K hotter than the other box of its axle (level
+/// 2); Q/P 0.6 and 0.8; wheel load 150, 200 and 350 kN; 10 %
 /// imbalance (MLIT).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Limits {
     pub impact_peak_kn: Vec<Option<f64>>,
     pub box_above_ambient_k: Vec<Option<f64>>,
+    /// A box this much hotter than the other of its axle is level 2.
+    pub box_differential_k: Option<f64>,
     pub qp: Vec<Option<f64>>,
     pub wheel_load_kn: Vec<Option<f64>>,
     pub imbalance_percent: Vec<Option<f64>>,
@@ -231,6 +234,7 @@ impl Default for Limits {
         Limits {
             impact_peak_kn: vec![Some(200.0), Some(356.0), Some(400.0)],
             box_above_ambient_k: vec![None, Some(94.4), Some(111.0)],
+            box_differential_k: Some(52.8),
             qp: vec![Some(0.6), Some(0.8)],
             wheel_load_kn: vec![Some(150.0), Some(200.0), Some(350.0)],
             imbalance_percent: vec![None, Some(10.0)],

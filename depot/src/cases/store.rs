@@ -77,6 +77,15 @@ fn judge(
     }
 }
 
+/// The level a box reaches by being hotter than the other box of its
+/// axle (a hot bearing beside a sound one, whatever the weather).
+fn differential(limits: &Limits, this: Option<f64>, other: Option<f64>) -> u8 {
+    match (this, other, limits.box_differential_k) {
+        (Some(a), Some(b), Some(d)) if a - b >= d => 2,
+        _ => 0,
+    }
+}
+
 /// Keys per query of a report's wheels with open cases.
 const KEYS_PER_QUERY: usize = 500;
 
@@ -98,9 +107,17 @@ pub(crate) async fn after_report(
         let Some((key, ..)) = &r.key else { continue };
         keys.push(key);
         let values = [r.peak_kn, r.box_above_ambient_k, r.qp, r.vertical_kn];
-        if WHEEL_KINDS.iter().zip(values).any(|((kind, _), v)| {
-            judge(limits, *kind, v, r.valid, r.speed_kmh).is_some_and(|l| l > 0)
-        }) {
+        let other_box = d
+            .readings
+            .iter()
+            .find(|o| o.axle_index == r.axle_index && o.rail != r.rail)
+            .and_then(|o| o.box_above_ambient_k);
+        let hot_beside = r.valid && differential(limits, r.box_above_ambient_k, other_box) > 0;
+        if hot_beside
+            || WHEEL_KINDS.iter().zip(values).any(|((kind, _), v)| {
+                judge(limits, *kind, v, r.valid, r.speed_kmh).is_some_and(|l| l > 0)
+            })
+        {
             subjects.insert(key.to_string());
         }
     }
@@ -230,9 +247,12 @@ fn case_row(r: &Row) -> Result<CaseRow, SqlError> {
 async fn refold(tx: &mut Tx<'_>, subject: &str, limits: &Limits) -> Result<Vec<Case>, SqlError> {
     let rows = tx
         .query(
-            "SELECT time_ns, message_id, site_id, speed_kmh, valid, vehicle_number, peak_kn,
-                 box_above_ambient_k, qp, vertical_kn
-             FROM wheel_readings WHERE wheel_key = ?1 ORDER BY time_ns, message_id",
+            "SELECT w.time_ns, w.message_id, w.site_id, w.speed_kmh, w.valid, w.vehicle_number,
+                 w.peak_kn, w.box_above_ambient_k, w.qp, w.vertical_kn, o.box_above_ambient_k
+             FROM wheel_readings w LEFT JOIN wheel_readings o
+                 ON o.message_id = w.message_id AND o.axle_index = w.axle_index
+                 AND o.time_ns = w.time_ns AND o.rail <> w.rail
+             WHERE w.wheel_key = ?1 ORDER BY w.time_ns, w.message_id",
             args![subject],
         )
         .await?;
@@ -247,12 +267,17 @@ async fn refold(tx: &mut Tx<'_>, subject: &str, limits: &Limits) -> Result<Vec<C
             let value: Option<f64> = r.get(6 + k)?;
             let speed: Option<f64> = r.get(3)?;
             let valid: bool = r.get(4)?;
+            let mut level = judge(limits, *kind, value, valid, speed);
+            if *kind == CaseKind::HotBearing {
+                let beside = differential(limits, value, r.get(10)?);
+                level = level.map(|l| l.max(beside));
+            }
             judged.push(Judged {
                 time_ns: r.get(0)?,
                 message_id: r.get(1)?,
                 site_id: r.get(2)?,
                 value,
-                level: judge(limits, *kind, value, valid, speed),
+                level,
             });
         }
         if *kind == CaseKind::HotBearing {
