@@ -118,6 +118,10 @@ enum Command {
     /// their lifecycle.
     #[command(subcommand)]
     Cases(CasesCommand),
+    /// The limits cases are judged by: per owner, class or vehicle number
+    /// prefix, kept in the store for every consumer and command.
+    #[command(subcommand)]
+    Limits(LimitsCommand),
     /// Delete the waveform files of passes older than the retention (by
     /// the pass's time), keeping reports and readings.
     Prune {
@@ -127,6 +131,25 @@ enum Command {
         /// Keep the waveforms of this many days (at least 1).
         #[arg(long, value_parser = retention_days)]
         waveform_retention_days: WaveformRetention,
+    },
+}
+
+#[derive(Subcommand)]
+enum LimitsCommand {
+    /// Load a limits file (TOML: [default] and [[profile]] tables) and
+    /// fold every case again by it.
+    Load {
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
+        /// The limits file.
+        file: PathBuf,
+    },
+    /// Print the limits file loaded (or say the built-in limits are used).
+    Show {
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
     },
 }
 
@@ -224,8 +247,7 @@ fn act(
         time_ns: a.time.unwrap_or(now),
         recorded_ns: now,
     };
-    let c =
-        wayside_depot::cases::act_on_case(&a.db, &act, &wayside_depot::cases::Limits::default())?;
+    let c = wayside_depot::cases::act_on_case(&a.db, &act)?;
     print(&wayside_depot::cases_text(&vec![c]));
     Ok(())
 }
@@ -414,12 +436,31 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Command::Cases(CasesCommand::Rebuild { db }) => {
-            let r =
-                wayside_depot::cases::rebuild_cases(&db, &wayside_depot::cases::Limits::default())?;
+            let r = wayside_depot::cases::rebuild_cases(&db)?;
             print(&format!(
                 "{} wheels folded again: {} cases, {} open\n",
                 r.subjects, r.cases, r.open
             ));
+            Ok(())
+        }
+        Command::Limits(LimitsCommand::Load { db, file }) => {
+            let text = std::fs::read_to_string(&file)
+                .with_context(|| format!("limits file {}", file.display()))?;
+            let r = wayside_depot::cases::load_limits(&db, &text, &file)?;
+            print(&format!(
+                "limits loaded from {}; {} wheels folded again: {} cases, {} open\n",
+                file.display(),
+                r.subjects,
+                r.cases,
+                r.open
+            ));
+            Ok(())
+        }
+        Command::Limits(LimitsCommand::Show { db }) => {
+            match wayside_depot::cases::limits_text(&db)? {
+                Some(t) => print(&t),
+                None => print("the built-in limits (no limits file loaded)\n"),
+            }
             Ok(())
         }
         Command::Cases(CasesCommand::Ack(a)) => {

@@ -2,7 +2,7 @@
 //! is turned away by clean passes and comes back.
 
 use serde_json::Value;
-use wayside_depot::cases::{CaseRow, Limits, list_cases, rebuild_cases};
+use wayside_depot::cases::{CaseRow, list_cases, rebuild_cases};
 use wayside_depot::testing::{PgServer, at_time, message_id, store_message, train_report};
 use wayside_depot::{StoreUrl, cases_csv, cases_text};
 
@@ -38,7 +38,7 @@ fn cases_of(store: &StoreUrl, reverse: bool) -> Vec<CaseRow> {
     }
     // Folded as each report was stored ...
     let stored = list_cases(store, false, None, None).expect("list");
-    let r = rebuild_cases(store, &Limits::default()).expect("rebuild");
+    let r = rebuild_cases(store).expect("rebuild");
     assert_eq!((r.subjects, r.cases, r.open), (1, 2, 1));
     // ... as a rebuild from the whole history folds them.
     let rebuilt = list_cases(store, false, None, None).expect("list");
@@ -96,32 +96,27 @@ fn a_case_is_acknowledged_then_closed_by_a_repair_that_a_rebuild_keeps() {
             .expect("a time"),
         recorded_ns: 0,
     };
-    let l = Limits::default();
-    let c = act_on_case(&store, &act(ActionKind::Acknowledge, 10), &l).expect("ack");
+    let c = act_on_case(&store, &act(ActionKind::Acknowledge, 10)).expect("ack");
     assert_eq!((c.acknowledged_level, c.state.as_str()), (Some(3), "open"));
-    let c = act_on_case(
-        &store,
-        &act(ActionKind::Repair("wheel_turning".into()), 11),
-        &l,
-    )
-    .expect("repair");
+    let c =
+        act_on_case(&store, &act(ActionKind::Repair("wheel_turning".into()), 11)).expect("repair");
     assert_eq!(
         (c.state.as_str(), c.close_reason.as_deref()),
         ("closed", Some("repair"))
     );
     assert_eq!(c.case_id, open, "a case keeps its ID through its life");
-    match act_on_case(&store, &act(ActionKind::Acknowledge, 12), &l) {
+    match act_on_case(&store, &act(ActionKind::Acknowledge, 12)) {
         Err(ActError::Closed(id)) => assert_eq!(id, open),
         other => panic!("acknowledged a closed case: {other:?}"),
     }
     let mut none = act(ActionKind::Close, 12);
     none.case_id = "wheel_impact:nothing:0".into();
     assert!(matches!(
-        act_on_case(&store, &none, &l),
+        act_on_case(&store, &none),
         Err(ActError::NoSuchCase(_))
     ));
     // The actions are history: folding again keeps their effect.
-    rebuild_cases(&store, &l).expect("rebuild");
+    rebuild_cases(&store).expect("rebuild");
     let after = list_cases(&store, false, None, None).expect("list");
     assert_eq!(after[0].close_reason.as_deref(), Some("repair"));
     assert_eq!(after[0].acknowledged_level, Some(3));
@@ -149,5 +144,44 @@ fn a_box_much_hotter_than_its_axles_other_is_a_case_on_both_stores() {
         assert_eq!(cases[0].subject, "218124712173:2:R");
         assert_eq!(cases[0].level, 2);
         assert_eq!(cases[0].max_value, Some(70.0));
+    }
+}
+
+/// Limits loaded into the store judge every wheel from then on, for the
+/// consumer and the commands alike: with wagons' advisory impact at
+/// 250 kN, the 220 kN pass is clean and the case opens at 370 kN.
+#[test]
+fn limits_loaded_into_the_store_fold_the_cases_again_on_both_stores() {
+    use wayside_depot::cases::{limits_text, load_limits};
+    let text = "[[profile]]\nname = \"wagons\"\nclass = \"wagon\"\nimpact_peak_kn = [250.0, 356.0, 400.0]\n";
+    let pg = PgServer::start();
+    let dir = tempfile::tempdir().expect("tmp");
+    for store in [StoreUrl::from(dir.path().join("depot.db")), pg.store()] {
+        cases_of(&store, false);
+        let r = load_limits(&store, text, std::path::Path::new("limits.toml")).expect("load");
+        assert_eq!((r.subjects, r.cases, r.open), (1, 2, 1));
+        let cases = list_cases(&store, false, None, None).expect("list");
+        assert_eq!(
+            cases[1].counts,
+            [1, 1, 0],
+            "{store}: 220 kN is clean for a wagon now"
+        );
+        assert_eq!(cases[1].opened_ns, cases[1].first_exceedance_ns);
+        assert_eq!(limits_text(&store).expect("show").as_deref(), Some(text));
+        // A report stored after the load is judged by it too.
+        let mut late = at_time(
+            train_report(2),
+            &message_id(0x0e, 1),
+            "2026-12-01T08:00:00Z",
+            40,
+        );
+        late["pass_id"] = Value::from(message_id(0x0f, 1));
+        late["axles"][0]["wheels"][0]["peak_kn"] = Value::from(240.0);
+        assert!(store_message(&store, "wayside/K12/pass", &late));
+        assert_eq!(
+            list_cases(&store, false, None, None).expect("list").len(),
+            2,
+            "240 kN opens nothing for a wagon"
+        );
     }
 }

@@ -178,3 +178,48 @@ fn cases_are_rebuilt_and_listed_from_the_command_line() {
         "no cases\n"
     );
 }
+
+#[test]
+fn limits_are_loaded_and_shown_and_a_bad_file_is_refused_by_name() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("depot.db");
+    assert!(wayside_depot::testing::store_message(
+        &db,
+        "wayside/K12/pass",
+        &wayside_depot::testing::train_report(2)
+    ));
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+            .args(args)
+            .arg("--store")
+            .arg(&db)
+            .output()
+            .expect("run wayside-depot")
+    };
+    let show = run(&["limits", "show"]);
+    assert_eq!(
+        String::from_utf8_lossy(&show.stdout),
+        "the built-in limits (no limits file loaded)\n"
+    );
+    let good = dir.path().join("limits.toml");
+    std::fs::write(&good, "[default]\nclean_passes_to_close = 3\n").expect("write");
+    let out = run(&["limits", "load", good.to_str().expect("utf-8")]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&run(&["limits", "show"]).stdout),
+        "[default]\nclean_passes_to_close = 3\n"
+    );
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[default]\nqp = [0.9, 0.5]\n").expect("write");
+    let out = run(&["limits", "load", bad.to_str().expect("utf-8")]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bad.toml") && err.contains("rise") && !err.contains("panicked"),
+        "{err}"
+    );
+}

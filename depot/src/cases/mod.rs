@@ -9,24 +9,28 @@
 //! predicts when it crosses a limit. Folding again over the same history
 //! gives the same cases, whatever order the readings arrived in.
 
+mod actions;
 mod fold;
+mod profiles;
 mod store;
 pub mod trend;
 
+pub use actions::{Act, ActError};
 pub use fold::{Action, ActionKind, Case, CaseEvent, CloseReason, Judged, fold};
-pub(crate) use store::after_report;
-pub use store::{Act, ActError, CaseRow, Rebuilt};
+pub use profiles::{Profile, Profiles, ProfilesError};
+pub use store::{CaseRow, Rebuilt};
+pub(crate) use store::{LimitsCache, after_report, current_profiles};
 
 use crate::DepotError;
 use crate::db::{Store, StoreUrl};
 
 /// Folds again, in the store at `store`, the cases of every wheel that
 /// ever reached a limit (`wayside-depot cases rebuild`).
-pub fn rebuild_cases(store: impl Into<StoreUrl>, limits: &Limits) -> Result<Rebuilt, DepotError> {
+pub fn rebuild_cases(store: impl Into<StoreUrl>) -> Result<Rebuilt, DepotError> {
     let url = store.into();
     crate::sql::block_on(async {
         let mut store = Store::open(&url, std::time::Duration::ZERO).await?;
-        let r = store.rebuild_cases(limits).await;
+        let r = store.rebuild_cases().await;
         r.map_err(|e| store.error(e))
     })
     .map_err(DepotError::Runtime)?
@@ -39,18 +43,56 @@ pub fn parse_time(text: &str) -> Option<i64> {
 
 /// Takes a person's action on an open case (`wayside-depot cases ack`,
 /// `close`, `repair`) and gives the case as it is after.
-pub fn act_on_case(
-    store: impl Into<StoreUrl>,
-    act: &Act,
-    limits: &Limits,
-) -> Result<CaseRow, ActError> {
+pub fn act_on_case(store: impl Into<StoreUrl>, act: &Act) -> Result<CaseRow, ActError> {
     let url = store.into();
     crate::sql::block_on(async {
         let mut store = Store::open(&url, std::time::Duration::ZERO).await?;
-        let r = store.act(act, limits).await;
+        let r = store.act(act).await;
         r.map_err(|e| ActError::Depot(store.error(e)))?
     })
     .map_err(|e| ActError::Depot(DepotError::Runtime(e)))?
+}
+
+/// Loads the limits file `text` into the store (after checking it parses,
+/// naming `path` if not), for every consumer and command from then on,
+/// and folds every case again by it (`wayside-depot limits load`).
+pub fn load_limits(
+    store: impl Into<StoreUrl>,
+    text: &str,
+    path: &std::path::Path,
+) -> Result<Rebuilt, LimitsError> {
+    Profiles::parse(text, path)?;
+    let url = store.into();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64);
+    Ok(crate::sql::block_on(async {
+        let mut store = Store::open(&url, std::time::Duration::ZERO).await?;
+        let r = store.load_limits(text, now).await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)??)
+}
+
+/// The limits text loaded into the store (`None`: the built-in limits).
+pub fn limits_text(store: impl Into<StoreUrl>) -> Result<Option<String>, DepotError> {
+    let url = store.into();
+    crate::sql::block_on(async {
+        let mut store = Store::open_for_reading(&url, 5).await?;
+        let r = store.limits_text().await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)?
+}
+
+/// Why limits were not loaded.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LimitsError {
+    #[error(transparent)]
+    File(#[from] ProfilesError),
+    #[error(transparent)]
+    Depot(#[from] DepotError),
 }
 
 /// The cases in the store, newest opened first (`wayside-depot cases
@@ -124,12 +166,17 @@ pub const LEVEL_NAMES: [&str; 4] = ["clean", "advisory", "maintenance", "stop"];
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Limits {
+    #[serde(deserialize_with = "levels")]
     pub impact_peak_kn: Vec<Option<f64>>,
+    #[serde(deserialize_with = "levels")]
     pub box_above_ambient_k: Vec<Option<f64>>,
     /// A box this much hotter than the other of its axle is level 2.
     pub box_differential_k: Option<f64>,
+    #[serde(deserialize_with = "levels")]
     pub qp: Vec<Option<f64>>,
+    #[serde(deserialize_with = "levels")]
     pub wheel_load_kn: Vec<Option<f64>>,
+    #[serde(deserialize_with = "levels")]
     pub imbalance_percent: Vec<Option<f64>>,
     /// Below this speed impact readings are not judged (unreliable).
     pub impact_min_speed_kmh: f64,
@@ -243,6 +290,40 @@ impl Default for Limits {
             bearing_trend: BearingTrend::default(),
         }
     }
+}
+
+/// Limits by level: a list from advisory (`nan`: none at that level) or
+/// a table by level name (`{ maintenance = 94.4, stop = 111.0 }`).
+fn levels<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<Option<f64>>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Form {
+        List(Vec<f64>),
+        #[serde(rename_all = "snake_case")]
+        Named {
+            advisory: Option<f64>,
+            maintenance: Option<f64>,
+            stop: Option<f64>,
+        },
+    }
+    let v = match Form::deserialize(d)? {
+        Form::List(v) => v.into_iter().map(|l| l.is_finite().then_some(l)).collect(),
+        Form::Named {
+            advisory,
+            maintenance,
+            stop,
+        } => vec![advisory, maintenance, stop],
+    };
+    if v.len() > 3 {
+        return Err(serde::de::Error::custom(
+            "at most three levels: advisory, maintenance, stop",
+        ));
+    }
+    let given: Vec<f64> = v.iter().flatten().copied().collect();
+    if given.windows(2).any(|w| w[1] < w[0]) {
+        return Err(serde::de::Error::custom("limits must rise with the level"));
+    }
+    Ok(v)
 }
 
 impl Limits {

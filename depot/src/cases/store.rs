@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use super::{Action, ActionKind, Case, CaseKind, Judged, Limits, fold};
+use super::{Action, ActionKind, Case, CaseKind, Judged, Limits, Profiles, fold};
 use crate::db::Store;
 use crate::sql::{Row, SqlError, Tx, Value, args};
 
@@ -98,13 +98,24 @@ const KEYS_PER_QUERY: usize = 500;
 pub(crate) async fn after_report(
     tx: &mut Tx<'_>,
     d: &crate::db::readings::Derived,
-    limits: &Limits,
+    profiles: &Profiles,
     postgres: bool,
 ) -> Result<(), SqlError> {
     let mut keys: Vec<&str> = Vec::new();
     let mut subjects = std::collections::BTreeSet::new();
     for r in &d.readings {
-        let Some((key, ..)) = &r.key else { continue };
+        let Some((key, number, ..)) = &r.key else {
+            continue;
+        };
+        let vehicle = d
+            .vehicles
+            .iter()
+            .find(|v| v.number.as_ref() == Some(number));
+        let limits = profiles.for_vehicle(
+            number,
+            vehicle.and_then(|v| v.owner.as_deref()),
+            vehicle.and_then(|v| v.class.as_deref()),
+        );
         keys.push(key);
         let values = [r.peak_kn, r.box_above_ambient_k, r.qp, r.vertical_kn];
         let other_box = d
@@ -139,7 +150,7 @@ pub(crate) async fn after_report(
             tx.exec("SELECT pg_advisory_xact_lock(hashtext(?1))", args![&s])
                 .await?;
         }
-        refold(tx, &s, limits).await?;
+        refold(tx, &s, profiles).await?;
     }
     Ok(())
 }
@@ -147,16 +158,24 @@ pub(crate) async fn after_report(
 impl Store {
     /// Folds again the cases of every wheel that ever reached a limit or
     /// has a person's action, each wheel in a transaction of its own.
-    pub(crate) async fn rebuild_cases(&mut self, limits: &Limits) -> Result<Rebuilt, SqlError> {
+    pub(crate) async fn rebuild_cases(&mut self) -> Result<Rebuilt, SqlError> {
         let mut s = self.db.session().await?;
         let mut tx = s.begin_read().await?;
+        let profiles = current_profiles(&mut tx, &mut self.limits).await?;
+        // The lowest limit of any profile finds every wheel that may have
+        // reached one.
+        let mut all = vec![&profiles.default];
+        all.extend(profiles.profiles.iter().map(|p| &p.limits));
         let mut sql = String::from(
             "SELECT wheel_key FROM wheel_readings WHERE wheel_key IS NOT NULL AND valid AND (",
         );
         let mut bounds: Vec<Value> = Vec::new();
         for (i, (kind, column)) in WHEEL_KINDS.iter().enumerate() {
             // A kind with no limit at all finds nothing.
-            let l = lowest(limits, *kind);
+            let l = all
+                .iter()
+                .map(|l| lowest(l, *kind))
+                .fold(f64::INFINITY, f64::min);
             if i > 0 {
                 sql.push_str(" OR ");
             }
@@ -176,7 +195,7 @@ impl Store {
         for subject in subjects {
             let mut s = self.db.session().await?;
             let mut tx = s.begin().await?;
-            for c in refold(&mut tx, &subject, limits).await? {
+            for c in refold(&mut tx, &subject, &profiles).await? {
                 done.cases += 1;
                 done.open += u64::from(c.is_open());
             }
@@ -217,7 +236,7 @@ impl Store {
     }
 }
 
-fn case_row(r: &Row) -> Result<CaseRow, SqlError> {
+pub(super) fn case_row(r: &Row) -> Result<CaseRow, SqlError> {
     Ok(CaseRow {
         case_id: r.get(0)?,
         kind: r.get(1)?,
@@ -244,7 +263,11 @@ fn case_row(r: &Row) -> Result<CaseRow, SqlError> {
 
 /// One wheel's cases of every kind, folded from its readings and actions
 /// and written in place of the ones stored.
-async fn refold(tx: &mut Tx<'_>, subject: &str, limits: &Limits) -> Result<Vec<Case>, SqlError> {
+pub(super) async fn refold(
+    tx: &mut Tx<'_>,
+    subject: &str,
+    profiles: &Profiles,
+) -> Result<Vec<Case>, SqlError> {
     let rows = tx
         .query(
             "SELECT w.time_ns, w.message_id, w.site_id, w.speed_kmh, w.valid, w.vehicle_number,
@@ -260,6 +283,17 @@ async fn refold(tx: &mut Tx<'_>, subject: &str, limits: &Limits) -> Result<Vec<C
         Some(r) => r.get::<Option<String>>(5)?.unwrap_or_default(),
         None => String::new(),
     };
+    let (owner, class): (Option<String>, Option<String>) = match tx
+        .query_opt(
+            "SELECT owner, class FROM vehicles WHERE number = ?1",
+            args![&vehicle],
+        )
+        .await?
+    {
+        Some(r) => (r.get(0)?, r.get(1)?),
+        None => (None, None),
+    };
+    let limits = profiles.for_vehicle(&vehicle, owner.as_deref(), class.as_deref());
     let mut all = Vec::new();
     for (k, (kind, _)) in WHEEL_KINDS.iter().enumerate() {
         let mut judged = Vec::with_capacity(rows.len());
@@ -410,112 +444,73 @@ async fn replace(
     Ok(())
 }
 
-/// A person's action on a case, as the command gives it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Act {
-    pub case_id: String,
-    pub who: String,
-    pub kind: ActionKind,
-    pub comment: Option<String>,
-    pub time_ns: i64,
-    pub recorded_ns: i64,
+/// The threshold profiles loaded into a store, kept until they change.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct LimitsCache {
+    loaded_ns: Option<i64>,
+    profiles: Profiles,
 }
 
-/// Why an action was not taken.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum ActError {
-    #[error("no case {0:?}")]
-    NoSuchCase(String),
-    #[error("case {0} is closed")]
-    Closed(String),
-    #[error(transparent)]
-    Depot(#[from] crate::DepotError),
-}
-
-/// The kinds of case a repair ends: a wheel's tread and load by a wheel
-/// or wheelset, its box by a bearing or wheelset.
-fn repaired(repair: &str) -> &'static [CaseKind] {
-    match repair {
-        "bearing_change" => &[CaseKind::HotBearing],
-        "wheelset_change" => &[
-            CaseKind::WheelImpact,
-            CaseKind::HighQp,
-            CaseKind::Overload,
-            CaseKind::HotBearing,
-        ],
-        _ => &[CaseKind::WheelImpact, CaseKind::HighQp, CaseKind::Overload],
+/// The store's profiles as of this transaction: the built-in limits
+/// until a file is loaded (`wayside-depot limits load`). Stored text that
+/// no longer parses (written by a newer build) is logged, and the
+/// built-in limits are used.
+pub(crate) async fn current_profiles(
+    tx: &mut Tx<'_>,
+    cache: &mut LimitsCache,
+) -> Result<Profiles, SqlError> {
+    let row = tx
+        .query_opt("SELECT loaded_ns, body FROM limits WHERE id = 1", &[])
+        .await?;
+    let Some(row) = row else {
+        *cache = LimitsCache::default();
+        return Ok(cache.profiles.clone());
+    };
+    let loaded: i64 = row.get(0)?;
+    if cache.loaded_ns != Some(loaded) {
+        let body: String = row.get(1)?;
+        let profiles = Profiles::parse(&body, std::path::Path::new("(the stored limits)"))
+            .unwrap_or_else(|e| {
+                tracing::error!(error = %crate::consumer::chain(&e), "stored limits unreadable; using the built-in ones");
+                Profiles::default()
+            });
+        *cache = LimitsCache {
+            loaded_ns: Some(loaded),
+            profiles,
+        };
     }
+    Ok(cache.profiles.clone())
 }
 
 impl Store {
-    /// Records a person's action on an open case and folds its wheel
-    /// again, in one transaction; the case as it is after.
-    pub(crate) async fn act(
+    /// Loads a limits file's text into the store, for every consumer and
+    /// command, and folds every case again by it.
+    pub(crate) async fn load_limits(
         &mut self,
-        a: &Act,
-        limits: &Limits,
-    ) -> Result<Result<CaseRow, ActError>, SqlError> {
-        let mut s = self.db.session().await?;
-        let mut tx = s.begin().await?;
-        let Some(row) = tx
-            .query_opt(
-                "SELECT kind, subject, state FROM cases WHERE case_id = ?1",
-                args![&a.case_id],
-            )
-            .await?
-        else {
-            return Ok(Err(ActError::NoSuchCase(a.case_id.clone())));
-        };
-        let (kind, subject, state): (String, String, String) =
-            (row.get(0)?, row.get(1)?, row.get(2)?);
-        if state != "open" {
-            return Ok(Err(ActError::Closed(a.case_id.clone())));
-        }
-        let (action, repair, kinds): (&str, Option<&str>, Vec<String>) = match &a.kind {
-            ActionKind::Acknowledge => ("acknowledge", None, vec![kind]),
-            ActionKind::Close => ("close", None, vec![kind]),
-            ActionKind::Repair(r) => (
-                "repair",
-                Some(r.as_str()),
-                repaired(r).iter().map(|k| k.as_str().to_string()).collect(),
-            ),
-        };
-        for k in kinds {
+        body: &str,
+        now_ns: i64,
+    ) -> Result<Rebuilt, SqlError> {
+        {
+            let mut s = self.db.session().await?;
+            let mut tx = s.begin().await?;
             tx.exec(
-                "INSERT INTO case_actions (action_id, kind, subject, time_ns, recorded_ns, who,
-                     action, repair, comment)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) ON CONFLICT DO NOTHING",
-                args![
-                    format!("{k}:{subject}:{}:{action}:{}", a.time_ns, a.who),
-                    &k,
-                    &subject,
-                    a.time_ns,
-                    a.recorded_ns,
-                    &a.who,
-                    action,
-                    repair,
-                    &a.comment,
-                ],
+                "INSERT INTO limits (id, body, loaded_ns) VALUES (1, ?1, ?2)
+                 ON CONFLICT (id) DO UPDATE SET body = excluded.body, loaded_ns = excluded.loaded_ns",
+                args![body, now_ns],
             )
             .await?;
+            tx.commit().await?;
         }
-        refold(&mut tx, &subject, limits).await?;
-        // The case keeps its ID (its opening does not move).
-        let after = tx
-            .query_opt(
-                "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
-                     acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns,
-                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit,
-                     predicted_level, predicted_ns, prediction_basis
-                 FROM cases WHERE case_id = ?1",
-                args![&a.case_id],
-            )
+        self.rebuild_cases().await
+    }
+
+    /// The limits text loaded into the store, if any.
+    pub(crate) async fn limits_text(&mut self) -> Result<Option<String>, SqlError> {
+        let mut s = self.db.session().await?;
+        let mut tx = s.begin_read().await?;
+        let row = tx
+            .query_opt("SELECT body FROM limits WHERE id = 1", &[])
             .await?;
-        tx.commit().await?;
-        match after {
-            Some(r) => Ok(Ok(case_row(&r)?)),
-            None => Ok(Err(ActError::NoSuchCase(a.case_id.clone()))),
-        }
+        row.map(|r| r.get(0)).transpose()
     }
 }

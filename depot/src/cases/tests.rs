@@ -321,3 +321,72 @@ fn a_growing_flat_is_predicted_to_reach_the_next_level_a_week_ahead() {
     closed.closed_ns = Some(7 * DAY);
     assert!(predict(&closed, &readings, &l).is_none());
 }
+
+#[test]
+fn profiles_change_only_what_they_name_and_match_number_before_owner_before_class() {
+    let text = r#"
+        [default]
+        clean_passes_to_close = 3
+
+        [[profile]]
+        name = "wagons"
+        class = "wagon"
+        impact_peak_kn = [250.0, 356.0, 400.0]
+
+        [[profile]]
+        name = "TTGX"
+        owner = "TTGX"
+        box_above_ambient_k = { maintenance = 90.0, stop = 105.0 }
+
+        [[profile]]
+        name = "trial wagons"
+        number_prefix = "3180"
+        qp = [nan, 0.7]
+    "#;
+    let p = Profiles::parse(text, std::path::Path::new("limits.toml")).expect("parses");
+    let wagon = p.for_vehicle("218124712173", None, Some("wagon"));
+    assert_eq!(
+        wagon.impact_peak_kn,
+        [Some(250.0), Some(356.0), Some(400.0)]
+    );
+    assert_eq!(wagon.clean_passes_to_close, 3, "the default's change");
+    assert_eq!(
+        wagon.qp,
+        Limits::default().qp,
+        "the built-in where nothing says"
+    );
+    let ttgx = p.for_vehicle("TTGX123456", Some("TTGX"), Some("wagon"));
+    assert_eq!(
+        ttgx.box_above_ambient_k,
+        [None, Some(90.0), Some(105.0)],
+        "owner before class"
+    );
+    let trial = p.for_vehicle("318066540002", Some("TTGX"), Some("wagon"));
+    assert_eq!(trial.qp, [None, Some(0.7)], "number before owner");
+    assert_eq!(
+        p.for_vehicle("948004230017", None, None)
+            .clean_passes_to_close,
+        3
+    );
+}
+
+#[test]
+fn a_bad_limits_file_is_refused_naming_the_file_and_the_table() {
+    let bad = |text: &str| {
+        let e = Profiles::parse(text, std::path::Path::new("/etc/depot/limits.toml"))
+            .expect_err("refused");
+        let mut all = e.to_string();
+        let mut s = std::error::Error::source(&e);
+        while let Some(c) = s {
+            all.push_str(&format!(": {c}"));
+            s = c.source();
+        }
+        assert!(all.contains("/etc/depot/limits.toml"), "{all}");
+        all
+    };
+    assert!(bad("[[profile]]\nname = \"x\"\nqp = [0.8, 0.6]\nclass = \"wagon\"").contains("rise"));
+    assert!(bad("[[profile]]\nname = \"x\"\nqp = [0.6]").contains("matches no vehicle"));
+    assert!(bad("[default]\nimpact_kn = [1.0]").contains("[default]"));
+    assert!(bad("[thresholds]\nqp = 1").contains("unknown key"));
+    assert!(bad("not toml = = 1").contains("not TOML"));
+}

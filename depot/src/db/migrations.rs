@@ -185,7 +185,12 @@ pub(super) const MIGRATION_5: &str = "CREATE TABLE cases (
         repair TEXT,
         comment TEXT
     );
-    CREATE INDEX case_actions_by_subject ON case_actions(kind, subject, time_ns);";
+    CREATE INDEX case_actions_by_subject ON case_actions(kind, subject, time_ns);
+    CREATE TABLE limits (
+        id BIGINT PRIMARY KEY CHECK (id = 1),
+        body TEXT NOT NULL,
+        loaded_ns BIGINT NOT NULL
+    );";
 
 const MIGRATION_4: &str = "CREATE TABLE waveform_ids (message_id TEXT PRIMARY KEY);
     INSERT INTO waveform_ids (message_id) SELECT message_id FROM waveforms;

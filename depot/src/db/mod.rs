@@ -117,6 +117,8 @@ const POOL_SIZE: usize = 4;
 pub(crate) struct Store {
     pub(crate) url: StoreUrl,
     pub(crate) db: Db,
+    /// The threshold profiles the store holds, as last read.
+    pub(crate) limits: crate::cases::LimitsCache,
 }
 
 impl Store {
@@ -143,6 +145,7 @@ impl Store {
                 Ok(Store {
                     url: url.clone(),
                     db: Db::Lite(conn),
+                    limits: Default::default(),
                 })
             }
             StoreUrl::Postgres(u) => {
@@ -155,6 +158,7 @@ impl Store {
                 let mut store = Store {
                     url: url.clone(),
                     db: Db::Pg(pool),
+                    limits: Default::default(),
                 };
                 let deadline = tokio::time::Instant::now() + wait;
                 loop {
@@ -198,6 +202,7 @@ impl Store {
             StoreUrl::Sqlite(path) => Store {
                 url: url.clone(),
                 db: Db::Lite(open_sqlite(path, true)?),
+                limits: Default::default(),
             },
             StoreUrl::Postgres(u) => Store {
                 url: url.clone(),
@@ -207,6 +212,7 @@ impl Store {
                         source,
                     }
                 })?),
+                limits: Default::default(),
             },
         };
         let found = store.version().await.map_err(|e| store.error(e))?;
@@ -407,6 +413,7 @@ impl Store {
         }
         let now = now_ns();
         let postgres = self.db.is_postgres();
+        let limits = &mut self.limits;
         let mut s = self.db.session().await.map_err(StoreError::Db)?;
         let mut tx = s.begin().await?;
         let n = tx
@@ -432,13 +439,8 @@ impl Store {
                 insert_pass(&mut tx, id, a, now).await?;
                 if let Some(d) = &derived {
                     readings::insert(&mut tx, d).await?;
-                    crate::cases::after_report(
-                        &mut tx,
-                        d,
-                        &crate::cases::Limits::default(),
-                        postgres,
-                    )
-                    .await?;
+                    let profiles = crate::cases::current_profiles(&mut tx, limits).await?;
+                    crate::cases::after_report(&mut tx, d, &profiles, postgres).await?;
                 }
             }
             MessageKind::Alarm => insert_alarm(&mut tx, id, a, now).await?,

@@ -32,6 +32,7 @@ fn store(
     let mut s = Store {
         url: StoreUrl::Sqlite("test.db".into()),
         db: Db::Lite(c),
+        limits: Default::default(),
     };
     let r = crate::sql::block_on(s.store(topic, a, text)).expect("a runtime");
     if let Db::Lite(c) = s.db {

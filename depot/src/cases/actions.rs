@@ -1,0 +1,113 @@
+//! People's actions on cases: acknowledge, close, repair.
+
+use super::store::{case_row, current_profiles, refold};
+use super::{ActionKind, CaseKind, CaseRow};
+use crate::db::Store;
+use crate::sql::{SqlError, args};
+
+/// A person's action on a case, as the command gives it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Act {
+    pub case_id: String,
+    pub who: String,
+    pub kind: ActionKind,
+    pub comment: Option<String>,
+    pub time_ns: i64,
+    pub recorded_ns: i64,
+}
+
+/// Why an action was not taken.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ActError {
+    #[error("no case {0:?}")]
+    NoSuchCase(String),
+    #[error("case {0} is closed")]
+    Closed(String),
+    #[error(transparent)]
+    Depot(#[from] crate::DepotError),
+}
+
+/// The kinds of case a repair ends: a wheel's tread and load by a wheel
+/// or wheelset, its box by a bearing or wheelset.
+fn repaired(repair: &str) -> &'static [CaseKind] {
+    match repair {
+        "bearing_change" => &[CaseKind::HotBearing],
+        "wheelset_change" => &[
+            CaseKind::WheelImpact,
+            CaseKind::HighQp,
+            CaseKind::Overload,
+            CaseKind::HotBearing,
+        ],
+        _ => &[CaseKind::WheelImpact, CaseKind::HighQp, CaseKind::Overload],
+    }
+}
+
+impl Store {
+    /// Records a person's action on an open case and folds its wheel
+    /// again, in one transaction; the case as it is after.
+    pub(crate) async fn act(&mut self, a: &Act) -> Result<Result<CaseRow, ActError>, SqlError> {
+        let mut s = self.db.session().await?;
+        let mut tx = s.begin().await?;
+        let profiles = current_profiles(&mut tx, &mut self.limits).await?;
+        let Some(row) = tx
+            .query_opt(
+                "SELECT kind, subject, state FROM cases WHERE case_id = ?1",
+                args![&a.case_id],
+            )
+            .await?
+        else {
+            return Ok(Err(ActError::NoSuchCase(a.case_id.clone())));
+        };
+        let (kind, subject, state): (String, String, String) =
+            (row.get(0)?, row.get(1)?, row.get(2)?);
+        if state != "open" {
+            return Ok(Err(ActError::Closed(a.case_id.clone())));
+        }
+        let (action, repair, kinds): (&str, Option<&str>, Vec<String>) = match &a.kind {
+            ActionKind::Acknowledge => ("acknowledge", None, vec![kind]),
+            ActionKind::Close => ("close", None, vec![kind]),
+            ActionKind::Repair(r) => (
+                "repair",
+                Some(r.as_str()),
+                repaired(r).iter().map(|k| k.as_str().to_string()).collect(),
+            ),
+        };
+        for k in kinds {
+            tx.exec(
+                "INSERT INTO case_actions (action_id, kind, subject, time_ns, recorded_ns, who,
+                     action, repair, comment)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) ON CONFLICT DO NOTHING",
+                args![
+                    format!("{k}:{subject}:{}:{action}:{}", a.time_ns, a.who),
+                    &k,
+                    &subject,
+                    a.time_ns,
+                    a.recorded_ns,
+                    &a.who,
+                    action,
+                    repair,
+                    &a.comment,
+                ],
+            )
+            .await?;
+        }
+        refold(&mut tx, &subject, &profiles).await?;
+        // The case keeps its ID (its opening does not move).
+        let after = tx
+            .query_opt(
+                "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
+                     acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns,
+                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit,
+                     predicted_level, predicted_ns, prediction_basis
+                 FROM cases WHERE case_id = ?1",
+                args![&a.case_id],
+            )
+            .await?;
+        tx.commit().await?;
+        match after {
+            Some(r) => Ok(Ok(case_row(&r)?)),
+            None => Ok(Err(ActError::NoSuchCase(a.case_id.clone()))),
+        }
+    }
+}
