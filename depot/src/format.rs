@@ -352,6 +352,55 @@ pub fn cases_csv(cases: &Vec<crate::cases::CaseRow>) -> String {
     out
 }
 
+/// `wayside-depot sites health`: one line per site. (A `Vec`, as the
+/// command prints every format from one value.)
+#[allow(clippy::ptr_arg)]
+pub fn site_health_text(sites: &Vec<crate::cases::sites::SiteBias>) -> String {
+    let mut out = String::new();
+    if sites.is_empty() {
+        out.push_str("no vehicle weighed at two sites on one trip\n");
+        return out;
+    }
+    let _ = writeln!(
+        out,
+        "{:<12}  {:>8}  {:>6}  {:>6}  {:>8}  flagged",
+        "site", "bias %", "± %", "passes", "vehicles"
+    );
+    for b in sites {
+        let _ = writeln!(
+            out,
+            "{:<12}  {:>+8.2}  {:>6.2}  {:>6}  {:>8}  {}",
+            b.site_id,
+            b.bias_percent,
+            b.se_percent,
+            b.pairs,
+            b.vehicles,
+            if b.flagged { "FLAGGED" } else { "-" }
+        );
+    }
+    out
+}
+
+/// `wayside-depot sites health --csv`.
+#[allow(clippy::ptr_arg)]
+pub fn site_health_csv(sites: &Vec<crate::cases::sites::SiteBias>) -> String {
+    let mut out = String::from("site_id,bias_percent,se_percent,passes,vehicles,flagged\n");
+    for b in sites {
+        csv_line(
+            &mut out,
+            vec![
+                some(&b.site_id),
+                some(b.bias_percent),
+                some(b.se_percent),
+                some(b.pairs),
+                some(b.vehicles),
+                some(b.flagged),
+            ],
+        );
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -118,6 +118,10 @@ enum Command {
     /// their lifecycle.
     #[command(subcommand)]
     Cases(CasesCommand),
+    /// Each site's bias from the same vehicles weighed at other sites on
+    /// one trip: a site whose calibration drifts, found from traffic.
+    #[command(subcommand)]
+    Sites(SitesCommand),
     /// The limits cases are judged by: per owner, class or vehicle number
     /// prefix, kept in the store for every consumer and command.
     #[command(subcommand)]
@@ -131,6 +135,25 @@ enum Command {
         /// Keep the waveforms of this many days (at least 1).
         #[arg(long, value_parser = retention_days)]
         waveform_retention_days: WaveformRetention,
+    },
+}
+
+#[derive(Subcommand)]
+enum SitesCommand {
+    /// Every site's bias over a window of traffic (flagged beyond 1 % on
+    /// 50 passes or more).
+    Health {
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
+        /// The window's end (UTC, `2026-12-24T10:00:00Z`); now if not given.
+        #[arg(long, value_parser = utc_time)]
+        until: Option<i64>,
+        /// The window's length.
+        #[arg(long, default_value_t = 24.0)]
+        hours: f64,
+        #[command(flatten)]
+        format: Format,
     },
 }
 
@@ -442,6 +465,26 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 r.subjects, r.cases, r.open
             ));
             Ok(())
+        }
+        Command::Sites(SitesCommand::Health {
+            db,
+            until,
+            hours,
+            format,
+        }) => {
+            let until = until.unwrap_or_else(|| {
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_nanos() as i64)
+            });
+            anyhow::ensure!(hours > 0.0 && hours.is_finite(), "--hours must be above 0");
+            let since = until.saturating_sub((hours * 3.6e12) as i64);
+            let sites = wayside_depot::cases::site_health(&db, since, until)?;
+            format.print(
+                &sites,
+                wayside_depot::site_health_text,
+                wayside_depot::site_health_csv,
+            )
         }
         Command::Limits(LimitsCommand::Load { db, file }) => {
             let text = std::fs::read_to_string(&file)

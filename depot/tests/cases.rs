@@ -185,3 +185,45 @@ fn limits_loaded_into_the_store_fold_the_cases_again_on_both_stores() {
         );
     }
 }
+
+/// Twenty trains of four named wagons, each over sites S0, S1 and S2 an
+/// hour apart; S1 weighs 2 % heavy. From the traffic alone: S1 flagged,
+/// its bias 2 %, on both stores, and on the command line.
+#[test]
+fn a_site_weighing_heavy_is_flagged_from_traffic_on_both_stores() {
+    use wayside_depot::cases::site_health;
+    use wayside_depot::testing::site_train;
+    let pg = PgServer::start();
+    let dir = tempfile::tempdir().expect("tmp");
+    let lite = StoreUrl::from(dir.path().join("depot.db"));
+    for store in [&lite, &pg.store()] {
+        for t in 0..20u64 {
+            for s in 0..3u64 {
+                let site = format!("S{s}");
+                let mut r = site_train(&site, s, t, 4, t * 4);
+                let start = format!("2026-12-01T{:02}:{:02}:00Z", s * 2 + t / 10, (t % 10) * 5);
+                r = at_time(r, &message_id(s, t), &start, 40);
+                for v in 0..4 {
+                    let load = (200.0 + 10.0 * (t * 4 + v) as f64) * if s == 1 { 1.02 } else { 1.0 };
+                    r["vehicles"][v as usize]["load_kn"] = Value::from(load);
+                }
+                assert!(store_message(store, &format!("wayside/{site}/pass"), &r));
+            }
+        }
+        let since = wayside_depot::cases::parse_time("2026-12-01T00:00:00Z").expect("t");
+        let h = site_health(store, since, since + 86_400_000_000_000).expect("health");
+        assert_eq!(h.len(), 3, "{store}: {h:?}");
+        let s1 = h.iter().find(|b| b.site_id == "S1").expect("S1");
+        assert!((s1.bias_percent - 2.0).abs() < 0.05, "{store}: {h:?}");
+        assert!(s1.flagged && h.iter().filter(|b| b.flagged).count() == 1, "{store}: {h:?}");
+        assert_eq!((s1.pairs, s1.vehicles), (80, 80));
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+        .args(["sites", "health", "--until", "2026-12-02T00:00:00Z", "--store"])
+        .arg(dir.path().join("depot.db"))
+        .output()
+        .expect("run wayside-depot");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("FLAGGED"), "{text}");
+    assert!(text.lines().any(|l| l.starts_with("S1") && l.contains("+2.00")), "{text}");
+}

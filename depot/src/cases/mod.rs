@@ -12,6 +12,7 @@
 mod actions;
 mod fold;
 mod profiles;
+pub mod sites;
 mod store;
 pub mod trend;
 
@@ -83,6 +84,24 @@ pub fn limits_text(store: impl Into<StoreUrl>) -> Result<Option<String>, DepotEr
         r.map_err(|e| store.error(e))
     })
     .map_err(DepotError::Runtime)?
+}
+
+/// Each site's bias from the named vehicles weighed at two sites or more
+/// on one trip between `since_ns` and `until_ns` (`wayside-depot sites
+/// health`), flagged beyond 1 % on 50 passes or more.
+pub fn site_health(
+    store: impl Into<StoreUrl>,
+    since_ns: i64,
+    until_ns: i64,
+) -> Result<Vec<sites::SiteBias>, DepotError> {
+    let url = store.into();
+    let passes = crate::sql::block_on(async {
+        let mut store = Store::open_for_reading(&url, 3).await?;
+        let r = store.weighings(since_ns, until_ns).await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)??;
+    Ok(sites::site_biases(&passes, 0.01, 50))
 }
 
 /// Why limits were not loaded.

@@ -514,3 +514,33 @@ impl Store {
         row.map(|r| r.get(0)).transpose()
     }
 }
+
+impl Store {
+    /// Every named vehicle's weighing between two times.
+    pub(crate) async fn weighings(
+        &mut self,
+        since_ns: i64,
+        until_ns: i64,
+    ) -> Result<Vec<super::sites::Weighing>, SqlError> {
+        let mut s = self.db.session().await?;
+        let mut tx = s.begin_read().await?;
+        let rows = tx
+            .query(
+                "SELECT vehicle_number, site_id, time_ns, load_kn FROM vehicle_passes
+                 WHERE vehicle_number IS NOT NULL AND load_kn IS NOT NULL
+                     AND time_ns >= ?1 AND time_ns < ?2",
+                args![since_ns, until_ns],
+            )
+            .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(super::sites::Weighing {
+                    vehicle: r.get(0)?,
+                    site_id: r.get(1)?,
+                    time_ns: r.get(2)?,
+                    load_kn: r.get(3)?,
+                })
+            })
+            .collect()
+    }
+}

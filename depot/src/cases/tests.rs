@@ -390,3 +390,47 @@ fn a_bad_limits_file_is_refused_naming_the_file_and_the_table() {
     assert!(bad("[thresholds]\nqp = 1").contains("unknown key"));
     assert!(bad("not toml = = 1").contains("not TOML"));
 }
+
+#[test]
+fn a_site_weighing_two_per_cent_heavy_is_found_from_the_same_vehicles_elsewhere() {
+    use super::sites::{Weighing, site_biases};
+    use rand::{Rng as _, SeedableRng as _};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(26);
+    let gain = |site: &str| if site == "B" { 1.02 } else { 1.0 };
+    let mut passes = Vec::new();
+    // 60 wagons of 20 to 90 t, each on a trip over A, B and C within two
+    // hours; 1 % scatter per weighing.
+    for v in 0..60 {
+        let load = 200.0 + 700.0 * rng.random::<f64>();
+        for (k, site) in ["A", "B", "C"].iter().enumerate() {
+            let noise = 1.0 + 0.01 * (rng.random::<f64>() - 0.5) * 3.46;
+            passes.push(Weighing {
+                vehicle: format!("v{v}"),
+                site_id: site.to_string(),
+                time_ns: v * DAY + k as i64 * 3_600_000_000_000,
+                load_kn: load * gain(site) * noise,
+            });
+        }
+    }
+    // A vehicle seen at one site only tells nothing.
+    passes.push(Weighing {
+        vehicle: "lonely".into(),
+        site_id: "D".into(),
+        time_ns: 0,
+        load_kn: 500.0,
+    });
+    let b = site_biases(&passes, 0.01, 50);
+    assert_eq!(b.len(), 3, "{b:?}");
+    let site = |s: &str| b.iter().find(|x| x.site_id == s).expect("the site");
+    // Relative to the median site (A or C, about 0): B about +2 %.
+    assert!((site("B").bias_percent - 2.0).abs() < 0.5, "{b:?}");
+    assert!(
+        site("A").bias_percent.abs() < 0.5 && site("C").bias_percent.abs() < 0.5,
+        "{b:?}"
+    );
+    assert!(site("B").flagged && !site("A").flagged && !site("C").flagged);
+    assert!(site("B").se_percent < 0.5, "{b:?}");
+    assert_eq!((site("B").pairs, site("B").vehicles), (60, 60));
+    // Too few passes to judge: nothing flagged.
+    assert!(site_biases(&passes, 0.01, 100).iter().all(|s| !s.flagged));
+}
