@@ -401,6 +401,65 @@ pub fn site_health_csv(sites: &Vec<crate::cases::sites::SiteBias>) -> String {
     out
 }
 
+/// `wayside-depot sites subtract`: one line per group, largest change
+/// first.
+#[allow(clippy::ptr_arg)]
+pub fn subtract_text(groups: &Vec<crate::cases::subtract::QpDifference>) -> String {
+    let mut out = String::new();
+    if groups.is_empty() {
+        out.push_str("no group read in both periods\n");
+        return out;
+    }
+    let _ = writeln!(
+        out,
+        "{:<12}  {:<10}  {:<4}  {:>4}  {:>6}  {:>7}  {:>6}  {:>7}  {:>7}  {:>6}",
+        "class", "direction", "rail", "axle", "n A", "Q/P A", "n B", "Q/P B", "B - A", "±"
+    );
+    for g in groups {
+        let _ = writeln!(
+            out,
+            "{:<12}  {:<10}  {:<4}  {:>4}  {:>6}  {:>7.3}  {:>6}  {:>7.3}  {:>+7.3}  {:>6.3}",
+            text(g.class.as_deref()),
+            text(g.direction.as_deref()),
+            g.rail,
+            g.axle_in_vehicle
+                .map_or_else(|| "-".into(), |a| a.to_string()),
+            g.n_a,
+            g.mean_a,
+            g.n_b,
+            g.mean_b,
+            g.difference,
+            g.se
+        );
+    }
+    out
+}
+
+/// `wayside-depot sites subtract --csv`.
+#[allow(clippy::ptr_arg)]
+pub fn subtract_csv(groups: &Vec<crate::cases::subtract::QpDifference>) -> String {
+    let mut out =
+        String::from("class,direction,rail,axle_in_vehicle,n_a,mean_a,n_b,mean_b,difference,se\n");
+    for g in groups {
+        csv_line(
+            &mut out,
+            vec![
+                g.class.clone(),
+                g.direction.clone(),
+                some(&g.rail),
+                g.axle_in_vehicle.map(|a| a.to_string()),
+                some(g.n_a),
+                some(g.mean_a),
+                some(g.n_b),
+                some(g.mean_b),
+                some(g.difference),
+                some(g.se),
+            ],
+        );
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -204,7 +204,8 @@ fn a_site_weighing_heavy_is_flagged_from_traffic_on_both_stores() {
                 let start = format!("2026-12-01T{:02}:{:02}:00Z", s * 2 + t / 10, (t % 10) * 5);
                 r = at_time(r, &message_id(s, t), &start, 40);
                 for v in 0..4 {
-                    let load = (200.0 + 10.0 * (t * 4 + v) as f64) * if s == 1 { 1.02 } else { 1.0 };
+                    let load =
+                        (200.0 + 10.0 * (t * 4 + v) as f64) * if s == 1 { 1.02 } else { 1.0 };
                     r["vehicles"][v as usize]["load_kn"] = Value::from(load);
                 }
                 assert!(store_message(store, &format!("wayside/{site}/pass"), &r));
@@ -215,15 +216,95 @@ fn a_site_weighing_heavy_is_flagged_from_traffic_on_both_stores() {
         assert_eq!(h.len(), 3, "{store}: {h:?}");
         let s1 = h.iter().find(|b| b.site_id == "S1").expect("S1");
         assert!((s1.bias_percent - 2.0).abs() < 0.05, "{store}: {h:?}");
-        assert!(s1.flagged && h.iter().filter(|b| b.flagged).count() == 1, "{store}: {h:?}");
+        assert!(
+            s1.flagged && h.iter().filter(|b| b.flagged).count() == 1,
+            "{store}: {h:?}"
+        );
         assert_eq!((s1.pairs, s1.vehicles), (80, 80));
     }
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
-        .args(["sites", "health", "--until", "2026-12-02T00:00:00Z", "--store"])
+        .args([
+            "sites",
+            "health",
+            "--until",
+            "2026-12-02T00:00:00Z",
+            "--store",
+        ])
         .arg(dir.path().join("depot.db"))
         .output()
         .expect("run wayside-depot");
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success() && text.contains("FLAGGED"), "{text}");
-    assert!(text.lines().any(|l| l.starts_with("S1") && l.contains("+2.00")), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("S1") && l.contains("+2.00")),
+        "{text}"
+    );
+}
+
+/// Ten passes of a wagon before lubrication, ten after: the leading
+/// wheel's Q/P drop of 0.18 shows in the subtraction, alike on both
+/// stores and on the command line.
+#[test]
+fn the_temporal_subtraction_shows_the_qp_drop_on_both_stores() {
+    use wayside_depot::cases::{parse_time, site_subtract};
+    let pg = PgServer::start();
+    let dir = tempfile::tempdir().expect("tmp");
+    let lite = StoreUrl::from(dir.path().join("depot.db"));
+    for store in [&lite, &pg.store()] {
+        for d in 0..20u64 {
+            let start = format!("2026-11-{:02}T08:00:00Z", d + 1);
+            let mut r = at_time(train_report(2), &message_id(0x51, d), &start, 40);
+            r["pass_id"] = Value::from(message_id(0x52, d));
+            r["site_id"] = Value::from("C01");
+            // axles[1] is axle 1 of the wagon; wheels[0] its right wheel,
+            // on rail A.
+            let qp = if d < 10 { 0.50 } else { 0.32 } + 0.01 * (d % 3) as f64;
+            r["axles"][1]["wheels"][0]["derailment_coefficient"] = Value::from(qp);
+            assert!(store_message(store, "wayside/C01/pass", &r));
+        }
+        let t = |s: &str| parse_time(s).expect("time");
+        let a = (t("2026-11-01T00:00:00Z"), t("2026-11-11T00:00:00Z"));
+        let b = (t("2026-11-11T00:00:00Z"), t("2026-11-21T00:00:00Z"));
+        let d = site_subtract(store, "C01", a, b).expect("subtract");
+        assert_eq!(d.len(), 4, "{store}: two axles on two rails");
+        assert_eq!(
+            (d[0].rail.as_str(), d[0].axle_in_vehicle),
+            ("A", Some(1)),
+            "{d:?}"
+        );
+        assert!((d[0].difference + 0.18).abs() < 0.01, "{d:?}");
+        assert_eq!((d[0].n_a, d[0].n_b), (10, 10));
+        assert!(d[1..].iter().all(|g| g.difference.abs() < 1e-9), "{d:?}");
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+        .args(["sites", "subtract", "--site", "C01"])
+        .args(["--a", "2026-11-01T00:00:00Z..2026-11-11T00:00:00Z"])
+        .args([
+            "--b",
+            "2026-11-11T00:00:00Z..2026-11-21T00:00:00Z",
+            "--csv",
+            "--store",
+        ])
+        .arg(dir.path().join("depot.db"))
+        .output()
+        .expect("run wayside-depot");
+    let csv = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && csv.lines().count() == 5, "{csv}");
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+        .args([
+            "sites",
+            "subtract",
+            "--site",
+            "C01",
+            "--a",
+            "yesterday",
+            "--b",
+            "today",
+            "--store",
+        ])
+        .arg(dir.path().join("depot.db"))
+        .output()
+        .expect("run wayside-depot");
+    assert_eq!(bad.status.code(), Some(2));
 }

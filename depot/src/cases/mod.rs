@@ -14,6 +14,7 @@ mod fold;
 mod profiles;
 pub mod sites;
 mod store;
+pub mod subtract;
 pub mod trend;
 
 pub use actions::{Act, ActError};
@@ -102,6 +103,25 @@ pub fn site_health(
     })
     .map_err(DepotError::Runtime)??;
     Ok(sites::site_biases(&passes, 0.01, 50))
+}
+
+/// A site's Q/P in period `b` against period `a` (half-open ranges of
+/// ns), by class, direction, rail and axle (`wayside-depot sites
+/// subtract`).
+pub fn site_subtract(
+    store: impl Into<StoreUrl>,
+    site_id: &str,
+    a: (i64, i64),
+    b: (i64, i64),
+) -> Result<Vec<subtract::QpDifference>, DepotError> {
+    let url = store.into();
+    let readings = crate::sql::block_on(async {
+        let mut store = Store::open_for_reading(&url, 3).await?;
+        let r = store.qp_readings(site_id, a.0.min(b.0), a.1.max(b.1)).await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)??;
+    Ok(subtract::subtract(&readings, a, b))
 }
 
 /// Why limits were not loaded.

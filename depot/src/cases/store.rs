@@ -544,3 +544,38 @@ impl Store {
             .collect()
     }
 }
+
+impl Store {
+    /// A site's valid Q/P readings between two times, with each wheel's
+    /// vehicle class.
+    pub(crate) async fn qp_readings(
+        &mut self,
+        site_id: &str,
+        since_ns: i64,
+        until_ns: i64,
+    ) -> Result<Vec<super::subtract::QpReading>, SqlError> {
+        let mut s = self.db.session().await?;
+        let mut tx = s.begin_read().await?;
+        let rows = tx
+            .query(
+                "SELECT w.time_ns, v.class, w.direction, w.rail, w.axle_in_vehicle, w.qp
+                 FROM wheel_readings w LEFT JOIN vehicles v ON v.number = w.vehicle_number
+                 WHERE w.site_id = ?1 AND w.time_ns >= ?2 AND w.time_ns < ?3
+                     AND w.valid AND w.qp IS NOT NULL",
+                args![site_id, since_ns, until_ns],
+            )
+            .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(super::subtract::QpReading {
+                    time_ns: r.get(0)?,
+                    class: r.get(1)?,
+                    direction: r.get(2)?,
+                    rail: r.get(3)?,
+                    axle_in_vehicle: r.get(4)?,
+                    qp: r.get(5)?,
+                })
+            })
+            .collect()
+    }
+}

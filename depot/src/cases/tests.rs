@@ -434,3 +434,45 @@ fn a_site_weighing_two_per_cent_heavy_is_found_from_the_same_vehicles_elsewhere(
     // Too few passes to judge: nothing flagged.
     assert!(site_biases(&passes, 0.01, 100).iter().all(|s| !s.flagged));
 }
+
+#[test]
+fn lubrication_shows_as_its_qp_drop_in_the_temporal_subtraction() {
+    use super::subtract::{QpReading, subtract};
+    use rand::{Rng as _, SeedableRng as _};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(15);
+    // Leading axles on the outer rail run at Q/P 0.55, the rest at 0.2;
+    // from day 15 the rail is lubricated and the leading axles drop by
+    // 0.18. Scatter 0.03; the traffic's mix changes between the periods.
+    let mut readings = Vec::new();
+    for day in 0..30i64 {
+        let passes = if day < 15 { 20 } else { 35 };
+        for p in 0..passes {
+            for axle in 1..=4i64 {
+                for rail in ["A", "B"] {
+                    let leading_outer = axle == 1 && rail == "A";
+                    let base = if leading_outer { 0.55 } else { 0.2 };
+                    let lubricated = if leading_outer && day >= 15 {
+                        -0.18
+                    } else {
+                        0.0
+                    };
+                    readings.push(QpReading {
+                        time_ns: day * DAY + p * 60_000_000_000,
+                        class: Some("emu".into()),
+                        direction: Some("increasing".into()),
+                        rail: rail.into(),
+                        axle_in_vehicle: Some(axle),
+                        qp: base + lubricated + 0.03 * (rng.random::<f64>() - 0.5) * 3.46,
+                    });
+                }
+            }
+        }
+    }
+    let d = subtract(&readings, (0, 15 * DAY), (15 * DAY, 30 * DAY));
+    assert_eq!(d.len(), 8, "four axles on two rails");
+    let top = &d[0];
+    assert_eq!((top.rail.as_str(), top.axle_in_vehicle), ("A", Some(1)));
+    assert!((top.difference + 0.18).abs() < 0.05, "{top:?}");
+    assert!(top.se < 0.01);
+    assert!(d[1..].iter().all(|g| g.difference.abs() < 0.02), "{d:?}");
+}

@@ -1,0 +1,94 @@
+//! Temporal subtraction: a site's Q/P in one period against another, by
+//! the groups whose Q/P is comparable (vehicle class, direction, rail,
+//! axle of the vehicle), so that a change at the site (lubrication, a
+//! rail ground, a curve re-aligned) shows as a difference, and the mix
+//! of traffic does not.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+/// One wheel's Q/P reading at the site.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QpReading {
+    pub time_ns: i64,
+    pub class: Option<String>,
+    pub direction: Option<String>,
+    pub rail: String,
+    pub axle_in_vehicle: Option<i64>,
+    pub qp: f64,
+}
+
+/// One group's two periods.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct QpDifference {
+    pub class: Option<String>,
+    pub direction: Option<String>,
+    pub rail: String,
+    pub axle_in_vehicle: Option<i64>,
+    pub n_a: usize,
+    pub mean_a: f64,
+    pub n_b: usize,
+    pub mean_b: f64,
+    /// Period b's mean less period a's.
+    pub difference: f64,
+    /// Welch's standard error of the difference.
+    pub se: f64,
+}
+
+fn mean_var(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (mean, var)
+}
+
+type Group = (Option<String>, Option<String>, String, Option<i64>);
+
+/// Each group's mean Q/P in period `a` and in period `b` (half-open
+/// ranges of ns), for the groups read in both, largest difference first.
+pub fn subtract(readings: &[QpReading], a: (i64, i64), b: (i64, i64)) -> Vec<QpDifference> {
+    let mut groups: BTreeMap<Group, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    for r in readings.iter().filter(|r| r.qp.is_finite()) {
+        let key = (
+            r.class.clone(),
+            r.direction.clone(),
+            r.rail.clone(),
+            r.axle_in_vehicle,
+        );
+        let within = |p: (i64, i64)| r.time_ns >= p.0 && r.time_ns < p.1;
+        let g = groups.entry(key).or_default();
+        if within(a) {
+            g.0.push(r.qp);
+        }
+        if within(b) {
+            g.1.push(r.qp);
+        }
+    }
+    let mut out: Vec<QpDifference> = groups
+        .into_iter()
+        .filter(|(_, (va, vb))| !va.is_empty() && !vb.is_empty())
+        .map(|((class, direction, rail, axle_in_vehicle), (va, vb))| {
+            let (ma, sa) = mean_var(&va);
+            let (mb, sb) = mean_var(&vb);
+            QpDifference {
+                class,
+                direction,
+                rail,
+                axle_in_vehicle,
+                n_a: va.len(),
+                mean_a: ma,
+                n_b: vb.len(),
+                mean_b: mb,
+                difference: mb - ma,
+                se: (sa / va.len() as f64 + sb / vb.len() as f64).sqrt(),
+            }
+        })
+        .collect();
+    out.sort_by(|x, y| y.difference.abs().total_cmp(&x.difference.abs()));
+    out
+}
