@@ -94,7 +94,7 @@ fn a_case_is_acknowledged_then_closed_by_a_repair_that_a_rebuild_keeps() {
         comment: None,
         time_ns: wayside_depot::cases::parse_time(&format!("2026-11-{day:02}T12:00:00Z"))
             .expect("a time"),
-        recorded_ns: 0,
+        recorded_ns: wayside_depot::cases::parse_time("2026-12-24T00:00:00Z").expect("now"),
     };
     let c = act_on_case(&store, &act(ActionKind::Acknowledge, 10)).expect("ack");
     assert_eq!((c.acknowledged_level, c.state.as_str()), (Some(3), "open"));
@@ -111,6 +111,28 @@ fn a_case_is_acknowledged_then_closed_by_a_repair_that_a_rebuild_keeps() {
     }
     let mut none = act(ActionKind::Close, 12);
     none.case_id = "wheel_impact:nothing:0".into();
+    // Actions dated before the case opened, or ahead of the clock, and a
+    // repair that does not end the case, are refused.
+    let others = cases_of(&StoreUrl::from(dir.path().join("other.db")), false);
+    let mut early = act(ActionKind::Acknowledge, 1);
+    early.case_id = others[0].case_id.clone();
+    assert!(matches!(
+        act_on_case(dir.path().join("other.db"), &early),
+        Err(ActError::Time { .. })
+    ));
+    let mut ahead = act(ActionKind::Acknowledge, 28);
+    ahead.case_id = others[0].case_id.clone();
+    ahead.recorded_ns = ahead.time_ns - 3_600_000_000_000;
+    assert!(matches!(
+        act_on_case(dir.path().join("other.db"), &ahead),
+        Err(ActError::Time { .. })
+    ));
+    let mut bearing = act(ActionKind::Repair("bearing_change".into()), 11);
+    bearing.case_id = others[0].case_id.clone();
+    assert!(matches!(
+        act_on_case(dir.path().join("other.db"), &bearing),
+        Err(ActError::RepairDoesNotApply { .. })
+    ));
     assert!(matches!(
         act_on_case(&store, &none),
         Err(ActError::NoSuchCase(_))
@@ -183,7 +205,44 @@ fn limits_loaded_into_the_store_fold_the_cases_again_on_both_stores() {
             2,
             "240 kN opens nothing for a wagon"
         );
+        // Limits above every reading leave no case behind.
+        let high = "[default]\nimpact_peak_kn = [1000.0, 1100.0, 1200.0]\n";
+        load_limits(&store, high, std::path::Path::new("high.toml")).expect("load");
+        assert!(
+            list_cases(&store, false, None, None)
+                .expect("list")
+                .is_empty(),
+            "{store}"
+        );
     }
+}
+
+/// A box warming pass by pass, stored as it comes: its case opens as a
+/// trend (level 1) while no reading has reached 94.4 K.
+#[test]
+fn a_warming_box_opens_a_trend_case_as_its_reports_are_stored() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = StoreUrl::from(dir.path().join("depot.db"));
+    let boxes = [24.0, 25.0, 27.0, 31.0, 36.0, 43.0, 51.0, 60.0, 70.0, 81.0];
+    for (i, b) in boxes.iter().enumerate() {
+        let start = format!("2026-11-0{}T{:02}:00:00Z", 1 + i / 3, (i % 3) * 8);
+        let mut r = at_time(train_report(2), &message_id(0x7b, i as u64), &start, 40);
+        r["pass_id"] = Value::from(message_id(0x7c, i as u64));
+        r["axles"][1]["wheels"][1]["box_above_ambient_k"] = Value::from(*b);
+        // The other box of the axle warms too, less (no differential).
+        r["axles"][1]["wheels"][0]["box_above_ambient_k"] = Value::from(b * 0.6);
+        assert!(store_message(&store, "wayside/K12/pass", &r));
+    }
+    let cases = list_cases(
+        &store,
+        true,
+        Some(wayside_depot::cases::CaseKind::HotBearing),
+        None,
+    )
+    .expect("list");
+    assert_eq!(cases.len(), 1, "{cases:?}");
+    assert_eq!((cases[0].subject.as_str(), cases[0].level), (WHEEL, 1));
+    assert!(cases[0].max_value.is_some_and(|m| m < 94.4));
 }
 
 /// Twenty trains of four named wagons, each over sites S0, S1 and S2 an

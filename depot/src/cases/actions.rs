@@ -24,9 +24,24 @@ pub enum ActError {
     NoSuchCase(String),
     #[error("case {0} is closed")]
     Closed(String),
+    #[error("case {case}: {when} is before it opened ({opened}) or in the future")]
+    Time {
+        case: String,
+        when: String,
+        opened: String,
+    },
+    #[error("case {case}: a {repair} does not end a {kind} case")]
+    RepairDoesNotApply {
+        case: String,
+        repair: String,
+        kind: String,
+    },
     #[error(transparent)]
     Depot(#[from] crate::DepotError),
 }
+
+/// How far ahead of the depot's clock an action may be dated.
+const CLOCK_SKEW_NS: i64 = 300_000_000_000;
 
 /// The kinds of case a repair ends: a wheel's tread and load by a wheel
 /// or wheelset, its box by a bearing or wheelset.
@@ -52,17 +67,35 @@ impl Store {
         let profiles = current_profiles(&mut tx, &mut self.limits).await?;
         let Some(row) = tx
             .query_opt(
-                "SELECT kind, subject, state FROM cases WHERE case_id = ?1",
+                "SELECT kind, subject, state, opened_ns FROM cases WHERE case_id = ?1",
                 args![&a.case_id],
             )
             .await?
         else {
             return Ok(Err(ActError::NoSuchCase(a.case_id.clone())));
         };
-        let (kind, subject, state): (String, String, String) =
-            (row.get(0)?, row.get(1)?, row.get(2)?);
+        let (kind, subject, state, opened): (String, String, String, i64) =
+            (row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?);
         if state != "open" {
             return Ok(Err(ActError::Closed(a.case_id.clone())));
+        }
+        // An action dated before the case would act on another one; one
+        // dated ahead would swallow readings still to come.
+        if a.time_ns < opened || a.time_ns > a.recorded_ns.saturating_add(CLOCK_SKEW_NS) {
+            return Ok(Err(ActError::Time {
+                case: a.case_id.clone(),
+                when: crate::time::format_utc_ms(a.time_ns),
+                opened: crate::time::format_utc_ms(opened),
+            }));
+        }
+        if let ActionKind::Repair(r) = &a.kind
+            && !repaired(r).iter().any(|k| k.as_str() == kind)
+        {
+            return Ok(Err(ActError::RepairDoesNotApply {
+                case: a.case_id.clone(),
+                repair: r.clone(),
+                kind,
+            }));
         }
         let (action, repair, kinds): (&str, Option<&str>, Vec<String>) = match &a.kind {
             ActionKind::Acknowledge => ("acknowledge", None, vec![kind]),

@@ -165,12 +165,19 @@ enum Step<'a> {
 impl Step<'_> {
     /// Event time, then actions before readings of the same instant (a
     /// repair at t closes before a reading at t is judged), then by
-    /// message ID: a total order, so the fold does not depend on the
-    /// order the history was given in.
-    fn key(&self) -> (i64, u8, &str) {
+    /// message ID, or by who and what for actions: a total order, so the
+    /// fold does not depend on the order the history was given in.
+    fn key(&self) -> (i64, u8, &str, u8, &str) {
         match self {
-            Step::Action(a) => (a.time_ns, 0, a.who.as_str()),
-            Step::Reading(r) => (r.time_ns, 1, r.message_id.as_str()),
+            Step::Action(a) => {
+                let (rank, what) = match &a.kind {
+                    ActionKind::Acknowledge => (0, ""),
+                    ActionKind::Close => (1, ""),
+                    ActionKind::Repair(r) => (2, r.as_str()),
+                };
+                (a.time_ns, 0, a.who.as_str(), rank, what)
+            }
+            Step::Reading(r) => (r.time_ns, 1, r.message_id.as_str(), 0, ""),
         }
     }
 }

@@ -233,10 +233,14 @@ pub struct Limits {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BearingTrend {
+    /// At most two weeks.
     pub window_hours: f64,
     pub min_readings: usize,
     pub min_k_per_day: f64,
     pub horizon_days: f64,
+    /// A box reading at least this far above ambient has its wheel folded
+    /// again as it is stored, which is how a rise is found.
+    pub screen_k: f64,
 }
 
 impl Default for BearingTrend {
@@ -246,6 +250,7 @@ impl Default for BearingTrend {
             min_readings: 5,
             min_k_per_day: 10.0,
             horizon_days: 3.0,
+            screen_k: 40.0,
         }
     }
 }
@@ -258,15 +263,20 @@ pub fn mark_trends(judged: &mut [Judged], limits: &Limits) {
         return;
     };
     let t = &limits.bearing_trend;
-    let window = (t.window_hours * 3.6e12) as i64;
+    let window = (t.window_hours.clamp(0.0, 336.0) * 3.6e12) as i64;
+    let mut first = 0;
     for i in 0..judged.len() {
+        let end = judged[i].time_ns;
+        // The window's first reading only moves forward.
+        while judged[first].time_ns < end - window {
+            first += 1;
+        }
         if judged[i].level != Some(0) {
             continue;
         }
-        let end = judged[i].time_ns;
-        let points: Vec<(i64, f64)> = judged[..=i]
+        let points: Vec<(i64, f64)> = judged[first..=i]
             .iter()
-            .filter(|r| r.level.is_some() && r.time_ns >= end - window)
+            .filter(|r| r.level.is_some())
             .filter_map(|r| Some((r.time_ns, r.value?)))
             .collect();
         if trend::rising(

@@ -1,5 +1,6 @@
 //! Threshold profiles: the limits a wheel is judged by, per owner, fleet
-//! or vehicle class, from a TOML file (`consume --limits FILE`).
+//! or vehicle class, from a TOML file loaded into the store
+//! (`wayside-depot limits load FILE`).
 //!
 //! ```toml
 //! [default]                    # changes to the built-in limits
@@ -143,8 +144,17 @@ impl Profiles {
                     "{name}: matches no vehicle (give number_prefix, owner or class)"
                 )));
             }
+            // One level deep: a profile's `bearing_trend` changes only the
+            // keys it names of the default's.
             let mut merged = default_table.clone();
-            merged.extend(p);
+            for (k, v) in p {
+                match (merged.get_mut(&k), v) {
+                    (Some(toml::Value::Table(base)), toml::Value::Table(t)) => base.extend(t),
+                    (_, v) => {
+                        merged.insert(k, v);
+                    }
+                }
+            }
             profiles.push(Profile {
                 limits: limits(merged, &name)?,
                 name,

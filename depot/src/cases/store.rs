@@ -99,7 +99,6 @@ pub(crate) async fn after_report(
     tx: &mut Tx<'_>,
     d: &crate::db::readings::Derived,
     profiles: &Profiles,
-    postgres: bool,
 ) -> Result<(), SqlError> {
     let mut keys: Vec<&str> = Vec::new();
     let mut subjects = std::collections::BTreeSet::new();
@@ -121,10 +120,15 @@ pub(crate) async fn after_report(
         let other_box = d
             .readings
             .iter()
-            .find(|o| o.axle_index == r.axle_index && o.rail != r.rail)
+            .find(|o| o.axle_index == r.axle_index && o.rail != r.rail && o.valid)
             .and_then(|o| o.box_above_ambient_k);
         let hot_beside = r.valid && differential(limits, r.box_above_ambient_k, other_box) > 0;
+        // A warm box may be the start of a rise (a trend case).
+        let warm = r.valid
+            && r.box_above_ambient_k
+                .is_some_and(|b| b >= limits.bearing_trend.screen_k);
         if hot_beside
+            || warm
             || WHEEL_KINDS.iter().zip(values).any(|((kind, _), v)| {
                 judge(limits, *kind, v, r.valid, r.speed_kmh).is_some_and(|l| l > 0)
             })
@@ -146,10 +150,6 @@ pub(crate) async fn after_report(
         }
     }
     for s in subjects {
-        if postgres {
-            tx.exec("SELECT pg_advisory_xact_lock(hashtext(?1))", args![&s])
-                .await?;
-        }
         refold(tx, &s, profiles).await?;
     }
     Ok(())
@@ -182,7 +182,21 @@ impl Store {
             sql.push_str(&format!("{column} >= ?{}", i + 1));
             bounds.push(Value::Real(if l.is_finite() { l } else { f64::MAX }));
         }
-        sql.push_str(") UNION SELECT subject FROM case_actions ORDER BY 1");
+        // A warm box may have been the start of a rise.
+        let screen = all
+            .iter()
+            .map(|l| l.bearing_trend.screen_k)
+            .fold(f64::INFINITY, f64::min);
+        sql.push_str(&format!(
+            " OR box_above_ambient_k >= ?{})",
+            bounds.len() + 1
+        ));
+        bounds.push(Value::Real(screen));
+        // Wheels with cases already: a rebuild by higher limits may close
+        // or remove them.
+        sql.push_str(
+            " UNION SELECT subject FROM case_actions UNION SELECT subject FROM cases ORDER BY 1",
+        );
         let subjects: Vec<String> = tx
             .query(&sql, &bounds)
             .await?
@@ -268,13 +282,20 @@ pub(super) async fn refold(
     subject: &str,
     profiles: &Profiles,
 ) -> Result<Vec<Case>, SqlError> {
+    // One fold of a wheel at a time on PostgreSQL (ingest, actions,
+    // rebuilds, limits loads alike): each then sees the last one's
+    // commit, and their cases' rows cannot collide.
+    if tx.is_postgres() {
+        tx.exec("SELECT pg_advisory_xact_lock(hashtext(?1))", args![subject])
+            .await?;
+    }
     let rows = tx
         .query(
             "SELECT w.time_ns, w.message_id, w.site_id, w.speed_kmh, w.valid, w.vehicle_number,
                  w.peak_kn, w.box_above_ambient_k, w.qp, w.vertical_kn, o.box_above_ambient_k
              FROM wheel_readings w LEFT JOIN wheel_readings o
                  ON o.message_id = w.message_id AND o.axle_index = w.axle_index
-                 AND o.time_ns = w.time_ns AND o.rail <> w.rail
+                 AND o.time_ns = w.time_ns AND o.rail <> w.rail AND o.valid
              WHERE w.wheel_key = ?1 ORDER BY w.time_ns, w.message_id",
             args![subject],
         )
@@ -363,7 +384,8 @@ async fn actions(tx: &mut Tx<'_>, kind: CaseKind, subject: &str) -> Result<Vec<A
 
 /// The stored cases of a subject and kind replaced by `cases`. A case's
 /// ID is its kind, subject and opening time: the same on every rebuild
-/// and on both stores.
+/// of the same history and on both stores. (A late reading that opens
+/// it earlier, or new limits, give it a new one.)
 async fn replace(
     tx: &mut Tx<'_>,
     kind: CaseKind,
@@ -372,10 +394,10 @@ async fn replace(
     cases: &[Case],
     predictions: &[Option<(u8, i64, String)>],
 ) -> Result<(), SqlError> {
-    let pattern = format!("{}:{subject}:%", kind.as_str());
     tx.exec(
-        "DELETE FROM case_events WHERE case_id LIKE ?1",
-        args![&pattern],
+        "DELETE FROM case_events WHERE case_id IN
+             (SELECT case_id FROM cases WHERE kind = ?1 AND subject = ?2)",
+        args![kind.as_str(), subject],
     )
     .await?;
     tx.exec(

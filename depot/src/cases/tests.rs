@@ -192,6 +192,12 @@ fn theil_sen_finds_the_rise_through_missed_hits() {
     let flat: Vec<(i64, f64)> = (0..8).map(|d| (d * DAY, 50.0 - d as f64)).collect();
     assert_eq!(fit(&flat).and_then(|f| f.crossing(356.0, 7 * DAY)), None);
     assert!(fit(&p[..2]).is_none(), "two points are no trend");
+    let level: Vec<(i64, f64)> = (0..8).map(|d| (d * DAY, 50.0)).collect();
+    assert_eq!(
+        fit(&level).map(|f| f.kendall_z),
+        Some(0.0),
+        "ties are no rise"
+    );
 }
 
 #[test]

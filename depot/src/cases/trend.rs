@@ -54,7 +54,12 @@ pub fn fit(points: &[(i64, f64)]) -> Option<Fit> {
             let dx = x(b.0) - x(a.0);
             if dx != 0.0 {
                 slopes.push(dy / dx);
-                s += (dy * dx).signum() as i64;
+                // A tie is no evidence either way.
+                s += match (dy * dx).partial_cmp(&0.0) {
+                    Some(std::cmp::Ordering::Greater) => 1,
+                    Some(std::cmp::Ordering::Less) => -1,
+                    _ => 0,
+                };
             }
         }
     }

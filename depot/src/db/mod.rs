@@ -412,7 +412,6 @@ impl Store {
             self.partitions("wheel_readings", &times).await?;
         }
         let now = now_ns();
-        let postgres = self.db.is_postgres();
         let limits = &mut self.limits;
         let mut s = self.db.session().await.map_err(StoreError::Db)?;
         let mut tx = s.begin().await?;
@@ -439,8 +438,7 @@ impl Store {
                 insert_pass(&mut tx, id, a, now).await?;
                 if let Some(d) = &derived {
                     readings::insert(&mut tx, d).await?;
-                    let profiles = crate::cases::current_profiles(&mut tx, limits).await?;
-                    crate::cases::after_report(&mut tx, d, &profiles, postgres).await?;
+                    fold_cases(&mut tx, d, limits).await?;
                 }
             }
             MessageKind::Alarm => insert_alarm(&mut tx, id, a, now).await?,
@@ -550,6 +548,33 @@ async fn upsert_status(tx: &mut Tx<'_>, id: &str, a: &Checked, now: i64) -> Resu
     )
     .await?;
     Ok(())
+}
+
+/// The report's wheels' cases, folded in a savepoint of the report's
+/// transaction: cases are derived and can be rebuilt, so a fold that
+/// fails for any reason of its own is logged and undone, and never costs
+/// the report itself. A failure of the store is the report's too (its
+/// transaction would fail at commit), and is returned.
+async fn fold_cases(
+    tx: &mut Tx<'_>,
+    d: &readings::Derived,
+    limits: &mut crate::cases::LimitsCache,
+) -> Result<(), SqlError> {
+    tx.batch("SAVEPOINT cases").await?;
+    let folded = async {
+        let profiles = crate::cases::current_profiles(tx, limits).await?;
+        crate::cases::after_report(tx, d, &profiles).await
+    }
+    .await;
+    match folded {
+        Ok(()) => tx.batch("RELEASE SAVEPOINT cases").await,
+        Err(e) if e.is_transient() => Err(e),
+        Err(e) => {
+            tracing::error!(message_id = %d.message_id, error = %crate::consumer::chain(&e),
+                "cannot fold the report's cases; the report is stored, run `wayside-depot cases rebuild`");
+            tx.batch("ROLLBACK TO SAVEPOINT cases").await
+        }
+    }
 }
 
 /// A train report's row in `passes`.

@@ -339,6 +339,10 @@ impl Tx<'_> {
         row.get(0)
     }
 
+    pub(crate) fn is_postgres(&self) -> bool {
+        matches!(self, Tx::Pg(_))
+    }
+
     pub(crate) async fn commit(self) -> Result<(), SqlError> {
         match self {
             Tx::Lite(t) => Ok(t.commit()?),
