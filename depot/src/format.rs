@@ -460,6 +460,54 @@ pub fn subtract_csv(groups: &Vec<crate::cases::subtract::QpDifference>) -> Strin
     out
 }
 
+/// `wayside-depot cases show`: the case, what happened to it, and its
+/// readings.
+pub fn case_text(d: &crate::cases::CaseDetail) -> String {
+    let mut out = cases_text(&vec![d.case.clone()]);
+    if let (Some(level), Some(t)) = (d.case.predicted_level, d.case.predicted_ns) {
+        let name = crate::cases::LEVEL_NAMES
+            .get(level as usize)
+            .copied()
+            .unwrap_or("?");
+        let _ = writeln!(
+            out,
+            "predicted {name} by {} ({})",
+            utc(t),
+            text(d.case.prediction_basis.as_deref())
+        );
+    }
+    out.push_str("events:\n");
+    for e in &d.events {
+        let _ = writeln!(
+            out,
+            "  {}  {:<12}  level {}  {}{}",
+            utc(e.time_ns),
+            e.what,
+            e.level,
+            e.who,
+            e.comment
+                .as_deref()
+                .map(|c| format!(": {c}"))
+                .unwrap_or_default()
+        );
+    }
+    let _ = writeln!(out, "readings ({}):", d.readings.len());
+    for r in &d.readings {
+        let _ = writeln!(
+            out,
+            "  {}  {:<8}  {:<36}  {:>6} km/h  {:>9} {}{}",
+            utc(r.time_ns),
+            r.site_id,
+            r.pass_id,
+            num(r.speed_kmh, 1),
+            num(r.value, 2),
+            d.case.unit,
+            if r.valid { "" } else { "  (invalid)" }
+        );
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

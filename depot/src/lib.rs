@@ -58,8 +58,8 @@ pub use consumer::{
 };
 pub use db::{StoreUrl, StoreUrlError, waveform_of_pass};
 pub use format::{
-    cases_csv, cases_text, peaks_csv, peaks_text, site_health_csv, site_health_text, subtract_csv,
-    subtract_text, vehicle_history_csv, vehicle_history_text, wheel_history_csv,
+    case_text, cases_csv, cases_text, peaks_csv, peaks_text, site_health_csv, site_health_text,
+    subtract_csv, subtract_text, vehicle_history_csv, vehicle_history_text, wheel_history_csv,
     wheel_history_text,
 };
 pub use history::{

@@ -95,6 +95,19 @@ pub(crate) enum CasesCommand {
         #[arg(long, value_parser = ["wheel_turning", "wheel_change", "wheelset_change", "bearing_change", "other"])]
         kind: String,
     },
+    /// One case: its state, what happened to it and the readings it
+    /// rests on.
+    Show {
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
+        /// The case (`cases list` shows its ID).
+        #[arg(long)]
+        id: String,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// The cases, newest opened first.
     List {
         /// The depot's store (see `consume --help`).
@@ -167,6 +180,16 @@ fn act(
 
 pub(crate) fn cases(c: CasesCommand) -> anyhow::Result<()> {
     match c {
+        CasesCommand::Show { db, id, json } => {
+            let d = wayside_depot::cases::case_detail(&db, &id)?
+                .with_context(|| format!("no case {id:?} in {db}"))?;
+            if json {
+                print(&(serde_json::to_string_pretty(&d)? + "\n"));
+            } else {
+                print(&wayside_depot::case_text(&d));
+            }
+            Ok(())
+        }
         CasesCommand::Rebuild { db } => {
             let r = wayside_depot::cases::rebuild_cases(&db)?;
             print(&format!(

@@ -177,6 +177,55 @@ fn cases_are_rebuilt_and_listed_from_the_command_line() {
         run(&["cases", "list", "--kind", "hot_bearing"]),
         "no cases\n"
     );
+    let id = csv
+        .lines()
+        .nth(1)
+        .and_then(|l| l.split(',').next())
+        .expect("an ID")
+        .to_string();
+    let shown = run(&["cases", "show", "--id", &id]);
+    assert!(
+        shown.contains("events:") && shown.contains("opened"),
+        "{shown}"
+    );
+    assert!(
+        shown.contains("readings (1):") && shown.contains("230.00 kN"),
+        "{shown}"
+    );
+    let json = run(&["cases", "show", "--id", &id, "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&json).expect("JSON");
+    assert_eq!(v["events"][0]["what"], "opened");
+    let missing = Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+        .args(["cases", "show", "--id", "wheel_impact:none:0", "--store"])
+        .arg(&db)
+        .output()
+        .expect("run wayside-depot");
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("no case"));
+    // The fixture's pass is dated 2026-01-01T00:00:01Z; act after it.
+    let when = ["--time", "2026-01-02T09:00:00Z"];
+    let acked = run(&[
+        &["cases", "ack", "--id", &id, "--who", "controller 3"][..],
+        &when,
+    ]
+    .concat());
+    assert!(acked.contains(&id), "{acked}");
+    let closed = run(&[
+        &[
+            "cases",
+            "close",
+            "--id",
+            &id,
+            "--who",
+            "controller 3",
+            "--reason",
+            "wheel seen, sound",
+        ][..],
+        &when,
+    ]
+    .concat());
+    assert!(closed.contains("manual"), "{closed}");
+    assert_eq!(run(&["cases", "list"]), "no cases\n", "none open");
 }
 
 #[test]

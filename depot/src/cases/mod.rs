@@ -12,6 +12,7 @@
 mod actions;
 mod fold;
 mod profiles;
+mod queries;
 pub mod sites;
 mod store;
 pub mod subtract;
@@ -20,6 +21,7 @@ pub mod trend;
 pub use actions::{Act, ActError};
 pub use fold::{Action, ActionKind, Case, CaseEvent, CloseReason, Judged, fold};
 pub use profiles::{Profile, Profiles, ProfilesError};
+pub use queries::{CaseDetail, CaseEventRow, CaseReading};
 pub use store::{CaseRow, Rebuilt};
 pub(crate) use store::{LimitsCache, after_report, current_profiles};
 
@@ -122,6 +124,21 @@ pub fn site_subtract(
     })
     .map_err(DepotError::Runtime)??;
     Ok(subtract::subtract(&readings, a, b))
+}
+
+/// One case with its events and readings (`wayside-depot cases show`);
+/// `None` for an ID the store does not hold.
+pub fn case_detail(
+    store: impl Into<StoreUrl>,
+    case_id: &str,
+) -> Result<Option<CaseDetail>, DepotError> {
+    let url = store.into();
+    crate::sql::block_on(async {
+        let mut store = Store::open_for_reading(&url, 5).await?;
+        let r = store.case_detail(case_id).await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)?
 }
 
 /// Why limits were not loaded.

@@ -9,7 +9,7 @@ use crate::sql::{Row, SqlError, Tx, Value, args};
 
 /// The wheel kinds judged from each wheel's readings, with the column
 /// each judges.
-const WHEEL_KINDS: [(CaseKind, &str); 4] = [
+pub(super) const WHEEL_KINDS: [(CaseKind, &str); 4] = [
     (CaseKind::WheelImpact, "peak_kn"),
     (CaseKind::HotBearing, "box_above_ambient_k"),
     (CaseKind::HighQp, "qp"),
@@ -534,70 +534,5 @@ impl Store {
             .query_opt("SELECT body FROM limits WHERE id = 1", &[])
             .await?;
         row.map(|r| r.get(0)).transpose()
-    }
-}
-
-impl Store {
-    /// Every named vehicle's weighing between two times.
-    pub(crate) async fn weighings(
-        &mut self,
-        since_ns: i64,
-        until_ns: i64,
-    ) -> Result<Vec<super::sites::Weighing>, SqlError> {
-        let mut s = self.db.session().await?;
-        let mut tx = s.begin_read().await?;
-        let rows = tx
-            .query(
-                "SELECT vehicle_number, site_id, time_ns, load_kn FROM vehicle_passes
-                 WHERE vehicle_number IS NOT NULL AND load_kn IS NOT NULL
-                     AND time_ns >= ?1 AND time_ns < ?2",
-                args![since_ns, until_ns],
-            )
-            .await?;
-        rows.iter()
-            .map(|r| {
-                Ok(super::sites::Weighing {
-                    vehicle: r.get(0)?,
-                    site_id: r.get(1)?,
-                    time_ns: r.get(2)?,
-                    load_kn: r.get(3)?,
-                })
-            })
-            .collect()
-    }
-}
-
-impl Store {
-    /// A site's valid Q/P readings between two times, with each wheel's
-    /// vehicle class.
-    pub(crate) async fn qp_readings(
-        &mut self,
-        site_id: &str,
-        since_ns: i64,
-        until_ns: i64,
-    ) -> Result<Vec<super::subtract::QpReading>, SqlError> {
-        let mut s = self.db.session().await?;
-        let mut tx = s.begin_read().await?;
-        let rows = tx
-            .query(
-                "SELECT w.time_ns, v.class, w.direction, w.rail, w.axle_in_vehicle, w.qp
-                 FROM wheel_readings w LEFT JOIN vehicles v ON v.number = w.vehicle_number
-                 WHERE w.site_id = ?1 AND w.time_ns >= ?2 AND w.time_ns < ?3
-                     AND w.valid AND w.qp IS NOT NULL",
-                args![site_id, since_ns, until_ns],
-            )
-            .await?;
-        rows.iter()
-            .map(|r| {
-                Ok(super::subtract::QpReading {
-                    time_ns: r.get(0)?,
-                    class: r.get(1)?,
-                    direction: r.get(2)?,
-                    rail: r.get(3)?,
-                    axle_in_vehicle: r.get(4)?,
-                    qp: r.get(5)?,
-                })
-            })
-            .collect()
     }
 }
