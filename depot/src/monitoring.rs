@@ -92,7 +92,7 @@ pub(crate) enum CasesCommand {
         #[command(flatten)]
         act: ActArgs,
         /// What was done.
-        #[arg(long, value_parser = ["wheel_turning", "wheel_change", "wheelset_change", "bearing_change", "other"])]
+        #[arg(long, value_parser = ["wheel_turning", "wheel_change", "wheelset_change", "bearing_change", "load_corrected", "other"])]
         kind: String,
     },
     /// One case: its state, what happened to it and the readings it

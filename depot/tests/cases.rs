@@ -367,3 +367,45 @@ fn the_temporal_subtraction_shows_the_qp_drop_on_both_stores() {
         .expect("run wayside-depot");
     assert_eq!(bad.status.code(), Some(2));
 }
+
+/// A wagon loaded 12 % to one side: an imbalance case on the wagon at
+/// ingest, closed after five even passes, then by a recorded load
+/// correction when it comes back; on both stores.
+#[test]
+fn an_imbalanced_wagon_is_a_case_on_the_vehicle_on_both_stores() {
+    use wayside_depot::cases::{Act, ActionKind, CaseKind, act_on_case, parse_time};
+    let pg = PgServer::start();
+    let dir = tempfile::tempdir().expect("tmp");
+    let imbalance = [12.0, 11.0, 2.0, 1.5, 2.5, 1.0, 2.0, 13.0];
+    for store in [StoreUrl::from(dir.path().join("depot.db")), pg.store()] {
+        for (d, i) in imbalance.iter().enumerate() {
+            let start = format!("2026-11-{:02}T08:00:00Z", d + 1);
+            let mut r = at_time(train_report(2), &message_id(0x1b, d as u64), &start, 40);
+            r["pass_id"] = Value::from(message_id(0x1c, d as u64));
+            r["vehicles"][0]["imbalance_percent"] = Value::from(*i);
+            assert!(store_message(&store, "wayside/K12/pass", &r));
+        }
+        let cases = list_cases(&store, false, Some(CaseKind::Imbalance), None).expect("list");
+        assert_eq!(cases.len(), 2, "{store}: {cases:?}");
+        let (back, first) = (&cases[0], &cases[1]);
+        assert_eq!((first.subject.as_str(), first.level), ("218124712173", 2));
+        assert_eq!(first.counts, [2, 2, 0]);
+        assert_eq!(first.close_reason.as_deref(), Some("clean_passes"));
+        assert_eq!(back.state, "open");
+        let fixed = Act {
+            case_id: back.case_id.clone(),
+            who: "yard 2".into(),
+            kind: ActionKind::Repair("load_corrected".into()),
+            comment: None,
+            time_ns: parse_time("2026-11-09T10:00:00Z").expect("t"),
+            recorded_ns: parse_time("2026-12-24T00:00:00Z").expect("t"),
+        };
+        let c = act_on_case(&store, &fixed).expect("repair");
+        assert_eq!(c.close_reason.as_deref(), Some("repair"));
+        // A rebuild folds the vehicle the same way.
+        rebuild_cases(&store).expect("rebuild");
+        let again = list_cases(&store, false, Some(CaseKind::Imbalance), None).expect("list");
+        assert_eq!(again[0].close_reason.as_deref(), Some("repair"), "{store}");
+        assert_eq!(again.len(), 2);
+    }
+}

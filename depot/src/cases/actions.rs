@@ -1,6 +1,7 @@
 //! People's actions on cases: acknowledge, close, repair.
 
 use super::store::{case_row, current_profiles, refold};
+use super::vehicles::refold_vehicle;
 use super::{ActionKind, CaseKind, CaseRow};
 use crate::db::Store;
 use crate::sql::{SqlError, args};
@@ -48,6 +49,7 @@ const CLOCK_SKEW_NS: i64 = 300_000_000_000;
 fn repaired(repair: &str) -> &'static [CaseKind] {
     match repair {
         "bearing_change" => &[CaseKind::HotBearing],
+        "load_corrected" => &[CaseKind::Imbalance, CaseKind::Overload],
         "wheelset_change" => &[
             CaseKind::WheelImpact,
             CaseKind::HighQp,
@@ -98,8 +100,8 @@ impl Store {
             }));
         }
         let (action, repair, kinds): (&str, Option<&str>, Vec<String>) = match &a.kind {
-            ActionKind::Acknowledge => ("acknowledge", None, vec![kind]),
-            ActionKind::Close => ("close", None, vec![kind]),
+            ActionKind::Acknowledge => ("acknowledge", None, vec![kind.clone()]),
+            ActionKind::Close => ("close", None, vec![kind.clone()]),
             ActionKind::Repair(r) => (
                 "repair",
                 Some(r.as_str()),
@@ -125,7 +127,11 @@ impl Store {
             )
             .await?;
         }
-        refold(&mut tx, &subject, &profiles).await?;
+        if kind == CaseKind::Imbalance.as_str() {
+            refold_vehicle(&mut tx, &subject, &profiles).await?;
+        } else {
+            refold(&mut tx, &subject, &profiles).await?;
+        }
         // The case keeps its ID (its opening does not move).
         let after = tx
             .query_opt(

@@ -17,6 +17,7 @@ pub mod sites;
 mod store;
 pub mod subtract;
 pub mod trend;
+mod vehicles;
 
 pub use actions::{Act, ActError};
 pub use fold::{Action, ActionKind, Case, CaseEvent, CloseReason, Judged, fold};

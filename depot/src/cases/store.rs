@@ -152,7 +152,7 @@ pub(crate) async fn after_report(
     for s in subjects {
         refold(tx, &s, profiles).await?;
     }
-    Ok(())
+    super::vehicles::after_report(tx, d, profiles).await
 }
 
 impl Store {
@@ -195,7 +195,8 @@ impl Store {
         // Wheels with cases already: a rebuild by higher limits may close
         // or remove them.
         sql.push_str(
-            " UNION SELECT subject FROM case_actions UNION SELECT subject FROM cases ORDER BY 1",
+            " UNION SELECT subject FROM case_actions WHERE kind <> 'imbalance'
+             UNION SELECT subject FROM cases WHERE kind <> 'imbalance' ORDER BY 1",
         );
         let subjects: Vec<String> = tx
             .query(&sql, &bounds)
@@ -205,7 +206,40 @@ impl Store {
             .collect::<Result<_, _>>()?;
         drop(tx);
         drop(s);
+        let imbalance = all
+            .iter()
+            .map(|l| lowest(l, CaseKind::Imbalance))
+            .fold(f64::INFINITY, f64::min);
+        let mut s = self.db.session().await?;
+        let mut tx = s.begin_read().await?;
+        let vehicles: Vec<String> = tx
+            .query(
+                "SELECT vehicle_number FROM vehicle_imbalance WHERE imbalance_percent >= ?1
+                 UNION SELECT subject FROM cases WHERE kind = 'imbalance'
+                 UNION SELECT subject FROM case_actions WHERE kind = 'imbalance' ORDER BY 1",
+                args![if imbalance.is_finite() {
+                    imbalance
+                } else {
+                    f64::MAX
+                }],
+            )
+            .await?
+            .iter()
+            .map(|r| r.get(0))
+            .collect::<Result<_, _>>()?;
+        drop(tx);
+        drop(s);
         let mut done = Rebuilt::default();
+        for number in vehicles {
+            let mut s = self.db.session().await?;
+            let mut tx = s.begin().await?;
+            for c in super::vehicles::refold_vehicle(&mut tx, &number, &profiles).await? {
+                done.cases += 1;
+                done.open += u64::from(c.is_open());
+            }
+            tx.commit().await?;
+            done.subjects += 1;
+        }
         for subject in subjects {
             let mut s = self.db.session().await?;
             let mut tx = s.begin().await?;
@@ -356,7 +390,11 @@ pub(super) async fn refold(
     Ok(all)
 }
 
-async fn actions(tx: &mut Tx<'_>, kind: CaseKind, subject: &str) -> Result<Vec<Action>, SqlError> {
+pub(super) async fn actions(
+    tx: &mut Tx<'_>,
+    kind: CaseKind,
+    subject: &str,
+) -> Result<Vec<Action>, SqlError> {
     let rows = tx
         .query(
             "SELECT time_ns, who, action, repair, comment FROM case_actions
@@ -386,7 +424,7 @@ async fn actions(tx: &mut Tx<'_>, kind: CaseKind, subject: &str) -> Result<Vec<A
 /// ID is its kind, subject and opening time: the same on every rebuild
 /// of the same history and on both stores. (A late reading that opens
 /// it earlier, or new limits, give it a new one.)
-async fn replace(
+pub(super) async fn replace(
     tx: &mut Tx<'_>,
     kind: CaseKind,
     subject: &str,

@@ -186,6 +186,16 @@ pub(super) const MIGRATION_5: &str = "CREATE TABLE cases (
         comment TEXT
     );
     CREATE INDEX case_actions_by_subject ON case_actions(kind, subject, time_ns);
+    CREATE TABLE vehicle_imbalance (
+        message_id TEXT NOT NULL,
+        position BIGINT NOT NULL,
+        vehicle_number TEXT NOT NULL,
+        site_id TEXT NOT NULL,
+        time_ns BIGINT NOT NULL,
+        imbalance_percent DOUBLE PRECISION NOT NULL,
+        PRIMARY KEY (message_id, position)
+    );
+    CREATE INDEX vehicle_imbalance_by_number ON vehicle_imbalance(vehicle_number, time_ns);
     CREATE TABLE limits (
         id BIGINT PRIMARY KEY CHECK (id = 1),
         body TEXT NOT NULL,

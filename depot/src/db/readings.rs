@@ -59,6 +59,8 @@ pub(crate) struct VehiclePass {
     pub axle_count: i64,
     pub load_kn: Option<f64>,
     pub mass_t: Option<f64>,
+    /// Left/right imbalance, percent (kept with the vehicle's cases).
+    pub imbalance_percent: Option<f64>,
 }
 
 /// One wheel of one pass.
@@ -152,6 +154,7 @@ pub(crate) fn derive(message: &serde_json::Value) -> Result<Derived, ReportError
             axle_count: v.axle_count,
             load_kn: v.load_kn,
             mass_t: v.mass_t,
+            imbalance_percent: v.imbalance_percent,
         });
     }
     let readings = readings(&r, &vehicles)?;
