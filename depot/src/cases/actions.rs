@@ -1,6 +1,6 @@
 //! People's actions on cases: acknowledge, close, repair.
 
-use super::store::{case_row, current_profiles, refold};
+use super::store::{case_by_id, current_profiles, refold};
 use super::vehicles::refold_vehicle;
 use super::{ActionKind, CaseKind, CaseRow};
 use crate::db::Store;
@@ -133,19 +133,10 @@ impl Store {
             refold(&mut tx, &subject, &profiles).await?;
         }
         // The case keeps its ID (its opening does not move).
-        let after = tx
-            .query_opt(
-                "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
-                     acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns,
-                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit,
-                     predicted_level, predicted_ns, prediction_basis
-                 FROM cases WHERE case_id = ?1",
-                args![&a.case_id],
-            )
-            .await?;
+        let after = case_by_id(&mut tx, &a.case_id).await?;
         tx.commit().await?;
         match after {
-            Some(r) => Ok(Ok(case_row(&r)?)),
+            Some(c) => Ok(Ok(c)),
             None => Ok(Err(ActError::NoSuchCase(a.case_id.clone()))),
         }
     }

@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::CaseRow;
-use super::store::{WHEEL_KINDS, case_row};
+use super::store::{WHEEL_KINDS, case_by_id};
 use crate::db::Store;
 use crate::sql::{SqlError, args};
 
@@ -111,20 +111,9 @@ impl Store {
     ) -> Result<Option<CaseDetail>, SqlError> {
         let mut s = self.db.session().await?;
         let mut tx = s.begin_read().await?;
-        let Some(row) = tx
-            .query_opt(
-                "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
-                     acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns,
-                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit,
-                     predicted_level, predicted_ns, prediction_basis
-                 FROM cases WHERE case_id = ?1",
-                args![case_id],
-            )
-            .await?
-        else {
+        let Some(case) = case_by_id(&mut tx, case_id).await? else {
             return Ok(None);
         };
-        let case = case_row(&row)?;
         let events = tx
             .query(
                 "SELECT time_ns, what, level, who, comment FROM case_events

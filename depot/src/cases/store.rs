@@ -138,7 +138,21 @@ pub(crate) async fn after_report(
     }
     keys.sort_unstable();
     keys.dedup();
-    for chunk in keys.chunks(KEYS_PER_QUERY) {
+    subjects.extend(open_subjects(tx, &keys).await?);
+    for s in subjects {
+        refold(tx, &s, profiles).await?;
+    }
+    super::vehicles::after_report(tx, d, profiles).await
+}
+
+/// The subjects among `subjects` (wheel keys or vehicle numbers) with a
+/// case open: one query per few hundred.
+pub(super) async fn open_subjects(
+    tx: &mut Tx<'_>,
+    subjects: &[&str],
+) -> Result<Vec<String>, SqlError> {
+    let mut open = Vec::new();
+    for chunk in subjects.chunks(KEYS_PER_QUERY) {
         let marks: Vec<String> = (1..=chunk.len()).map(|i| format!("?{i}")).collect();
         let sql = format!(
             "SELECT DISTINCT subject FROM cases WHERE state = 'open' AND subject IN ({})",
@@ -146,13 +160,40 @@ pub(crate) async fn after_report(
         );
         let args: Vec<Value> = chunk.iter().map(|k| Value::from(*k)).collect();
         for row in tx.query(&sql, &args).await? {
-            subjects.insert(row.get(0)?);
+            open.push(row.get(0)?);
         }
     }
-    for s in subjects {
-        refold(tx, &s, profiles).await?;
+    Ok(open)
+}
+
+/// Takes a subject for its fold, on PostgreSQL (ingest, actions,
+/// rebuilds and limits loads alike): each fold of it then sees the last
+/// one's commit, and their cases' rows cannot collide.
+pub(super) async fn lock_subject(tx: &mut Tx<'_>, subject: &str) -> Result<(), SqlError> {
+    if tx.is_postgres() {
+        tx.exec("SELECT pg_advisory_xact_lock(hashtext(?1))", args![subject])
+            .await?;
     }
-    super::vehicles::after_report(tx, d, profiles).await
+    Ok(())
+}
+
+/// The limits of a vehicle by what the store knows of its owner and class.
+pub(super) async fn limits_of<'p>(
+    tx: &mut Tx<'_>,
+    number: &str,
+    profiles: &'p Profiles,
+) -> Result<&'p Limits, SqlError> {
+    let (owner, class): (Option<String>, Option<String>) = match tx
+        .query_opt(
+            "SELECT owner, class FROM vehicles WHERE number = ?1",
+            args![number],
+        )
+        .await?
+    {
+        Some(r) => (r.get(0)?, r.get(1)?),
+        None => (None, None),
+    };
+    Ok(profiles.for_vehicle(number, owner.as_deref(), class.as_deref()))
 }
 
 impl Store {
@@ -265,14 +306,12 @@ impl Store {
         let mut tx = s.begin_read().await?;
         let rows = tx
             .query(
-                "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
-                     acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns,
-                     closed_ns, close_reason, count_l1, count_l2, count_l3, readings, max_value, unit,
-                     predicted_level, predicted_ns, prediction_basis
-                 FROM cases
+                &format!(
+                    "{CASE_SELECT}
                  WHERE (?1 = 0 OR state = 'open') AND (?2 = '' OR kind = ?2)
                      AND (?3 = '' OR vehicle_number = ?3)
-                 ORDER BY opened_ns DESC, case_id",
+                 ORDER BY opened_ns DESC, case_id"
+                ),
                 args![
                     i64::from(open_only),
                     kind.map_or("", CaseKind::as_str),
@@ -282,6 +321,23 @@ impl Store {
             .await?;
         rows.iter().map(case_row).collect()
     }
+}
+
+/// Every column of a case, in [`case_row`]'s order.
+const CASE_SELECT: &str = "SELECT case_id, kind, subject, vehicle_number, state, level, level_name,
+    acknowledged_level, opened_ns, first_exceedance_ns, last_exceedance_ns, closed_ns,
+    close_reason, count_l1, count_l2, count_l3, readings, max_value, unit, predicted_level,
+    predicted_ns, prediction_basis FROM cases";
+
+/// One case by its ID.
+pub(super) async fn case_by_id(
+    tx: &mut Tx<'_>,
+    case_id: &str,
+) -> Result<Option<CaseRow>, SqlError> {
+    let row = tx
+        .query_opt(&format!("{CASE_SELECT} WHERE case_id = ?1"), args![case_id])
+        .await?;
+    row.map(|r| case_row(&r)).transpose()
 }
 
 pub(super) fn case_row(r: &Row) -> Result<CaseRow, SqlError> {
@@ -316,13 +372,7 @@ pub(super) async fn refold(
     subject: &str,
     profiles: &Profiles,
 ) -> Result<Vec<Case>, SqlError> {
-    // One fold of a wheel at a time on PostgreSQL (ingest, actions,
-    // rebuilds, limits loads alike): each then sees the last one's
-    // commit, and their cases' rows cannot collide.
-    if tx.is_postgres() {
-        tx.exec("SELECT pg_advisory_xact_lock(hashtext(?1))", args![subject])
-            .await?;
-    }
+    lock_subject(tx, subject).await?;
     let rows = tx
         .query(
             "SELECT w.time_ns, w.message_id, w.site_id, w.speed_kmh, w.valid, w.vehicle_number,
@@ -338,17 +388,7 @@ pub(super) async fn refold(
         Some(r) => r.get::<Option<String>>(5)?.unwrap_or_default(),
         None => String::new(),
     };
-    let (owner, class): (Option<String>, Option<String>) = match tx
-        .query_opt(
-            "SELECT owner, class FROM vehicles WHERE number = ?1",
-            args![&vehicle],
-        )
-        .await?
-    {
-        Some(r) => (r.get(0)?, r.get(1)?),
-        None => (None, None),
-    };
-    let limits = profiles.for_vehicle(&vehicle, owner.as_deref(), class.as_deref());
+    let limits = limits_of(tx, &vehicle, profiles).await?;
     let mut all = Vec::new();
     for (k, (kind, _)) in WHEEL_KINDS.iter().enumerate() {
         let mut judged = Vec::with_capacity(rows.len());

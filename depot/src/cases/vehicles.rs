@@ -1,16 +1,19 @@
 //! Vehicle cases: a vehicle's left/right imbalance across passes.
 
-use super::store::{actions, replace};
+use super::store::{actions, limits_of, lock_subject, open_subjects, replace};
 use super::{Case, CaseKind, Judged, Profiles, fold};
-use crate::sql::{SqlError, Tx, args};
+use crate::sql::{SqlError, Tx, Value, args};
 
-/// A report's named vehicles' imbalance, kept, and each vehicle whose
-/// imbalance reaches a limit or has a case open folded again.
+/// A report's named vehicles' imbalance, kept (one statement), and each
+/// vehicle whose imbalance reaches a limit or has a case open folded
+/// again.
 pub(super) async fn after_report(
     tx: &mut Tx<'_>,
     d: &crate::db::readings::Derived,
     profiles: &Profiles,
 ) -> Result<(), SqlError> {
+    let mut rows: Vec<Vec<Value>> = Vec::new();
+    let mut numbers: Vec<&str> = Vec::new();
     let mut fold_again = std::collections::BTreeSet::new();
     for v in &d.vehicles {
         let (Some(number), Some((_, t)), Some(imbalance)) =
@@ -18,27 +21,27 @@ pub(super) async fn after_report(
         else {
             continue;
         };
-        tx.exec(
-            "INSERT INTO vehicle_imbalance (message_id, position, vehicle_number, site_id, time_ns,
-                 imbalance_percent) VALUES (?1, ?2, ?3, ?4, ?5, ?6) ON CONFLICT DO NOTHING",
-            args![&d.message_id, v.position, number, &d.site_id, *t, imbalance],
-        )
-        .await?;
+        rows.push(args![&d.message_id, v.position, number, &d.site_id, *t, imbalance].to_vec());
+        numbers.push(number);
         let limits = profiles.for_vehicle(number, v.owner.as_deref(), v.class.as_deref());
-        let open: i64 = tx
-            .scalar(
-                "SELECT COUNT(*) FROM cases WHERE subject = ?1 AND state = 'open'",
-                args![number],
-            )
-            .await?;
-        if open > 0
-            || limits
-                .level(CaseKind::Imbalance, Some(imbalance))
-                .is_some_and(|l| l > 0)
+        if limits
+            .level(CaseKind::Imbalance, Some(imbalance))
+            .is_some_and(|l| l > 0)
         {
             fold_again.insert(number.clone());
         }
     }
+    crate::db::readings::insert_rows(
+        tx,
+        "INSERT INTO vehicle_imbalance (message_id, position, vehicle_number, site_id, time_ns,
+             imbalance_percent) VALUES ",
+        &rows,
+        " ON CONFLICT DO NOTHING",
+    )
+    .await?;
+    numbers.sort_unstable();
+    numbers.dedup();
+    fold_again.extend(open_subjects(tx, &numbers).await?);
     for number in fold_again {
         refold_vehicle(tx, &number, profiles).await?;
     }
@@ -52,21 +55,8 @@ pub(super) async fn refold_vehicle(
     number: &str,
     profiles: &Profiles,
 ) -> Result<Vec<Case>, SqlError> {
-    if tx.is_postgres() {
-        tx.exec("SELECT pg_advisory_xact_lock(hashtext(?1))", args![number])
-            .await?;
-    }
-    let (owner, class): (Option<String>, Option<String>) = match tx
-        .query_opt(
-            "SELECT owner, class FROM vehicles WHERE number = ?1",
-            args![number],
-        )
-        .await?
-    {
-        Some(r) => (r.get(0)?, r.get(1)?),
-        None => (None, None),
-    };
-    let limits = profiles.for_vehicle(number, owner.as_deref(), class.as_deref());
+    lock_subject(tx, number).await?;
+    let limits = limits_of(tx, number, profiles).await?;
     let rows = tx
         .query(
             "SELECT time_ns, message_id, site_id, imbalance_percent FROM vehicle_imbalance

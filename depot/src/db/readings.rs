@@ -365,7 +365,7 @@ const MAX_ARGS: usize = 4096;
 
 /// `head` + `(?1, ?2, …), (…)` + `tail` for every row, in as few
 /// statements as the argument limit allows.
-async fn insert_rows(
+pub(crate) async fn insert_rows(
     tx: &mut Tx<'_>,
     head: &str,
     rows: &[Vec<Value>],
