@@ -5,7 +5,7 @@ use serde::Serialize;
 use wayside_vehicle::{VehicleNumber, VehicleNumberError, WheelKey, WheelKeyError};
 
 use crate::DepotError;
-use crate::db::{Store, StoreUrl};
+use crate::db::StoreUrl;
 use crate::sql::{Row, SqlError, Tx, args};
 
 /// The schema version that holds the wheel readings.
@@ -124,19 +124,12 @@ fn read<T>(
     url: &StoreUrl,
     f: impl for<'t> AsyncFnOnce(&mut Tx<'t>) -> Result<T, SqlError>,
 ) -> Result<T, HistoryError> {
-    let run = async {
-        let mut store = Store::open_for_reading(url, READINGS_VERSION).await?;
-        let r = async {
-            let mut s = store.db.session().await?;
-            let mut tx = s.begin_read().await?;
-            f(&mut tx).await
-        }
-        .await;
-        r.map_err(|e| store.error(e))
-    };
-    crate::sql::block_on(run)
-        .map_err(DepotError::Runtime)?
-        .map_err(HistoryError::Depot)
+    crate::db::with_store(url, Some(READINGS_VERSION), async |store| {
+        let mut s = store.db.session().await?;
+        let mut tx = s.begin_read().await?;
+        f(&mut tx).await
+    })
+    .map_err(HistoryError::Depot)
 }
 
 fn reading(r: &Row) -> Result<WheelReading, SqlError> {

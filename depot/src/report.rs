@@ -3,7 +3,7 @@
 use serde::Serialize;
 
 use crate::DepotError;
-use crate::db::{Store, StoreUrl};
+use crate::db::StoreUrl;
 use crate::sql::{SqlError, Tx, Value, args};
 
 /// One train as the depot received it.
@@ -52,17 +52,11 @@ pub struct DepotReport {
 /// trains per site.
 pub fn report(store: impl Into<StoreUrl>, latest: usize) -> Result<DepotReport, DepotError> {
     let url = store.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open_for_reading(&url, 1).await?;
-        let r = async {
-            let mut s = store.db.session().await?;
-            let mut tx = s.begin_read().await?;
-            summarise(&mut tx, latest).await
-        }
-        .await;
-        r.map_err(|e| store.error(e))
+    crate::db::with_store(&url, Some(1), async |store| {
+        let mut s = store.db.session().await?;
+        let mut tx = s.begin_read().await?;
+        summarise(&mut tx, latest).await
     })
-    .map_err(DepotError::Runtime)?
 }
 
 async fn pairs(tx: &mut Tx<'_>, sql: &str, args: &[Value]) -> Result<Vec<(String, i64)>, SqlError> {

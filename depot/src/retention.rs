@@ -139,10 +139,5 @@ pub fn prune_waveforms(
     now: SystemTime,
 ) -> Result<Pruned, DepotError> {
     let url = store.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open(&url, Duration::ZERO).await?;
-        let r = store.prune(keep, now).await;
-        r.map_err(|e| store.error(e))
-    })
-    .map_err(DepotError::Runtime)?
+    crate::db::with_store(&url, None, async |store| store.prune(keep, now).await)
 }

@@ -27,18 +27,13 @@ pub use store::{CaseRow, Rebuilt};
 pub(crate) use store::{LimitsCache, after_report, current_profiles};
 
 use crate::DepotError;
-use crate::db::{Store, StoreUrl};
+use crate::db::StoreUrl;
 
 /// Folds again, in the store at `store`, the cases of every wheel that
 /// ever reached a limit (`wayside-depot cases rebuild`).
 pub fn rebuild_cases(store: impl Into<StoreUrl>) -> Result<Rebuilt, DepotError> {
     let url = store.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open(&url, std::time::Duration::ZERO).await?;
-        let r = store.rebuild_cases().await;
-        r.map_err(|e| store.error(e))
-    })
-    .map_err(DepotError::Runtime)?
+    crate::db::with_store(&url, None, async |store| store.rebuild_cases().await)
 }
 
 /// A UTC time as the schemas write it (`2026-12-24T10:00:00Z`), in ns.
@@ -50,12 +45,7 @@ pub fn parse_time(text: &str) -> Option<i64> {
 /// `close`, `repair`) and gives the case as it is after.
 pub fn act_on_case(store: impl Into<StoreUrl>, act: &Act) -> Result<CaseRow, ActError> {
     let url = store.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open(&url, std::time::Duration::ZERO).await?;
-        let r = store.act(act).await;
-        r.map_err(|e| ActError::Depot(store.error(e)))?
-    })
-    .map_err(|e| ActError::Depot(DepotError::Runtime(e)))?
+    crate::db::with_store(&url, None, async |store| store.act(act).await)?
 }
 
 /// Loads the limits file `text` into the store (after checking it parses,
@@ -71,23 +61,15 @@ pub fn load_limits(
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as i64);
-    Ok(crate::sql::block_on(async {
-        let mut store = Store::open(&url, std::time::Duration::ZERO).await?;
-        let r = store.load_limits(text, now).await;
-        r.map_err(|e| store.error(e))
-    })
-    .map_err(DepotError::Runtime)??)
+    Ok(crate::db::with_store(&url, None, async |store| {
+        store.load_limits(text, now).await
+    })?)
 }
 
 /// The limits text loaded into the store (`None`: the built-in limits).
 pub fn limits_text(store: impl Into<StoreUrl>) -> Result<Option<String>, DepotError> {
     let url = store.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open_for_reading(&url, 5).await?;
-        let r = store.limits_text().await;
-        r.map_err(|e| store.error(e))
-    })
-    .map_err(DepotError::Runtime)?
+    crate::db::with_store(&url, Some(5), async |store| store.limits_text().await)
 }
 
 /// Each site's bias from the named vehicles weighed at two sites or more
@@ -99,12 +81,9 @@ pub fn site_health(
     until_ns: i64,
 ) -> Result<Vec<sites::SiteBias>, DepotError> {
     let url = store.into();
-    let passes = crate::sql::block_on(async {
-        let mut store = Store::open_for_reading(&url, 3).await?;
-        let r = store.weighings(since_ns, until_ns).await;
-        r.map_err(|e| store.error(e))
-    })
-    .map_err(DepotError::Runtime)??;
+    let passes = crate::db::with_store(&url, Some(3), async |store| {
+        store.weighings(since_ns, until_ns).await
+    })?;
     Ok(sites::site_biases(&passes, 0.01, 50))
 }
 
@@ -118,12 +97,9 @@ pub fn site_subtract(
     b: (i64, i64),
 ) -> Result<Vec<subtract::QpDifference>, DepotError> {
     let url = store.into();
-    let readings = crate::sql::block_on(async {
-        let mut store = Store::open_for_reading(&url, 3).await?;
-        let r = store.qp_readings(site_id, a.0.min(b.0), a.1.max(b.1)).await;
-        r.map_err(|e| store.error(e))
-    })
-    .map_err(DepotError::Runtime)??;
+    let readings = crate::db::with_store(&url, Some(3), async |store| {
+        store.qp_readings(site_id, a.0.min(b.0), a.1.max(b.1)).await
+    })?;
     Ok(subtract::subtract(&readings, a, b))
 }
 
@@ -134,12 +110,9 @@ pub fn case_detail(
     case_id: &str,
 ) -> Result<Option<CaseDetail>, DepotError> {
     let url = store.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open_for_reading(&url, 5).await?;
-        let r = store.case_detail(case_id).await;
-        r.map_err(|e| store.error(e))
+    crate::db::with_store(&url, Some(5), async |store| {
+        store.case_detail(case_id).await
     })
-    .map_err(DepotError::Runtime)?
 }
 
 /// Why limits were not loaded.
@@ -161,12 +134,9 @@ pub fn list_cases(
     vehicle: Option<&str>,
 ) -> Result<Vec<CaseRow>, DepotError> {
     let url = store.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open_for_reading(&url, 5).await?;
-        let r = store.cases(open_only, kind, vehicle).await;
-        r.map_err(|e| store.error(e))
+    crate::db::with_store(&url, Some(5), async |store| {
+        store.cases(open_only, kind, vehicle).await
     })
-    .map_err(DepotError::Runtime)?
 }
 
 use serde::{Deserialize, Serialize};

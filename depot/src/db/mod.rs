@@ -528,6 +528,26 @@ async fn insert_pass(tx: &mut Tx<'_>, id: &str, a: &Checked, now: i64) -> Result
     Ok(())
 }
 
+/// Runs `work` on the store at `url` on a runtime of its own (the
+/// commands are not async): opened for writing, its schema made or
+/// upgraded, with `min_version` `None`; else read-only, refused below
+/// schema `min_version`.
+pub(crate) fn with_store<T>(
+    url: &StoreUrl,
+    min_version: Option<i64>,
+    work: impl AsyncFnOnce(&mut Store) -> Result<T, SqlError>,
+) -> Result<T, DepotError> {
+    crate::sql::block_on(async {
+        let mut store = match min_version {
+            None => Store::open(url, Duration::ZERO).await?,
+            Some(v) => Store::open_for_reading(url, v).await?,
+        };
+        let r = work(&mut store).await;
+        r.map_err(|e| store.error(e))
+    })
+    .map_err(DepotError::Runtime)?
+}
+
 /// The stored waveform file of a site's pass, if one came.
 pub fn waveform_of_pass(
     store: impl Into<StoreUrl>,
@@ -535,12 +555,9 @@ pub fn waveform_of_pass(
     pass_id: &str,
 ) -> Result<Option<Vec<u8>>, DepotError> {
     let url = store.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open_for_reading(&url, 2).await?;
-        let r = store.waveform_of_pass(site_id, pass_id).await;
-        r.map_err(|e| store.error(e))
+    with_store(&url, Some(2), async |store| {
+        store.waveform_of_pass(site_id, pass_id).await
     })
-    .map_err(DepotError::Runtime)?
 }
 
 impl Store {
