@@ -422,8 +422,7 @@ pub fn subtract_text(groups: &Vec<crate::cases::subtract::QpDifference>) -> Stri
             text(g.class.as_deref()),
             text(g.direction.as_deref()),
             g.rail,
-            g.axle_in_vehicle
-                .map_or_else(|| "-".into(), |a| a.to_string()),
+            g.running_axle.map_or_else(|| "-".into(), |a| a.to_string()),
             g.n_a,
             g.mean_a,
             g.n_b,
@@ -439,7 +438,7 @@ pub fn subtract_text(groups: &Vec<crate::cases::subtract::QpDifference>) -> Stri
 #[allow(clippy::ptr_arg)]
 pub fn subtract_csv(groups: &Vec<crate::cases::subtract::QpDifference>) -> String {
     let mut out =
-        String::from("class,direction,rail,axle_in_vehicle,n_a,mean_a,n_b,mean_b,difference,se\n");
+        String::from("class,direction,rail,running_axle,n_a,mean_a,n_b,mean_b,difference,se\n");
     for g in groups {
         csv_line(
             &mut out,
@@ -447,7 +446,7 @@ pub fn subtract_csv(groups: &Vec<crate::cases::subtract::QpDifference>) -> Strin
                 g.class.clone(),
                 g.direction.clone(),
                 some(&g.rail),
-                g.axle_in_vehicle.map(|a| a.to_string()),
+                g.running_axle.map(|a| a.to_string()),
                 some(g.n_a),
                 some(g.mean_a),
                 some(g.n_b),

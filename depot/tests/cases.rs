@@ -316,8 +316,9 @@ fn the_temporal_subtraction_shows_the_qp_drop_on_both_stores() {
             let mut r = at_time(train_report(2), &message_id(0x51, d), &start, 40);
             r["pass_id"] = Value::from(message_id(0x52, d));
             r["site_id"] = Value::from("C01");
-            // axles[1] is axle 1 of the wagon; wheels[0] its right wheel,
-            // on rail A.
+            // axles[1] is axle 1 of the wagon, the second over the site
+            // (the wagon runs B end first); wheels[0] its right wheel, on
+            // rail A.
             let qp = if d < 10 { 0.50 } else { 0.32 } + 0.01 * (d % 3) as f64;
             r["axles"][1]["wheels"][0]["derailment_coefficient"] = Value::from(qp);
             assert!(store_message(store, "wayside/C01/pass", &r));
@@ -328,8 +329,8 @@ fn the_temporal_subtraction_shows_the_qp_drop_on_both_stores() {
         let d = site_subtract(store, "C01", a, b).expect("subtract");
         assert_eq!(d.len(), 4, "{store}: two axles on two rails");
         assert_eq!(
-            (d[0].rail.as_str(), d[0].axle_in_vehicle),
-            ("A", Some(1)),
+            (d[0].rail.as_str(), d[0].running_axle),
+            ("A", Some(2)),
             "{d:?}"
         );
         assert!((d[0].difference + 0.18).abs() < 0.01, "{d:?}");

@@ -4,6 +4,8 @@
 mod cases;
 /// `wayside-depot` on the command line.
 mod cli;
+/// A month of a fleet over a network, against the simulator's truth.
+mod fleet;
 /// Wheel and vehicle histories across passes and sites.
 mod history;
 /// The PostgreSQL store against a private server.

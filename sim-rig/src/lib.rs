@@ -40,6 +40,7 @@
 //! ```
 
 pub mod contact;
+pub mod fleet;
 mod generate;
 mod live;
 mod motion;

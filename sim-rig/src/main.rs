@@ -93,6 +93,18 @@ enum Command {
         #[arg(long, default_value_t = 16)]
         tracks: u64,
     },
+    /// Make a fleet's train reports over a network for many days
+    /// (`scenarios/fleet/*.toml`): `reports.jsonl`, one train report v2 a
+    /// line in time order, as the sites would uplink them, and
+    /// `truth.json`, the degradations injected and what was reported of
+    /// them.
+    Fleet {
+        #[arg(long)]
+        plan: PathBuf,
+        /// The folder to write into (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// List the scenarios in a folder with their purpose.
     List {
         #[arg(default_value = "scenarios")]
@@ -164,6 +176,42 @@ fn day(
         day.trains.len(),
         out.display(),
         roster.display()
+    );
+    Ok(())
+}
+
+/// `sim-rig fleet`: the fleet's reports and truth, with the rate.
+fn fleet(plan: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let plan_text = wayside_sim_rig::fleet::FleetPlan::from_file(plan)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let path = out.join("reports.jsonl");
+    let file = std::fs::File::create(&path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = BufWriter::new(file);
+    let started = std::time::Instant::now();
+    let truth = wayside_sim_rig::fleet::generate(&plan_text, |r| {
+        serde_json::to_writer(&mut w, r).map_err(std::io::Error::other)?;
+        w.write_all(b"\n")
+    })?;
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let took = started.elapsed().as_secs_f64();
+    let truth_path = out.join("truth.json");
+    std::fs::write(&truth_path, serde_json::to_string_pretty(&truth)?)
+        .with_context(|| format!("cannot write {}", truth_path.display()))?;
+    println!(
+        "{}: {} days, {} vehicles, {} reports, {} vehicle passes, {} wheel readings, \
+         {} defects -> {} ({took:.1} s, {:.0} reports/s)",
+        plan.display(),
+        truth.days,
+        truth.vehicles.len(),
+        truth.reports,
+        truth.vehicle_passes,
+        truth.wheel_readings,
+        truth.defects.len(),
+        out.display(),
+        truth.reports as f64 / took.max(1e-9)
     );
     Ok(())
 }
@@ -302,6 +350,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Day { plan, out, site } => day(&plan, &out, site.as_deref()),
+        Command::Fleet { plan, out } => fleet(&plan, &out),
         Command::SiteDesign {
             site,
             speeds,

@@ -13,6 +13,9 @@ pub struct Judged {
     pub message_id: String,
     pub site_id: String,
     pub value: Option<f64>,
+    /// The static load under a peak (an impact's reading), which the
+    /// value is the increment on.
+    pub base: Option<f64>,
     pub level: Option<u8>,
 }
 
@@ -81,6 +84,9 @@ pub struct Case {
     /// while it was open.
     pub readings: Vec<(i64, String, u8)>,
     pub events: Vec<CaseEvent>,
+    /// The sites of its exceedances.
+    #[serde(skip)]
+    pub exceeded_at: std::collections::BTreeSet<String>,
 }
 
 impl Case {
@@ -102,6 +108,7 @@ impl Case {
             last_value: None,
             readings: Vec::new(),
             events: vec![event(r.time_ns, "opened", level)],
+            exceeded_at: std::collections::BTreeSet::new(),
         }
     }
 
@@ -120,6 +127,7 @@ impl Case {
         }
         self.last_exceedance_ns = r.time_ns;
         self.clean_run = 0;
+        self.exceeded_at.insert(r.site_id.clone());
         self.note(r, level);
     }
 
@@ -210,6 +218,10 @@ pub fn fold(
             }
             (Step::Reading(r), Some(c)) => match r.level {
                 Some(level @ 1..) => c.exceed(r, level),
+                // Q/P is the site's as much as the wheel's (a curve's
+                // flanging wheels against a tangent's): only a site that
+                // saw the exceedance can see it gone.
+                Some(0) if kind == CaseKind::HighQp && !c.exceeded_at.contains(&r.site_id) => {}
                 Some(0) => {
                     c.clean_run += 1;
                     c.note(r, 0);

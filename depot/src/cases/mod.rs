@@ -207,7 +207,8 @@ pub struct Limits {
     pub imbalance_percent: Vec<Option<f64>>,
     /// Below this speed impact readings are not judged (unreliable).
     pub impact_min_speed_kmh: f64,
-    /// Consecutive clean readings that close an open case.
+    /// Consecutive clean readings that close an open case (of Q/P: from
+    /// the sites where it exceeded).
     pub clean_passes_to_close: u32,
     /// A box that warms this way is an advisory case before any reading
     /// reaches a limit.
@@ -281,20 +282,66 @@ pub fn mark_trends(judged: &mut [Judged], limits: &Limits) {
     }
 }
 
+/// How far before a case opened its prediction looks: a defect grows
+/// before it first reaches a limit.
+pub const PREDICTION_LOOKBACK_NS: i64 = 7 * 86_400_000_000_000;
+
+/// Each of a subject's cases' prediction ([`predict`]), from its readings
+/// since [`PREDICTION_LOOKBACK_NS`] before it opened, but not from before
+/// the last repair.
+pub fn predictions(
+    cases: &[Case],
+    judged: &[Judged],
+    limits: &Limits,
+) -> Vec<Option<(u8, i64, String)>> {
+    cases
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let repaired = cases[..i]
+                .iter()
+                .filter(|p| p.close_reason == Some(CloseReason::Repair))
+                .filter_map(|p| p.closed_ns)
+                .max();
+            let since = (c.opened_ns - PREDICTION_LOOKBACK_NS).max(repaired.unwrap_or(i64::MIN));
+            predict(c, judged, limits, since)
+        })
+        .collect()
+}
+
 /// When an open case's readings, if they go on as they have, reach the
 /// next level: a Theil–Sen line through the daily highest readings since
-/// it opened (at least 3 days, rising significantly). The level, the
-/// time, and what it rests on.
-pub fn predict(case: &Case, judged: &[Judged], limits: &Limits) -> Option<(u8, i64, String)> {
+/// `since_ns` (at least 3 days, rising significantly; of a peak over a
+/// static load, its increment). The level, the time, and what it rests
+/// on.
+pub fn predict(
+    case: &Case,
+    judged: &[Judged],
+    limits: &Limits,
+    since_ns: i64,
+) -> Option<(u8, i64, String)> {
     if !case.is_open() || case.level >= 3 {
         return None;
     }
     let next = case.level + 1;
     let limit = limits.limit(case.kind, next)?;
-    let points: Vec<(i64, f64)> = judged
+    let window: Vec<&Judged> = judged
         .iter()
-        .filter(|r| r.level.is_some() && r.time_ns >= case.opened_ns)
-        .filter_map(|r| Some((r.time_ns, r.value?)))
+        .filter(|r| r.level.is_some() && r.time_ns >= since_ns)
+        .collect();
+    // A peak is the static load and the defect's increment on it: the
+    // increment grows with the defect, the load goes with the day's
+    // cargo. Fit the increment; cross at a heavy day's load (the 90th
+    // percentile of the window's).
+    let mut bases: Vec<f64> = window.iter().filter_map(|r| r.base).collect();
+    bases.sort_by(f64::total_cmp);
+    let base = bases.get(bases.len() * 9 / 10).copied();
+    let points: Vec<(i64, f64)> = window
+        .iter()
+        .filter_map(|r| {
+            let under = if base.is_some() { r.base? } else { 0.0 };
+            Some((r.time_ns, r.value? - under))
+        })
         .collect();
     let days = trend::daily_maxima(&points);
     let f = trend::fit(&days)?;
@@ -302,14 +349,19 @@ pub fn predict(case: &Case, judged: &[Judged], limits: &Limits) -> Option<(u8, i
         return None;
     }
     let last = days.iter().map(|d| d.0).max()?;
-    let t = f.crossing(limit, last)?;
-    let basis = format!(
-        "Theil-Sen over {} daily maxima, {:+.2} {}/day, to {limit} {}",
-        f.n,
-        f.per_day,
-        case.kind.unit(),
-        case.kind.unit()
-    );
+    let t = f.crossing(limit - base.unwrap_or(0.0), last)?;
+    let unit = case.kind.unit();
+    let basis = match base {
+        Some(b) => format!(
+            "Theil-Sen over {} daily maxima of the increment over static load, \
+             {:+.2} {unit}/day, to {limit} {unit} at a static load of {b:.1} {unit}",
+            f.n, f.per_day
+        ),
+        None => format!(
+            "Theil-Sen over {} daily maxima, {:+.2} {unit}/day, to {limit} {unit}",
+            f.n, f.per_day
+        ),
+    };
     Some((next, t, basis))
 }
 

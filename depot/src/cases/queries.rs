@@ -51,8 +51,14 @@ impl Store {
         let mut tx = s.begin_read().await?;
         let rows = tx
             .query(
-                "SELECT w.time_ns, v.class, w.direction, w.rail, w.axle_in_vehicle, w.qp
+                "SELECT w.time_ns, v.class, w.direction, w.rail,
+                     CASE WHEN w.orientation = 'b_leading'
+                         THEN p.axle_count + 1 - w.axle_in_vehicle
+                         ELSE w.axle_in_vehicle END,
+                     w.qp
                  FROM wheel_readings w LEFT JOIN vehicles v ON v.number = w.vehicle_number
+                 LEFT JOIN vehicle_passes p
+                     ON p.message_id = w.message_id AND p.position = w.vehicle_position
                  WHERE w.site_id = ?1 AND w.time_ns >= ?2 AND w.time_ns < ?3
                      AND w.valid AND w.qp IS NOT NULL",
                 args![site_id, since_ns, until_ns],
@@ -65,7 +71,7 @@ impl Store {
                     class: r.get(1)?,
                     direction: r.get(2)?,
                     rail: r.get(3)?,
-                    axle_in_vehicle: r.get(4)?,
+                    running_axle: r.get(4)?,
                     qp: r.get(5)?,
                 })
             })

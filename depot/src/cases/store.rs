@@ -406,6 +406,11 @@ pub(super) async fn refold(
                 message_id: r.get(1)?,
                 site_id: r.get(2)?,
                 value,
+                base: if *kind == CaseKind::WheelImpact {
+                    r.get(9)?
+                } else {
+                    None
+                },
                 level,
             });
         }
@@ -420,10 +425,7 @@ pub(super) async fn refold(
             &actions,
             limits.clean_passes_to_close,
         );
-        let predictions: Vec<_> = cases
-            .iter()
-            .map(|c| super::predict(c, &judged, limits))
-            .collect();
+        let predictions = super::predictions(&cases, &judged, limits);
         replace(tx, *kind, subject, &vehicle, &cases, &predictions).await?;
         all.extend(cases);
     }

@@ -1,6 +1,7 @@
 //! Temporal subtraction: a site's Q/P in one period against another, by
 //! the groups whose Q/P is comparable (vehicle class, direction, rail,
-//! axle of the vehicle), so that a change at the site (lubrication, a
+//! axle's place in the vehicle as it runs: the leading axle of a bogie
+//! flanges, the trailing one does not), so that a change at the site (lubrication, a
 //! rail ground, a curve re-aligned) shows as a difference, and the mix
 //! of traffic does not.
 
@@ -15,7 +16,9 @@ pub struct QpReading {
     pub class: Option<String>,
     pub direction: Option<String>,
     pub rail: String,
-    pub axle_in_vehicle: Option<i64>,
+    /// The axle's place in its vehicle in the direction of travel (1 =
+    /// the leading axle), where the vehicle is named.
+    pub running_axle: Option<i64>,
     pub qp: f64,
 }
 
@@ -25,7 +28,7 @@ pub struct QpDifference {
     pub class: Option<String>,
     pub direction: Option<String>,
     pub rail: String,
-    pub axle_in_vehicle: Option<i64>,
+    pub running_axle: Option<i64>,
     pub n_a: usize,
     pub mean_a: f64,
     pub n_b: usize,
@@ -58,7 +61,7 @@ pub fn subtract(readings: &[QpReading], a: (i64, i64), b: (i64, i64)) -> Vec<QpD
             r.class.clone(),
             r.direction.clone(),
             r.rail.clone(),
-            r.axle_in_vehicle,
+            r.running_axle,
         );
         let within = |p: (i64, i64)| r.time_ns >= p.0 && r.time_ns < p.1;
         let g = groups.entry(key).or_default();
@@ -72,14 +75,14 @@ pub fn subtract(readings: &[QpReading], a: (i64, i64), b: (i64, i64)) -> Vec<QpD
     let mut out: Vec<QpDifference> = groups
         .into_iter()
         .filter(|(_, (va, vb))| !va.is_empty() && !vb.is_empty())
-        .map(|((class, direction, rail, axle_in_vehicle), (va, vb))| {
+        .map(|((class, direction, rail, running_axle), (va, vb))| {
             let (ma, sa) = mean_var(&va);
             let (mb, sb) = mean_var(&vb);
             QpDifference {
                 class,
                 direction,
                 rail,
-                axle_in_vehicle,
+                running_axle,
                 n_a: va.len(),
                 mean_a: ma,
                 n_b: vb.len(),

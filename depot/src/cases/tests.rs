@@ -12,6 +12,7 @@ fn judged(day: f64, value: f64, limits: &Limits) -> Judged {
         message_id: format!("m{time_ns:020}"),
         site_id: "K12".into(),
         value: Some(value),
+        base: None,
         level: limits.level(CaseKind::WheelImpact, Some(value)),
     }
 }
@@ -170,6 +171,46 @@ fn readings_that_cannot_be_judged_are_neither_clean_nor_exceedances() {
 }
 
 #[test]
+fn a_high_qp_case_closes_only_on_clean_readings_from_a_site_that_saw_it() {
+    // A bogie that will not turn reads high in the curve at C and clean
+    // on the tangents at A and B: those prove nothing.
+    let l = Limits::default();
+    let reading = |day: f64, site: &str, qp: f64| Judged {
+        site_id: site.into(),
+        level: l.level(CaseKind::HighQp, Some(qp)),
+        ..judged(day, qp, &l)
+    };
+    let mut h = vec![reading(0.0, "C", 0.65)];
+    for d in 1..=8 {
+        h.push(reading(
+            f64::from(d),
+            if d % 2 == 0 { "A" } else { "B" },
+            0.05,
+        ));
+    }
+    let cases = fold(CaseKind::HighQp, "w", &h, &[], 5);
+    assert_eq!(cases.len(), 1);
+    assert!(cases[0].is_open(), "eight tangent passes close nothing");
+    for d in 9..=13 {
+        h.push(reading(f64::from(d), "C", 0.35));
+    }
+    let cases = fold(CaseKind::HighQp, "w", &h, &[], 5);
+    assert_eq!(cases[0].close_reason, Some(CloseReason::CleanPasses));
+    assert_eq!(cases[0].closed_ns, Some(13 * DAY));
+    // An impact is the wheel's wherever it is read.
+    let impacts: Vec<Judged> = [(0.0, "C", 260.0), (1.0, "A", 90.0)]
+        .into_iter()
+        .chain((2..6).map(|d| (f64::from(d), "B", 90.0)))
+        .map(|(d, site, v)| Judged {
+            site_id: site.into(),
+            ..judged(d, v, &l)
+        })
+        .collect();
+    let cases = fold(CaseKind::WheelImpact, "w", &impacts, &[], 5);
+    assert_eq!(cases[0].close_reason, Some(CloseReason::CleanPasses));
+}
+
+#[test]
 fn theil_sen_finds_the_rise_through_missed_hits() {
     // 10 kN a day from 100 kN, and two days where the flat was missed.
     let mut p: Vec<(i64, f64)> = (0..12)
@@ -262,6 +303,7 @@ fn a_warming_bearing_opens_an_advisory_case_before_any_reading_trips() {
                 message_id: format!("m{i:03}"),
                 site_id: "K12".into(),
                 value: Some(value),
+                base: None,
                 level: l.level(CaseKind::HotBearing, Some(value)),
             }
         })
@@ -290,6 +332,7 @@ fn a_warming_bearing_opens_an_advisory_case_before_any_reading_trips() {
             message_id: format!("s{i:03}"),
             site_id: "K12".into(),
             value: Some(30.0 + f64::from(i % 5)),
+            base: None,
             level: Some(0),
         })
         .collect();
@@ -313,7 +356,8 @@ fn a_growing_flat_is_predicted_to_reach_the_next_level_a_week_ahead() {
         .collect();
     let cases = fold(CaseKind::WheelImpact, "w", &readings, &[], 5);
     assert_eq!(cases.len(), 1);
-    let (level, t, basis) = predict(&cases[0], &readings, &l).expect("a prediction");
+    let (level, t, basis) =
+        predict(&cases[0], &readings, &l, cases[0].opened_ns).expect("a prediction");
     assert_eq!(level, 2);
     let days = t as f64 / DAY as f64;
     // Six days of readings, about a week before the crossing.
@@ -325,7 +369,7 @@ fn a_growing_flat_is_predicted_to_reach_the_next_level_a_week_ahead() {
     // A closed case predicts nothing.
     let mut closed = cases[0].clone();
     closed.closed_ns = Some(7 * DAY);
-    assert!(predict(&closed, &readings, &l).is_none());
+    assert!(predict(&closed, &readings, &l, closed.opened_ns).is_none());
 }
 
 #[test]
@@ -467,7 +511,7 @@ fn lubrication_shows_as_its_qp_drop_in_the_temporal_subtraction() {
                         class: Some("emu".into()),
                         direction: Some("increasing".into()),
                         rail: rail.into(),
-                        axle_in_vehicle: Some(axle),
+                        running_axle: Some(axle),
                         qp: base + lubricated + 0.03 * (rng.random::<f64>() - 0.5) * 3.46,
                     });
                 }
@@ -477,7 +521,7 @@ fn lubrication_shows_as_its_qp_drop_in_the_temporal_subtraction() {
     let d = subtract(&readings, (0, 15 * DAY), (15 * DAY, 30 * DAY));
     assert_eq!(d.len(), 8, "four axles on two rails");
     let top = &d[0];
-    assert_eq!((top.rail.as_str(), top.axle_in_vehicle), ("A", Some(1)));
+    assert_eq!((top.rail.as_str(), top.running_axle), ("A", Some(1)));
     assert!((top.difference + 0.18).abs() < 0.05, "{top:?}");
     assert!(top.se < 0.01);
     assert!(d[1..].iter().all(|g| g.difference.abs() < 0.02), "{d:?}");

@@ -72,6 +72,7 @@ pub(super) async fn refold_vehicle(
             message_id: r.get(1)?,
             site_id: r.get(2)?,
             value,
+            base: None,
             level: limits.level(CaseKind::Imbalance, value),
         });
     }
@@ -84,10 +85,7 @@ pub(super) async fn refold_vehicle(
         &actions,
         limits.clean_passes_to_close,
     );
-    let predictions: Vec<_> = cases
-        .iter()
-        .map(|c| super::predict(c, &judged, limits))
-        .collect();
+    let predictions = super::predictions(&cases, &judged, limits);
     replace(tx, kind, number, number, &cases, &predictions).await?;
     Ok(cases)
 }

@@ -35,6 +35,56 @@ pub fn store_message(db: impl Into<StoreUrl>, topic: &str, message: &Value) -> b
     .expect("a runtime")
 }
 
+/// A store kept open for many messages, as one consumer holds it: for
+/// tests that store thousands (the fleet) without a broker.
+#[allow(missing_debug_implementations)]
+pub struct Ingest {
+    runtime: tokio::runtime::Runtime,
+    store: Store,
+    validator: Validator,
+    prefix: String,
+}
+
+impl Ingest {
+    /// Opens (and makes) the store at `db`.
+    pub fn open(db: impl Into<StoreUrl>) -> Ingest {
+        let url = db.into();
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .expect("a runtime");
+        let store = runtime
+            .block_on(Store::open(&url, std::time::Duration::ZERO))
+            .expect("open the depot's store");
+        Ingest {
+            runtime,
+            store,
+            validator: Validator::new().expect("schemas"),
+            prefix: wayside_messages::DEFAULT_TOPIC_PREFIX.to_string(),
+        }
+    }
+
+    /// Checks and stores a site's train report as the consumer does; true
+    /// if it was new. Panics, naming why, on one the consumer would reject.
+    pub fn train_report(&mut self, report: &wayside_messages::TrainReport) -> bool {
+        let text = serde_json::to_string(report).expect("json");
+        let topic = wayside_messages::topic(
+            &self.prefix,
+            &report.site_id,
+            wayside_messages::TopicKind::Pass,
+        );
+        let checked = self
+            .validator
+            .check(&topic, text.as_bytes(), crate::DEFAULT_MAX_MESSAGE_BYTES)
+            .unwrap_or_else(|r| panic!("{topic}: rejected: {} {}", r.reason, r.detail));
+        let stored = self
+            .runtime
+            .block_on(self.store.store(&topic, &checked, &text))
+            .unwrap_or_else(|e| panic!("{topic}: not stored: {e}"));
+        stored == Stored::New
+    }
+}
+
 /// Stores a waveform file into `db` as the consumer does; true if new.
 pub fn store_waveform_file(db: impl Into<StoreUrl>, w: &Waveform) -> bool {
     let bytes = w.to_arrow_ipc().expect("arrow");

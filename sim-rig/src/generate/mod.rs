@@ -37,6 +37,7 @@ pub use generation::{generate, generate_into};
 pub use site_model::SiteModel;
 pub use tag_wire::{TagFrameFields, TagWire, TagWireError, decode_tag_frame, encode_tag_frame};
 pub use tags::{TAG_FROM_END_M, TAG_MOUNTING};
+pub(crate) use train::Curving;
 pub use truth::{
     TrainTruth, Truth, TruthAxle, TruthContact, TruthFlat, TruthTagRead, TruthTrain, TruthVehicle,
     TruthWheel,

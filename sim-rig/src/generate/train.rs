@@ -220,8 +220,8 @@ fn ride_vehicle(
     Ok(out)
 }
 
-/// Quasi-static curving of one axle.
-struct Curving<'a> {
+/// Quasi-static curving of one axle (the fleet simulator's too).
+pub(crate) struct Curving<'a> {
     curve: &'a Curve,
     /// The rail under the train's left wheels.
     left_rail: Rail,
@@ -233,7 +233,17 @@ struct Curving<'a> {
 
 impl<'a> Curving<'a> {
     fn new(curve: &'a Curve, site: &SiteConfig, left_rail: Rail, speed_mps: f64) -> Self {
-        let contact_base = site.track.gauge_m + 0.07;
+        Curving::with_gauge(curve, site.track.gauge_m, left_rail, speed_mps)
+    }
+
+    /// On track of gauge `gauge_m`, the train's left wheels over `left_rail`.
+    pub(crate) fn with_gauge(
+        curve: &'a Curve,
+        gauge_m: f64,
+        left_rail: Rail,
+        speed_mps: f64,
+    ) -> Self {
+        let contact_base = gauge_m + 0.07;
         let a_ny = speed_mps * speed_mps / curve.radius_m
             - STANDARD_GRAVITY * (curve.cant_mm / 1000.0) / contact_base;
         Curving {
@@ -246,7 +256,7 @@ impl<'a> Curving<'a> {
 
     /// Moves load to the outer wheel and puts the net lateral force on the
     /// flanges, on `[left, right]` wheel forces in N.
-    fn apply(&self, leading: bool, loads_n: &mut [f64; 2], lateral_n: &mut [f64; 2]) {
+    pub(crate) fn apply(&self, leading: bool, loads_n: &mut [f64; 2], lateral_n: &mut [f64; 2]) {
         let c = self.curve;
         let a_ny = self.a_ny;
         let w = loads_n[0] + loads_n[1];

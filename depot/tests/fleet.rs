@@ -1,0 +1,435 @@
+//! Condition monitoring against the fleet simulator's truth (issue #26):
+//! a month of a network of 8 sites and 212 named vehicles, one of each
+//! degradation injected, stored report by report as the consumer stores
+//! them, on SQLite and on PostgreSQL. Every defect must open the right
+//! case on the right wheel, bearing or vehicle, no healthy vehicle any;
+//! the bearing's trend must open before its absolute limit trips, the
+//! flat's crossing be predicted a week ahead, the drifting site be
+//! flagged and the lubrication show in the temporal subtraction.
+
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+
+use wayside_depot::StoreUrl;
+use wayside_depot::cases::{
+    self, Act, ActionKind, CaseKind, CaseRow, act_on_case, list_cases, load_limits, site_health,
+    site_subtract,
+};
+use wayside_depot::testing::{Ingest, PgServer};
+use wayside_sim_rig::fleet::{DefectTruth, FleetPlan, FleetTruth, generate};
+
+const DAY: i64 = 86_400_000_000_000;
+
+fn scenario(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios/fleet")
+        .join(name)
+}
+
+fn plan() -> FleetPlan {
+    FleetPlan::from_file(&scenario("network-30d.toml")).expect("the fleet plan")
+}
+
+fn defect<'a>(truth: &'a FleetTruth, kind: &str) -> &'a DefectTruth {
+    truth
+        .defects
+        .iter()
+        .find(|d| d.kind == kind)
+        .unwrap_or_else(|| panic!("the plan injects a {kind}"))
+}
+
+/// The time of the first reported reading of `d` that `hit` picks.
+fn first(d: &DefectTruth, hit: impl Fn(&(i64, f64, f64)) -> bool) -> i64 {
+    d.readings
+        .iter()
+        .find(|r| hit(r))
+        .unwrap_or_else(|| panic!("{}: no reading reaches the limit", d.kind))
+        .0
+}
+
+/// A person's repair, recorded when the sites' reports reach its time.
+struct Repair {
+    time_ns: i64,
+    kind: CaseKind,
+    vehicle: String,
+    subject: Option<String>,
+    repair: &'static str,
+}
+
+/// What was seen while the reports went in.
+struct Seen {
+    /// The flat's case a week before its true crossing of 356 kN.
+    flat_ahead: Option<CaseRow>,
+    repairs: Vec<CaseRow>,
+    seconds: f64,
+}
+
+fn repairs(truth: &FleetTruth) -> Vec<Repair> {
+    let flat = defect(truth, "flat");
+    let bearing = defect(truth, "warm_bearing");
+    let bogie = defect(truth, "stiff_bogie");
+    let mut r = vec![
+        Repair {
+            time_ns: flat.until_ns.expect("changed"),
+            kind: CaseKind::WheelImpact,
+            vehicle: flat.vehicle_number.clone(),
+            subject: flat.wheel_key.clone(),
+            repair: "wheel_change",
+        },
+        Repair {
+            time_ns: bearing.until_ns.expect("changed"),
+            kind: CaseKind::HotBearing,
+            vehicle: bearing.vehicle_number.clone(),
+            subject: bearing.wheel_key.clone(),
+            repair: "bearing_change",
+        },
+        Repair {
+            time_ns: bogie.until_ns.expect("repaired"),
+            kind: CaseKind::HighQp,
+            vehicle: bogie.vehicle_number.clone(),
+            subject: None,
+            repair: "bogie_repair",
+        },
+    ];
+    r.sort_by_key(|r| r.time_ns);
+    r
+}
+
+/// Records `r` on every open case it ends, as the depot's staff would.
+fn record(store: &StoreUrl, r: &Repair) -> Vec<CaseRow> {
+    let open = list_cases(store, true, Some(r.kind), Some(&r.vehicle)).expect("cases");
+    open.iter()
+        .filter(|c| r.subject.as_ref().is_none_or(|s| *s == c.subject))
+        .map(|c| {
+            let act = Act {
+                case_id: c.case_id.clone(),
+                who: "depot fitter".into(),
+                kind: ActionKind::Repair(r.repair.into()),
+                comment: Some("from the fleet's truth".into()),
+                time_ns: r.time_ns,
+                recorded_ns: r.time_ns + 3_600_000_000_000,
+            };
+            act_on_case(store, &act).unwrap_or_else(|e| panic!("{store}: {e}"))
+        })
+        .collect()
+}
+
+/// Stores every report of the plan into `store` in time order, with the
+/// repairs at their times, and the flat's case a week before it crosses.
+fn feed(store: &StoreUrl, plan: &FleetPlan, truth: &FleetTruth) -> Seen {
+    let limits = scenario("limits.toml");
+    let text = std::fs::read_to_string(&limits).expect("the limits file");
+    load_limits(store, &text, &limits).expect("limits loaded");
+    let ahead = first(defect(truth, "flat"), |r| r.1 >= 356.0) - 7 * DAY;
+    let flat_key = defect(truth, "flat").wheel_key.clone();
+    let mut pending = repairs(truth).into_iter().peekable();
+    let mut seen = Seen {
+        flat_ahead: None,
+        repairs: Vec::new(),
+        seconds: 0.0,
+    };
+    let mut ingest = Ingest::open(store.clone());
+    let started = std::time::Instant::now();
+    generate(plan, |r| {
+        let t = cases::parse_time(r.start_time.as_deref().expect("a start")).expect("a time");
+        while let Some(rep) = pending.next_if(|p| p.time_ns <= t) {
+            seen.repairs.extend(record(store, &rep));
+        }
+        if seen.flat_ahead.is_none() && t >= ahead {
+            let open = list_cases(store, true, Some(CaseKind::WheelImpact), None).expect("cases");
+            seen.flat_ahead = open
+                .into_iter()
+                .find(|c| Some(&c.subject) == flat_key.as_ref());
+        }
+        assert!(
+            ingest.train_report(r),
+            "{store}: {} stored twice",
+            r.message_id
+        );
+        Ok::<(), std::convert::Infallible>(())
+    })
+    .expect("the fleet");
+    seen.seconds = started.elapsed().as_secs_f64();
+    seen
+}
+
+/// Every injected defect's case, on its wheel, bearing or vehicle, and
+/// none on a healthy vehicle.
+fn check_cases(store: &StoreUrl, truth: &FleetTruth, seen: &Seen) -> Vec<CaseRow> {
+    let all = list_cases(store, false, None, None).expect("cases");
+    let sick: BTreeSet<&str> = truth
+        .defects
+        .iter()
+        .map(|d| d.vehicle_number.as_str())
+        .collect();
+    let false_cases: Vec<&CaseRow> = all
+        .iter()
+        .filter(|c| !sick.contains(c.vehicle_number.as_str()))
+        .collect();
+    assert!(
+        false_cases.is_empty(),
+        "{store}: cases on healthy vehicles: {false_cases:#?}"
+    );
+    let of = |kind: CaseKind, vehicle: &str| -> Vec<&CaseRow> {
+        all.iter()
+            .filter(|c| c.kind == kind.as_str() && c.vehicle_number == vehicle)
+            .collect()
+    };
+    // The flat: cases on its wheel only, the first opened by the first
+    // reading past 200 kN. While the flat is young, empty runs read under
+    // the limit and five clean passes close a case, which the next loaded
+    // run opens again; the last goes past 356 kN and is closed by the
+    // wheel change.
+    let flat = defect(truth, "flat");
+    let c = of(CaseKind::WheelImpact, &flat.vehicle_number);
+    assert!(
+        !c.is_empty()
+            && c.iter()
+                .all(|c| Some(&c.subject) == flat.wheel_key.as_ref()),
+        "{store}: {c:#?}"
+    );
+    let opened = first(flat, |r| r.1 >= 200.0);
+    let earliest = c.iter().map(|c| c.opened_ns).min().expect("a case");
+    assert!((earliest - opened).abs() < 1_000_000, "{store}: {c:#?}");
+    let last = c.iter().max_by_key(|c| c.opened_ns).expect("a case");
+    assert!(last.level >= 2 && last.counts[1] > 0, "{store}: {last:#?}");
+    assert_eq!(
+        (
+            last.state.as_str(),
+            last.close_reason.as_deref(),
+            last.closed_ns
+        ),
+        ("closed", Some("repair"), flat.until_ns)
+    );
+    // The bearing: a trend case before any reading reaches 94.4 K, which
+    // then escalates, closed by the bearing change.
+    let bearing = defect(truth, "warm_bearing");
+    let c = of(CaseKind::HotBearing, &bearing.vehicle_number);
+    assert_eq!(c.len(), 1, "{store}: {c:#?}");
+    assert_eq!(Some(&c[0].subject), bearing.wheel_key.as_ref());
+    let tripped = first(bearing, |r| r.2 >= 94.4);
+    assert!(c[0].opened_ns < tripped, "{store}: {c:#?}");
+    assert!(c[0].level >= 2, "{store}: {c:#?}");
+    assert_eq!(
+        (c[0].close_reason.as_deref(), c[0].closed_ns),
+        (Some("repair"), bearing.until_ns)
+    );
+    // The overloaded wagon: its wheels' load cases, by the wagons' profile,
+    // still open.
+    let overload = defect(truth, "overload");
+    let c = of(CaseKind::Overload, &overload.vehicle_number);
+    assert!(
+        c.iter().filter(|c| c.state == "open").count() >= 4,
+        "{store}: {c:#?}"
+    );
+    // The imbalanced wagon: its case closed by clean passes after the
+    // load was put right.
+    let imbalance = defect(truth, "imbalance");
+    let c = of(CaseKind::Imbalance, &imbalance.vehicle_number);
+    assert_eq!(c.len(), 1, "{store}: {c:#?}");
+    assert_eq!(c[0].level, 2);
+    assert_eq!(c[0].close_reason.as_deref(), Some("clean_passes"));
+    let put_right = imbalance.until_ns.expect("put right");
+    assert!(
+        c[0].closed_ns
+            .is_some_and(|t| t > put_right && t < put_right + 3 * DAY),
+        "{store}: {c:#?}"
+    );
+    // The stiff bogie: high Q/P at the curve on the flanging wheels of
+    // that bogie, open when it is repaired (a case of a wheel that read
+    // clean at the curve five times in a row may have closed before), and
+    // none after.
+    let bogie = defect(truth, "stiff_bogie");
+    let c = of(CaseKind::HighQp, &bogie.vehicle_number);
+    let repaired = c
+        .iter()
+        .filter(|c| c.close_reason.as_deref() == Some("repair") && c.closed_ns == bogie.until_ns)
+        .count();
+    assert!(repaired >= 1, "{store}: {c:#?}");
+    assert!(
+        c.iter()
+            .all(|c| c.opened_ns < bogie.until_ns.expect("repaired")),
+        "{store}: {c:#?}"
+    );
+    assert_eq!(
+        seen.repairs.len(),
+        2 + repaired,
+        "{store}: repairs recorded"
+    );
+    all
+}
+
+/// The flat's predicted crossing of 356 kN, a week ahead, within 20 % of
+/// the week. Returns the error in days.
+fn check_prediction(store: &StoreUrl, truth: &FleetTruth, seen: &Seen) -> f64 {
+    let crossing = first(defect(truth, "flat"), |r| r.1 >= 356.0);
+    let case = seen
+        .flat_ahead
+        .as_ref()
+        .unwrap_or_else(|| panic!("{store}: no open flat case a week ahead"));
+    assert_eq!(case.predicted_level, Some(2), "{store}: {case:#?}");
+    let predicted = case.predicted_ns.expect("a predicted time");
+    let error = (predicted - crossing) as f64 / DAY as f64;
+    assert!(
+        error.abs() <= 0.2 * 7.0,
+        "{store}: {error:+.2} d: {case:#?}"
+    );
+    error
+}
+
+/// Site health each day from the last 24 h of traffic: the drifting site
+/// is flagged within 3 days of its drift passing 1 %, with its bias
+/// within 0.5 % of the truth, and no other site ever is. Returns the
+/// day of the first flag and the largest error.
+fn check_health(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan) -> (f64, f64) {
+    let drift = &plan.drifts[0];
+    let one_percent = drift.from_day + (drift.to_day - drift.from_day) / drift.percent;
+    let mut flagged = None;
+    let mut worst: f64 = 0.0;
+    for d in 2..=truth.days {
+        let end = truth.start_ns + i64::from(d) * DAY;
+        let sites = site_health(store, end - DAY, end).expect("site health");
+        let others: Vec<_> = sites
+            .iter()
+            .filter(|s| s.site_id != drift.site && s.flagged)
+            .collect();
+        assert!(others.is_empty(), "{store}: day {d}: {others:?}");
+        let e = sites
+            .iter()
+            .find(|s| s.site_id == drift.site)
+            .expect("the drifting site");
+        assert!(e.pairs >= 50, "{store}: day {d}: {e:?}");
+        let true_percent =
+            (wayside_sim_rig::fleet::site_gain(plan, &drift.site, f64::from(d) - 0.5) - 1.0)
+                * 100.0;
+        let error = e.bias_percent - true_percent;
+        assert!(
+            error.abs() <= 0.5,
+            "{store}: day {d}: {e:?} against {true_percent:.2} %"
+        );
+        worst = worst.max(error.abs());
+        if e.flagged && flagged.is_none() {
+            flagged = Some(f64::from(d));
+        }
+    }
+    let day = flagged.unwrap_or_else(|| panic!("{store}: {} never flagged", drift.site));
+    assert!(
+        day > drift.from_day && day <= one_percent + 3.0,
+        "{store}: flagged on day {day}, the drift passed 1 % on day {one_percent}"
+    );
+    (day, worst)
+}
+
+/// The lubrication's Q/P drop at the curve in the temporal subtraction,
+/// within 0.05 of the noiseless truth, for the flanging axle on the
+/// outer rail in each direction. Returns (measured, true) per direction.
+fn check_lubrication(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan) -> Vec<(f64, f64)> {
+    let lube = &plan.lubrications[0];
+    let from = lube.from_day as u32;
+    let (a, b) = ((from - 10, from - 1), (from + 1, from + 10));
+    let ns = |p: (u32, u32)| {
+        (
+            truth.start_ns + i64::from(p.0) * DAY,
+            truth.start_ns + i64::from(p.1) * DAY,
+        )
+    };
+    let groups = site_subtract(store, &lube.site, ns(a), ns(b)).expect("subtract");
+    let before = truth.mean_curve_qp(&lube.site, a.0, a.1);
+    let after = truth.mean_curve_qp(&lube.site, b.0, b.1);
+    let outer = plan
+        .sites
+        .iter()
+        .find(|s| s.id == lube.site)
+        .and_then(|s| s.curve.as_ref())
+        .map(|c| c.outer_rail.clone())
+        .expect("a curve");
+    let mut out = Vec::new();
+    for ((class, direction), qp_a) in &before {
+        let truth_drop = after[&(class.clone(), direction.clone())] - qp_a;
+        let g = groups
+            .iter()
+            .find(|g| {
+                g.class.as_ref() == Some(class)
+                    && g.direction.as_ref() == Some(direction)
+                    && g.rail == outer
+                    && g.running_axle == Some(1)
+            })
+            .unwrap_or_else(|| panic!("{store}: no group {class} {direction}: {groups:#?}"));
+        assert!(
+            (g.difference - truth_drop).abs() <= 0.05,
+            "{store}: {g:?} against {truth_drop:+.3}"
+        );
+        assert!(truth_drop < -0.1, "the plan's lubrication lowers Q/P");
+        out.push((g.difference, truth_drop));
+    }
+    assert_eq!(out.len(), 2, "both directions");
+    out
+}
+
+fn check_all(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan, seen: &Seen) -> Vec<CaseRow> {
+    let cases = check_cases(store, truth, seen);
+    let error = check_prediction(store, truth, seen);
+    let (flag_day, worst) = check_health(store, truth, plan);
+    let lube = check_lubrication(store, truth, plan);
+    let bearing = defect(truth, "warm_bearing");
+    let trend = cases
+        .iter()
+        .find(|c| Some(&c.subject) == bearing.wheel_key.as_ref())
+        .expect("the bearing's case");
+    let tripped = first(bearing, |r| r.2 >= 94.4);
+    let ahead = bearing
+        .readings
+        .iter()
+        .filter(|r| r.0 >= trend.opened_ns && r.0 < tripped)
+        .count();
+    eprintln!(
+        "{store}: {} reports, {} vehicle passes in {:.1} s; {} cases, 0 on {} healthy \
+         vehicles; flat crossing predicted {error:+.2} d off a week ahead; bearing trend \
+         {ahead} readings ({:.1} h) before 94.4 K; drift flagged day {flag_day} \
+         (1 % on day {:.1}), bias error <= {worst:.2} %; lubrication {lube:.3?}",
+        truth.reports,
+        truth.vehicle_passes,
+        seen.seconds,
+        cases.len(),
+        truth.vehicles.len() - truth.defects.len(),
+        (tripped - trend.opened_ns) as f64 / 3.6e12,
+        plan.drifts[0].from_day
+            + (plan.drifts[0].to_day - plan.drifts[0].from_day) / plan.drifts[0].percent,
+    );
+    cases
+}
+
+/// What both stores must agree on: each case's ID, kind, subject, state,
+/// level, counts and opening.
+type CaseSummary = (String, String, String, String, i64, [i64; 3], i64);
+
+fn summary(c: &[CaseRow]) -> Vec<CaseSummary> {
+    c.iter()
+        .map(|c| {
+            (
+                c.case_id.clone(),
+                c.kind.clone(),
+                c.subject.clone(),
+                c.state.clone(),
+                c.level,
+                c.counts,
+                c.opened_ns,
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_month_of_a_fleet_opens_every_defects_case_and_no_other_on_both_stores() {
+    let plan = plan();
+    let truth = generate(&plan, |_| Ok::<(), std::convert::Infallible>(())).expect("truth");
+    assert!(truth.vehicles.len() - truth.defects.len() >= 200);
+    let dir = tempfile::tempdir().expect("tmp");
+    let lite = StoreUrl::from(dir.path().join("depot.db"));
+    let seen = feed(&lite, &plan, &truth);
+    let lite_cases = check_all(&lite, &truth, &plan, &seen);
+    let pg = PgServer::start();
+    let seen = feed(&pg.store(), &plan, &truth);
+    let pg_cases = check_all(&pg.store(), &truth, &plan, &seen);
+    assert_eq!(summary(&pg_cases), summary(&lite_cases));
+}
