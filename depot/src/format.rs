@@ -434,6 +434,58 @@ pub fn subtract_text(groups: &Vec<crate::cases::subtract::QpDifference>) -> Stri
     out
 }
 
+/// `wayside-depot sites qp`: one line per group and day.
+#[allow(clippy::ptr_arg)]
+pub fn qp_days_text(days: &Vec<crate::cases::subtract::QpDay>) -> String {
+    let mut out = String::new();
+    if days.is_empty() {
+        out.push_str("no Q/P read at the site in the period\n");
+        return out;
+    }
+    let _ = writeln!(
+        out,
+        "{:<10}  {:<12}  {:<10}  {:<4}  {:>4}  {:>6}  {:>6}  {:>6}",
+        "day", "class", "direction", "rail", "axle", "n", "mean", "p95"
+    );
+    for d in days {
+        let _ = writeln!(
+            out,
+            "{:<10}  {:<12}  {:<10}  {:<4}  {:>4}  {:>6}  {:>6.3}  {:>6.3}",
+            d.day,
+            text(d.class.as_deref()),
+            text(d.direction.as_deref()),
+            d.rail,
+            d.running_axle.map_or_else(|| "-".into(), |a| a.to_string()),
+            d.n,
+            d.mean,
+            d.p95
+        );
+    }
+    out
+}
+
+/// `wayside-depot sites qp --csv`.
+#[allow(clippy::ptr_arg)]
+pub fn qp_days_csv(days: &Vec<crate::cases::subtract::QpDay>) -> String {
+    let mut out = String::from("day,class,direction,rail,running_axle,n,mean,p95\n");
+    for d in days {
+        csv_line(
+            &mut out,
+            vec![
+                some(&d.day),
+                d.class.clone(),
+                d.direction.clone(),
+                some(&d.rail),
+                d.running_axle.map(|a| a.to_string()),
+                some(d.n),
+                some(d.mean),
+                some(d.p95),
+            ],
+        );
+    }
+    out
+}
+
 /// `wayside-depot sites subtract --csv`.
 #[allow(clippy::ptr_arg)]
 pub fn subtract_csv(groups: &Vec<crate::cases::subtract::QpDifference>) -> String {

@@ -58,9 +58,9 @@ pub use consumer::{
 };
 pub use db::{StoreUrl, StoreUrlError, waveform_of_pass};
 pub use format::{
-    case_text, cases_csv, cases_text, peaks_csv, peaks_text, site_health_csv, site_health_text,
-    subtract_csv, subtract_text, vehicle_history_csv, vehicle_history_text, wheel_history_csv,
-    wheel_history_text,
+    case_text, cases_csv, cases_text, peaks_csv, peaks_text, qp_days_csv, qp_days_text,
+    site_health_csv, site_health_text, subtract_csv, subtract_text, vehicle_history_csv,
+    vehicle_history_text, wheel_history_csv, wheel_history_text,
 };
 pub use history::{
     HistoryError, VehicleHistory, VehiclePass, WheelHistory, WheelReading, parse_vehicle_number,

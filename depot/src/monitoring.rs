@@ -12,8 +12,9 @@ use crate::{Format, print};
 #[derive(Subcommand)]
 pub(crate) enum SitesCommand {
     /// A site's Q/P in period B against period A, by vehicle class,
-    /// direction, rail and axle of the vehicle (temporal subtraction):
-    /// what changed at the site, not in the traffic.
+    /// direction, rail and running axle (1 = the vehicle's leading axle;
+    /// temporal subtraction): what changed at the site, not in the
+    /// traffic.
     Subtract {
         /// The depot's store (see `consume --help`).
         #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
@@ -27,6 +28,27 @@ pub(crate) enum SitesCommand {
         /// The second period.
         #[arg(long, value_parser = period)]
         b: (i64, i64),
+        #[command(flatten)]
+        format: Format,
+    },
+    /// A site's Q/P day by day over a period, by vehicle class, direction,
+    /// rail and running axle: its mean and 95th percentile.
+    Qp {
+        /// The depot's store (see `consume --help`).
+        #[arg(long = "store", visible_alias = "db", value_name = "STORE")]
+        db: StoreUrl,
+        /// The site's ID.
+        #[arg(long)]
+        site: String,
+        /// The period, `FROM..TO` (UTC times; TO not included).
+        #[arg(long, value_parser = period)]
+        period: (i64, i64),
+        /// Only this rail (`A` or `B`).
+        #[arg(long)]
+        rail: Option<String>,
+        /// Only this running axle (1 = the vehicle's leading axle).
+        #[arg(long)]
+        axle: Option<i64>,
         #[command(flatten)]
         format: Format,
     },
@@ -248,6 +270,25 @@ pub(crate) fn sites(c: SitesCommand) -> anyhow::Result<()> {
                 &d,
                 wayside_depot::subtract_text,
                 wayside_depot::subtract_csv,
+            )
+        }
+        SitesCommand::Qp {
+            db,
+            site,
+            period,
+            rail,
+            axle,
+            format,
+        } => {
+            let mut days = wayside_depot::cases::site_qp_daily(&db, &site, period.0, period.1)?;
+            days.retain(|d| {
+                rail.as_ref().is_none_or(|r| *r == d.rail)
+                    && axle.is_none_or(|a| d.running_axle == Some(a))
+            });
+            format.print(
+                &days,
+                wayside_depot::qp_days_text,
+                wayside_depot::qp_days_csv,
             )
         }
         SitesCommand::Health {

@@ -366,6 +366,60 @@ fn check_lubrication(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan) -> 
     out
 }
 
+/// `wayside-depot sites qp` at the curve, on the flanging axle on the
+/// outer rail: each day's mean within 0.03 of the noiseless truth, the
+/// drop on the day the lubrication starts.
+fn check_daily_qp(db: &std::path::Path, truth: &FleetTruth, plan: &FleetPlan) {
+    let lube = &plan.lubrications[0];
+    let from = lube.from_day as u32;
+    let at = |d: u32| wayside_types::units::format_rfc3339_utc(truth.start_ns + i64::from(d) * DAY);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_wayside-depot"))
+        .args([
+            "sites", "qp", "--site", &lube.site, "--rail", "A", "--axle", "1",
+        ])
+        .args([
+            "--period",
+            &format!("{}..{}", at(from - 4), at(from + 4)),
+            "--csv",
+        ])
+        .arg("--store")
+        .arg(db)
+        .output()
+        .expect("run wayside-depot");
+    let csv = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{csv} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut rows = 0;
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let day = f[0];
+        let d = (from - 4..from + 4)
+            .find(|d| at(*d).starts_with(day))
+            .expect("a day of the period");
+        let truth_day = truth
+            .curve_qp
+            .iter()
+            .find(|q| q.day == d && q.class == f[1] && q.direction == f[2])
+            .expect("the truth of the day");
+        let mean: f64 = f[6].parse().expect("a mean");
+        let expected = truth_day.sum / truth_day.n as f64;
+        assert!(
+            (mean - expected).abs() < 0.03,
+            "{line}: truth {expected:.3}"
+        );
+        assert_eq!(
+            expected < 0.25,
+            d >= from,
+            "{line}: lubricated from day {from}"
+        );
+        rows += 1;
+    }
+    assert_eq!(rows, 8 * 2, "eight days, two directions: {csv}");
+}
+
 fn check_all(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan, seen: &Seen) -> Vec<CaseRow> {
     let cases = check_cases(store, truth, seen);
     let error = check_prediction(store, truth, seen);
@@ -428,6 +482,7 @@ fn a_month_of_a_fleet_opens_every_defects_case_and_no_other_on_both_stores() {
     let lite = StoreUrl::from(dir.path().join("depot.db"));
     let seen = feed(&lite, &plan, &truth);
     let lite_cases = check_all(&lite, &truth, &plan, &seen);
+    check_daily_qp(&dir.path().join("depot.db"), &truth, &plan);
     let pg = PgServer::start();
     let seen = feed(&pg.store(), &plan, &truth);
     let pg_cases = check_all(&pg.store(), &truth, &plan, &seen);

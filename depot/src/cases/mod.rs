@@ -103,6 +103,21 @@ pub fn site_subtract(
     Ok(subtract::subtract(&readings, a, b))
 }
 
+/// A site's daily Q/P between `from_ns` and `until_ns` by class,
+/// direction, rail and running axle (`wayside-depot sites qp`).
+pub fn site_qp_daily(
+    store: impl Into<StoreUrl>,
+    site_id: &str,
+    from_ns: i64,
+    until_ns: i64,
+) -> Result<Vec<subtract::QpDay>, DepotError> {
+    let url = store.into();
+    let readings = crate::db::with_store(&url, Some(3), async |store| {
+        store.qp_readings(site_id, from_ns, until_ns).await
+    })?;
+    Ok(subtract::daily(&readings))
+}
+
 /// One case with its events and readings (`wayside-depot cases show`);
 /// `None` for an ID the store does not hold.
 pub fn case_detail(

@@ -95,3 +95,56 @@ pub fn subtract(readings: &[QpReading], a: (i64, i64), b: (i64, i64)) -> Vec<QpD
     out.sort_by(|x, y| y.difference.abs().total_cmp(&x.difference.abs()));
     out
 }
+
+/// One group's Q/P over one UTC day.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct QpDay {
+    /// `YYYY-MM-DD`.
+    pub day: String,
+    pub class: Option<String>,
+    pub direction: Option<String>,
+    pub rail: String,
+    pub running_axle: Option<i64>,
+    pub n: usize,
+    pub mean: f64,
+    /// The day's 95th percentile (the flanging wheels' high end).
+    pub p95: f64,
+}
+
+/// Each group's daily mean and 95th percentile of Q/P, by group and day:
+/// the site's Q/P per vehicle class over time.
+pub fn daily(readings: &[QpReading]) -> Vec<QpDay> {
+    const DAY_NS: i64 = 86_400_000_000_000;
+    let mut groups: BTreeMap<(Group, i64), Vec<f64>> = BTreeMap::new();
+    for r in readings.iter().filter(|r| r.qp.is_finite()) {
+        let key = (
+            r.class.clone(),
+            r.direction.clone(),
+            r.rail.clone(),
+            r.running_axle,
+        );
+        groups
+            .entry((key, r.time_ns.div_euclid(DAY_NS)))
+            .or_default()
+            .push(r.qp);
+    }
+    groups
+        .into_iter()
+        .map(|(((class, direction, rail, running_axle), day), mut v)| {
+            v.sort_by(f64::total_cmp);
+            let (mean, _) = mean_var(&v);
+            let p95 = v[((v.len() - 1) as f64 * 0.95).round() as usize];
+            let date = crate::time::format_utc_ms(day * DAY_NS);
+            QpDay {
+                day: date[..10].to_string(),
+                class,
+                direction,
+                rail,
+                running_axle,
+                n: v.len(),
+                mean,
+                p95,
+            }
+        })
+        .collect()
+}
