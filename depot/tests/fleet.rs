@@ -15,7 +15,7 @@ use wayside_depot::cases::{
     self, Act, ActionKind, CaseKind, CaseRow, act_on_case, list_cases, load_limits, site_health,
     site_subtract,
 };
-use wayside_depot::testing::{Ingest, PgServer};
+use wayside_depot::testing::{ConsumerProcess, Ingest, Mosquitto, PgServer, publish};
 use wayside_sim_rig::fleet::{DefectTruth, FleetPlan, FleetTruth, generate};
 
 const DAY: i64 = 86_400_000_000_000;
@@ -487,4 +487,78 @@ fn a_month_of_a_fleet_opens_every_defects_case_and_no_other_on_both_stores() {
     let seen = feed(&pg.store(), &plan, &truth);
     let pg_cases = check_all(&pg.store(), &truth, &plan, &seen);
     assert_eq!(summary(&pg_cases), summary(&lite_cases));
+}
+
+/// Stores `reports` (topic, payload) with the fleet's limits into a new
+/// store at `db`, directly.
+fn load(db: &std::path::Path) -> StoreUrl {
+    let store = StoreUrl::from(db.to_path_buf());
+    let limits = scenario("limits.toml");
+    let text = std::fs::read_to_string(&limits).expect("the limits file");
+    load_limits(&store, &text, &limits).expect("limits loaded");
+    store
+}
+
+#[test]
+fn the_fleet_through_mosquitto_and_a_consumer_opens_the_same_cases() {
+    // Six days: the flat's, the imbalance's, the overload's and the
+    // bogie's cases open in them.
+    let mut plan = plan();
+    plan.days = 6;
+    let mut reports = Vec::new();
+    generate(&plan, |r| {
+        let topic = format!("wayside/{}/pass", r.site_id);
+        reports.push((topic, serde_json::to_vec(r).expect("json")));
+        Ok::<(), std::convert::Infallible>(())
+    })
+    .expect("the fleet");
+    let dir = tempfile::tempdir().expect("tmp");
+    let direct = load(&dir.path().join("direct.db"));
+    let mut ingest = Ingest::open(direct.clone());
+    for (_, payload) in &reports {
+        let r = serde_json::from_slice(payload).expect("a report");
+        assert!(ingest.train_report(&r));
+    }
+    let via = load(&dir.path().join("broker.db"));
+    let broker = Mosquitto::start(dir.path());
+    let consumer = ConsumerProcess::start(
+        std::path::Path::new(env!("CARGO_BIN_EXE_wayside-depot")),
+        &broker,
+        &via.to_string(),
+        1,
+    );
+    consumer.wait_logged("depot subscribed", 1);
+    publish(&broker, &reports);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    loop {
+        let r = wayside_depot::report(&via, 0).expect("a report of the store");
+        let stored: i64 = r.sites.iter().map(|s| s.passes).sum();
+        if stored == reports.len() as i64 {
+            assert!(r.rejected.is_empty(), "{:?}", r.rejected);
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "{stored} of {} stored",
+            reports.len()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    assert_eq!(consumer.stop(), reports.len() as u64);
+    let (a, b) = (
+        list_cases(&direct, false, None, None).expect("cases"),
+        list_cases(&via, false, None, None).expect("cases"),
+    );
+    let kinds: BTreeSet<&str> = b.iter().map(|c| c.kind.as_str()).collect();
+    assert_eq!(
+        kinds,
+        BTreeSet::from(["high_qp", "imbalance", "overload", "wheel_impact"]),
+        "{b:#?}"
+    );
+    assert_eq!(summary(&b), summary(&a));
+    eprintln!(
+        "{} reports through mosquitto and a consumer: {} cases, as stored directly",
+        reports.len(),
+        b.len()
+    );
 }

@@ -232,7 +232,7 @@ pub struct Limits {
 
 /// A box's rise worth a case (level 1): over the last `window_hours`, at
 /// least `min_readings`, rising by at least `min_k_per_day` (Theil–Sen,
-/// significant), and heading past the box's first limit within
+/// significant) and by `min_rise_k` over them, and heading past the box's first limit within
 /// `horizon_days` (see [`trend::rising`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -241,6 +241,8 @@ pub struct BearingTrend {
     pub window_hours: f64,
     pub min_readings: usize,
     pub min_k_per_day: f64,
+    /// The fitted rise over the readings' span, at least.
+    pub min_rise_k: f64,
     pub horizon_days: f64,
     /// A box reading at least this far above ambient has its wheel folded
     /// again as it is stored, which is how a rise is found.
@@ -253,6 +255,7 @@ impl Default for BearingTrend {
             window_hours: 72.0,
             min_readings: 5,
             min_k_per_day: 10.0,
+            min_rise_k: 20.0,
             horizon_days: 3.0,
             screen_k: 40.0,
         }
@@ -287,6 +290,7 @@ pub fn mark_trends(judged: &mut [Judged], limits: &Limits) {
             &points,
             t.min_readings,
             t.min_k_per_day,
+            t.min_rise_k,
             limit,
             t.horizon_days,
         )

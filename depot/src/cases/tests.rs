@@ -265,7 +265,7 @@ fn a_warming_box_is_a_case_before_it_trips_and_a_steady_one_is_not() {
         })
         .collect();
     assert!(warming.iter().all(|p| p.1 < 94.4), "no reading has tripped");
-    let (f, t) = rising(&warming, 5, 10.0, 94.4, 3.0).expect("a rise");
+    let (f, t) = rising(&warming, 5, 10.0, 20.0, 94.4, 3.0).expect("a rise");
     assert!(f.per_day > 10.0);
     let last = warming.last().map(|p| p.0).unwrap_or_default();
     assert!(
@@ -281,7 +281,19 @@ fn a_warming_box_is_a_case_before_it_trips_and_a_steady_one_is_not() {
             )
         })
         .collect();
-    assert!(rising(&steady, 5, 10.0, 94.4, 3.0).is_none());
+    assert!(rising(&steady, 5, 10.0, 20.0, 94.4, 3.0).is_none());
+    // Six readings over half a day climbing 8 K through scatter: steep
+    // and significant, but not a rise of the box (an intercity coach's
+    // first run, seen in the fleet).
+    let burst: Vec<(i64, f64)> = [34.0, 33.0, 37.0, 38.0, 40.0, 42.0]
+        .iter()
+        .enumerate()
+        .map(|(i, v)| (i as i64 * DAY / 12, *v))
+        .collect();
+    let f = fit(&burst).expect("a fit");
+    assert!(f.per_day > 10.0 && f.kendall_z >= 2.0, "{f:?}");
+    assert!(rising(&burst, 5, 10.0, 0.0, 94.4, 3.0).is_some());
+    assert!(rising(&burst, 5, 10.0, 20.0, 94.4, 3.0).is_none());
 }
 
 #[test]

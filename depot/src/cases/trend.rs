@@ -113,19 +113,23 @@ pub fn daily_maxima(points: &[(i64, f64)]) -> Vec<(i64, f64)> {
 
 /// A rise worth a case before any limit trips: at least `min_readings`
 /// in the history, a fit rising by at least `min_per_day` and
-/// significant (Kendall z ≥ 2), which reaches `limit` within
-/// `horizon_days` of the last reading. The fit and its predicted
-/// crossing, if so.
+/// significant (Kendall z ≥ 2), by at least `min_rise` over the span of
+/// the readings (a steep fit through a few hours of scatter is not a
+/// rise), which reaches `limit` within `horizon_days` of the last
+/// reading. The fit and its predicted crossing, if so.
 pub fn rising(
     points: &[(i64, f64)],
     min_readings: usize,
     min_per_day: f64,
+    min_rise: f64,
     limit: f64,
     horizon_days: f64,
 ) -> Option<(Fit, i64)> {
     let f = fit(points)?;
     let last = points.iter().map(|p| p.0).max()?;
-    if f.n < min_readings || f.per_day < min_per_day || f.kendall_z < 2.0 {
+    let first = points.iter().map(|p| p.0).min()?;
+    let rise = f.per_day * (last - first) as f64 / DAY_NS;
+    if f.n < min_readings || f.per_day < min_per_day || f.kendall_z < 2.0 || rise < min_rise {
         return None;
     }
     let t = f.crossing(limit, last)?;
