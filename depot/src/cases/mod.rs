@@ -232,8 +232,9 @@ pub struct Limits {
 
 /// A box's rise worth a case (level 1): over the last `window_hours`, at
 /// least `min_readings`, rising by at least `min_k_per_day` (Theil–Sen,
-/// significant) and by `min_rise_k` over them, and heading past the box's first limit within
-/// `horizon_days` (see [`trend::rising`]).
+/// significant) and by `min_rise_k` over them, spanning `min_span_hours`,
+/// and heading past the box's first limit within `horizon_days` (see
+/// [`trend::rising`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BearingTrend {
@@ -243,6 +244,8 @@ pub struct BearingTrend {
     pub min_k_per_day: f64,
     /// The fitted rise over the readings' span, at least.
     pub min_rise_k: f64,
+    /// The readings' span, at least: a few hours of scatter is no trend.
+    pub min_span_hours: f64,
     pub horizon_days: f64,
     /// A box reading at least this far above ambient has its wheel folded
     /// again as it is stored, which is how a rise is found.
@@ -256,6 +259,7 @@ impl Default for BearingTrend {
             min_readings: 5,
             min_k_per_day: 10.0,
             min_rise_k: 20.0,
+            min_span_hours: 24.0,
             horizon_days: 3.0,
             screen_k: 40.0,
         }
@@ -286,6 +290,10 @@ pub fn mark_trends(judged: &mut [Judged], limits: &Limits) {
             .filter(|r| r.level.is_some())
             .filter_map(|r| Some((r.time_ns, r.value?)))
             .collect();
+        let span = points.last().map_or(0, |p| p.0) - points.first().map_or(0, |p| p.0);
+        if (span as f64) < t.min_span_hours * 3.6e12 {
+            continue;
+        }
         if trend::rising(
             &points,
             t.min_readings,
@@ -362,7 +370,18 @@ pub fn predict(
             Some((r.time_ns, r.value? - under))
         })
         .collect();
-    let days = trend::daily_maxima(&points);
+    let mut days = trend::daily_maxima(&points);
+    if base.is_some() {
+        // The days the defect shows (an increment at least a quarter of
+        // its largest yet): the healthy days before it would bend the
+        // line.
+        let top = days.iter().map(|d| d.1).fold(0.0, f64::max);
+        let start = days
+            .iter()
+            .rposition(|d| d.1 < top / 4.0)
+            .map_or(0, |i| i + 1);
+        days.drain(..start);
+    }
     let f = trend::fit(&days)?;
     if f.kendall_z < 2.0 {
         return None;

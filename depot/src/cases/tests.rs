@@ -297,6 +297,35 @@ fn a_warming_box_is_a_case_before_it_trips_and_a_steady_one_is_not() {
 }
 
 #[test]
+fn a_few_hours_of_rising_readings_are_no_trend() {
+    // Five passes over 8 hours climbing 30 K: steep, significant and by
+    // more than 20 K, but a box is not seen warming over hours alone.
+    let l = Limits::default();
+    let mut judged: Vec<Judged> = (0..5)
+        .map(|i| Judged {
+            time_ns: i64::from(i) * DAY / 12,
+            message_id: format!("h{i:03}"),
+            site_id: "K12".into(),
+            value: Some(40.0 + 7.5 * f64::from(i)),
+            base: None,
+            level: Some(0),
+        })
+        .collect();
+    mark_trends(&mut judged, &l);
+    assert!(judged.iter().all(|r| r.level == Some(0)), "{judged:?}");
+    let mut spread_out = judged.clone();
+    for (i, r) in spread_out.iter_mut().enumerate() {
+        r.time_ns = i as i64 * DAY / 3;
+    }
+    mark_trends(&mut spread_out, &l);
+    assert_eq!(
+        spread_out.last().and_then(|r| r.level),
+        Some(1),
+        "over 32 hours it is"
+    );
+}
+
+#[test]
 fn a_warming_bearing_opens_an_advisory_case_before_any_reading_trips() {
     let l = Limits::default();
     // Read every 8 hours: 25 K for two days, then 95 K · (Δt / 4 days)²

@@ -54,7 +54,7 @@ use wayside_messages::TrainReport;
 
 pub use pass::{FLAT_CATCH, FLAT_REFERENCE_KN, FLAT_REFERENCE_MM, flat_increment_kn};
 pub use plan::{Defect, Drift, FleetPlan, LinePlan, Lubrication, SitePlan, TrainKind, TrainPlan};
-pub use truth::{DefectTruth, FleetTruth, QpDay, VehicleTruth};
+pub use truth::{DefectTruth, FlatReference, FleetTruth, QpDay, VehicleTruth};
 
 use pass::{SiteNow, TrainNow, VehicleState};
 

@@ -55,6 +55,12 @@ impl Make {
         }
     }
 
+    /// The axle load fully loaded, t.
+    pub(super) fn full_axle_t(self) -> f64 {
+        let (tare, payload, _) = self.loads();
+        tare + payload
+    }
+
     pub(super) fn class(self) -> &'static str {
         match self {
             Make::EmuCar | Make::Locomotive => "traction",

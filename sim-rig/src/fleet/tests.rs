@@ -122,6 +122,24 @@ fn the_flat_shows_on_its_own_wheel_key_whichever_way_the_wagon_runs() {
         }
     }
     assert!(seen[0] > 0 && seen[1] > 0, "both ways round: {seen:?}");
+    // The noiseless course: fully loaded (20 t per axle) at the line's top
+    // speed (100 km/h), from 40 to 60 mm over days 1 to 5.
+    let f = truth.defects[0].flat.as_ref().expect("a flat's course");
+    assert!((f.static_kn - 20.0 * 9.80665 / 2.0).abs() < 1e-9);
+    assert_eq!(f.speed_kmh, 100.0);
+    let at = |d: f64| truth.start_ns + (d * DAY_NS) as i64;
+    assert!((f.peak_kn(at(1.0)).expect("alive") - (f.static_kn + 0.8 * 235.0)).abs() < 1e-6);
+    assert_eq!(f.peak_kn(at(5.0)), None, "changed");
+    let t = f.crossing_ns(300.0).expect("a crossing");
+    assert!((f.peak_kn(t).expect("alive") - 300.0).abs() < 1e-6);
+    assert_eq!(f.crossing_ns(500.0), None);
+    // No reading passes the course by more than the speed's and the
+    // load's scatter.
+    for r in &truth.defects[0].readings {
+        if let Some(p) = f.peak_kn(r.0) {
+            assert!(r.1 < p * 1.08, "{r:?} over {p}");
+        }
+    }
 }
 
 fn cases_time(r: &TrainReport) -> i64 {

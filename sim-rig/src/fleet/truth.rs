@@ -37,6 +37,45 @@ pub struct DefectTruth {
     /// Every keyed reading of the wheel: (time ns, peak kN, box K above
     /// ambient), as reported.
     pub readings: Vec<(i64, f64, f64)>,
+    /// A flat's noiseless peak: fully loaded, at the train's highest line
+    /// speed, caught whole; the earliest a reading can reach a limit.
+    pub flat: Option<FlatReference>,
+}
+
+/// The noiseless course of a flat's peak.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlatReference {
+    pub static_kn: f64,
+    pub speed_kmh: f64,
+    pub from_ns: i64,
+    pub until_ns: i64,
+    pub length_mm: [f64; 2],
+}
+
+impl FlatReference {
+    /// The peak at `t_ns`, kN (`None` outside the flat's life).
+    pub fn peak_kn(&self, t_ns: i64) -> Option<f64> {
+        if !(self.from_ns..self.until_ns).contains(&t_ns) {
+            return None;
+        }
+        let f = (t_ns - self.from_ns) as f64 / (self.until_ns - self.from_ns) as f64;
+        let l = self.length_mm[0] + (self.length_mm[1] - self.length_mm[0]) * f;
+        Some(self.static_kn + super::flat_increment_kn(l, self.speed_kmh))
+    }
+
+    /// When the peak first reaches `limit_kn` (it grows linearly), if it
+    /// does.
+    pub fn crossing_ns(&self, limit_kn: f64) -> Option<i64> {
+        let a = self.peak_kn(self.from_ns)?;
+        let b = self.peak_kn(self.until_ns - 1)?;
+        if a >= limit_kn {
+            return Some(self.from_ns);
+        }
+        (limit_kn <= b).then(|| {
+            let f = (limit_kn - a) / (b - a);
+            self.from_ns + ((self.until_ns - self.from_ns) as f64 * f) as i64
+        })
+    }
 }
 
 /// A day's noiseless Q/P of running axle 1 on a curve's outer rail.
@@ -85,50 +124,11 @@ impl FleetTruth {
                 });
             }
         }
-        let day_ns = |d: f64| start_ns + (d * 86_400e9) as i64;
-        let defects =
-            plan.defects
-                .iter()
-                .map(|d| {
-                    let t = d.target();
-                    let number = list
-                        .iter()
-                        .find(|v| v.train == t.train && v.position == t.vehicle)
-                        .map(|v| v.number.clone())
-                        .unwrap_or_default();
-                    let (key, from, until) = match d {
-                        Defect::Flat {
-                            axle,
-                            side,
-                            from_day,
-                            until_day,
-                            ..
-                        }
-                        | Defect::WarmBearing {
-                            axle,
-                            side,
-                            from_day,
-                            until_day,
-                            ..
-                        } => (
-                            Some(format!("{number}:{axle}:{side}")),
-                            *from_day,
-                            Some(*until_day),
-                        ),
-                        Defect::Overload { .. } => (None, 0.0, None),
-                        Defect::Imbalance { until_day, .. }
-                        | Defect::StiffBogie { until_day, .. } => (None, 0.0, Some(*until_day)),
-                    };
-                    DefectTruth {
-                        kind: d.kind().to_string(),
-                        vehicle_number: number,
-                        wheel_key: key,
-                        from_ns: day_ns(from),
-                        until_ns: until.map(day_ns),
-                        readings: Vec::new(),
-                    }
-                })
-                .collect();
+        let defects = plan
+            .defects
+            .iter()
+            .map(|d| defect_truth(plan, start_ns, (vehicles, sets), &list, d))
+            .collect();
         FleetTruth {
             start_ns,
             days: plan.days,
@@ -210,4 +210,89 @@ impl FleetTruth {
             .map(|(k, (n, s))| (k, s / n as f64))
             .collect()
     }
+}
+
+/// One defect's truth, before any reading.
+fn defect_truth(
+    plan: &FleetPlan,
+    start_ns: i64,
+    (vehicles, sets): (&[Vehicle], &[TrainSet]),
+    list: &[VehicleTruth],
+    d: &Defect,
+) -> DefectTruth {
+    let day_ns = |d: f64| start_ns + (d * 86_400e9) as i64;
+    let t = d.target();
+    let number = list
+        .iter()
+        .find(|v| v.train == t.train && v.position == t.vehicle)
+        .map(|v| v.number.clone())
+        .unwrap_or_default();
+    let (key, from, until) = match d {
+        Defect::Flat {
+            axle,
+            side,
+            from_day,
+            until_day,
+            ..
+        }
+        | Defect::WarmBearing {
+            axle,
+            side,
+            from_day,
+            until_day,
+            ..
+        } => (
+            Some(format!("{number}:{axle}:{side}")),
+            *from_day,
+            Some(*until_day),
+        ),
+        Defect::Overload { .. } => (None, 0.0, None),
+        Defect::Imbalance { until_day, .. } | Defect::StiffBogie { until_day, .. } => {
+            (None, 0.0, Some(*until_day))
+        }
+    };
+    let flat = match d {
+        Defect::Flat {
+            from_day,
+            until_day,
+            length_mm,
+            ..
+        } => flat_reference(plan, sets, vehicles, &t).map(|(static_kn, speed_kmh)| FlatReference {
+            static_kn,
+            speed_kmh,
+            from_ns: day_ns(*from_day),
+            until_ns: day_ns(*until_day),
+            length_mm: *length_mm,
+        }),
+        _ => None,
+    };
+    DefectTruth {
+        kind: d.kind().to_string(),
+        vehicle_number: number,
+        wheel_key: key,
+        from_ns: day_ns(from),
+        until_ns: until.map(day_ns),
+        readings: Vec::new(),
+        flat,
+    }
+}
+
+/// A flat vehicle's wheel load fully loaded, kN, and its train's highest
+/// speed over the sites of its line, km/h.
+fn flat_reference(
+    plan: &FleetPlan,
+    sets: &[TrainSet],
+    vehicles: &[Vehicle],
+    t: &super::plan::Target,
+) -> Option<(f64, f64)> {
+    let set = sets.iter().find(|s| s.name == t.train)?;
+    let v = &vehicles[*set.vehicles.get(t.vehicle as usize - 1)?];
+    let p = &plan.trains[set.plan];
+    let line = plan.lines.iter().find(|l| l.name == p.line)?;
+    let speed = line
+        .speed_kmh
+        .iter()
+        .fold(0.0f64, |m, s| m.max(s.min(p.max_speed_kmh)));
+    let static_kn = v.make.full_axle_t() * wayside_types::units::STANDARD_GRAVITY / 2.0;
+    Some((static_kn, speed))
 }

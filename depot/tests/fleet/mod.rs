@@ -8,150 +8,18 @@
 //! flagged and the lubrication show in the temporal subtraction.
 
 use std::collections::BTreeSet;
-use std::path::PathBuf;
 
 use wayside_depot::StoreUrl;
-use wayside_depot::cases::{
-    self, Act, ActionKind, CaseKind, CaseRow, act_on_case, list_cases, load_limits, site_health,
-    site_subtract,
-};
+use wayside_depot::cases::{CaseKind, CaseRow, list_cases, load_limits};
 use wayside_depot::testing::{ConsumerProcess, Ingest, Mosquitto, PgServer, publish};
-use wayside_sim_rig::fleet::{DefectTruth, FleetPlan, FleetTruth, generate};
+use wayside_sim_rig::fleet::{FleetPlan, FleetTruth, generate};
 
-const DAY: i64 = 86_400_000_000_000;
+mod feed;
 
-fn scenario(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../scenarios/fleet")
-        .join(name)
-}
-
-fn plan() -> FleetPlan {
-    FleetPlan::from_file(&scenario("network-30d.toml")).expect("the fleet plan")
-}
-
-fn defect<'a>(truth: &'a FleetTruth, kind: &str) -> &'a DefectTruth {
-    truth
-        .defects
-        .iter()
-        .find(|d| d.kind == kind)
-        .unwrap_or_else(|| panic!("the plan injects a {kind}"))
-}
-
-/// The time of the first reported reading of `d` that `hit` picks.
-fn first(d: &DefectTruth, hit: impl Fn(&(i64, f64, f64)) -> bool) -> i64 {
-    d.readings
-        .iter()
-        .find(|r| hit(r))
-        .unwrap_or_else(|| panic!("{}: no reading reaches the limit", d.kind))
-        .0
-}
-
-/// A person's repair, recorded when the sites' reports reach its time.
-struct Repair {
-    time_ns: i64,
-    kind: CaseKind,
-    vehicle: String,
-    subject: Option<String>,
-    repair: &'static str,
-}
-
-/// What was seen while the reports went in.
-struct Seen {
-    /// The flat's case a week before its true crossing of 356 kN.
-    flat_ahead: Option<CaseRow>,
-    repairs: Vec<CaseRow>,
-    seconds: f64,
-}
-
-fn repairs(truth: &FleetTruth) -> Vec<Repair> {
-    let flat = defect(truth, "flat");
-    let bearing = defect(truth, "warm_bearing");
-    let bogie = defect(truth, "stiff_bogie");
-    let mut r = vec![
-        Repair {
-            time_ns: flat.until_ns.expect("changed"),
-            kind: CaseKind::WheelImpact,
-            vehicle: flat.vehicle_number.clone(),
-            subject: flat.wheel_key.clone(),
-            repair: "wheel_change",
-        },
-        Repair {
-            time_ns: bearing.until_ns.expect("changed"),
-            kind: CaseKind::HotBearing,
-            vehicle: bearing.vehicle_number.clone(),
-            subject: bearing.wheel_key.clone(),
-            repair: "bearing_change",
-        },
-        Repair {
-            time_ns: bogie.until_ns.expect("repaired"),
-            kind: CaseKind::HighQp,
-            vehicle: bogie.vehicle_number.clone(),
-            subject: None,
-            repair: "bogie_repair",
-        },
-    ];
-    r.sort_by_key(|r| r.time_ns);
-    r
-}
-
-/// Records `r` on every open case it ends, as the depot's staff would.
-fn record(store: &StoreUrl, r: &Repair) -> Vec<CaseRow> {
-    let open = list_cases(store, true, Some(r.kind), Some(&r.vehicle)).expect("cases");
-    open.iter()
-        .filter(|c| r.subject.as_ref().is_none_or(|s| *s == c.subject))
-        .map(|c| {
-            let act = Act {
-                case_id: c.case_id.clone(),
-                who: "depot fitter".into(),
-                kind: ActionKind::Repair(r.repair.into()),
-                comment: Some("from the fleet's truth".into()),
-                time_ns: r.time_ns,
-                recorded_ns: r.time_ns + 3_600_000_000_000,
-            };
-            act_on_case(store, &act).unwrap_or_else(|e| panic!("{store}: {e}"))
-        })
-        .collect()
-}
-
-/// Stores every report of the plan into `store` in time order, with the
-/// repairs at their times, and the flat's case a week before it crosses.
-fn feed(store: &StoreUrl, plan: &FleetPlan, truth: &FleetTruth) -> Seen {
-    let limits = scenario("limits.toml");
-    let text = std::fs::read_to_string(&limits).expect("the limits file");
-    load_limits(store, &text, &limits).expect("limits loaded");
-    let ahead = first(defect(truth, "flat"), |r| r.1 >= 356.0) - 7 * DAY;
-    let flat_key = defect(truth, "flat").wheel_key.clone();
-    let mut pending = repairs(truth).into_iter().peekable();
-    let mut seen = Seen {
-        flat_ahead: None,
-        repairs: Vec::new(),
-        seconds: 0.0,
-    };
-    let mut ingest = Ingest::open(store.clone());
-    let started = std::time::Instant::now();
-    generate(plan, |r| {
-        let t = cases::parse_time(r.start_time.as_deref().expect("a start")).expect("a time");
-        while let Some(rep) = pending.next_if(|p| p.time_ns <= t) {
-            seen.repairs.extend(record(store, &rep));
-        }
-        if seen.flat_ahead.is_none() && t >= ahead {
-            let open = list_cases(store, true, Some(CaseKind::WheelImpact), None).expect("cases");
-            seen.flat_ahead = open
-                .into_iter()
-                .find(|c| Some(&c.subject) == flat_key.as_ref());
-        }
-        assert!(
-            ingest.train_report(r),
-            "{store}: {} stored twice",
-            r.message_id
-        );
-        Ok::<(), std::convert::Infallible>(())
-    })
-    .expect("the fleet");
-    seen.seconds = started.elapsed().as_secs_f64();
-    seen
-}
+use feed::{
+    DAY, Seen, defect, feed, first, health, lubrication, one_percent_day, plan,
+    prediction_error_days, scenario,
+};
 
 /// Every injected defect's case, on its wheel, bearing or vehicle, and
 /// none on a healthy vehicle.
@@ -259,20 +127,19 @@ fn check_cases(store: &StoreUrl, truth: &FleetTruth, seen: &Seen) -> Vec<CaseRow
     all
 }
 
-/// The flat's predicted crossing of 356 kN, a week ahead, within 20 % of
-/// the week. Returns the error in days.
+/// The flat's predicted crossing of 356 kN, a week ahead of the
+/// simulated one, within 20 % of the week. Returns the error in days.
 fn check_prediction(store: &StoreUrl, truth: &FleetTruth, seen: &Seen) -> f64 {
-    let crossing = first(defect(truth, "flat"), |r| r.1 >= 356.0);
-    let case = seen
-        .flat_ahead
-        .as_ref()
-        .unwrap_or_else(|| panic!("{store}: no open flat case a week ahead"));
-    assert_eq!(case.predicted_level, Some(2), "{store}: {case:#?}");
-    let predicted = case.predicted_ns.expect("a predicted time");
-    let error = (predicted - crossing) as f64 / DAY as f64;
+    let error = prediction_error_days(truth, seen).unwrap_or_else(|| {
+        panic!(
+            "{store}: no prediction a week ahead: {:#?}",
+            seen.flat_ahead
+        )
+    });
     assert!(
         error.abs() <= 0.2 * 7.0,
-        "{store}: {error:+.2} d: {case:#?}"
+        "{store}: {error:+.2} d: {:#?}",
+        seen.flat_ahead
     );
     error
 }
@@ -283,29 +150,22 @@ fn check_prediction(store: &StoreUrl, truth: &FleetTruth, seen: &Seen) -> f64 {
 /// day of the first flag and the largest error.
 fn check_health(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan) -> (f64, f64) {
     let drift = &plan.drifts[0];
-    let one_percent = drift.from_day + (drift.to_day - drift.from_day) / drift.percent;
     let mut flagged = None;
     let mut worst: f64 = 0.0;
-    for d in 2..=truth.days {
-        let end = truth.start_ns + i64::from(d) * DAY;
-        let sites = site_health(store, end - DAY, end).expect("site health");
-        let others: Vec<_> = sites
-            .iter()
-            .filter(|s| s.site_id != drift.site && s.flagged)
-            .collect();
-        assert!(others.is_empty(), "{store}: day {d}: {others:?}");
-        let e = sites
-            .iter()
-            .find(|s| s.site_id == drift.site)
-            .expect("the drifting site");
+    for h in health(store, truth, plan) {
+        let d = h.day;
+        assert!(
+            h.others_flagged.is_empty(),
+            "{store}: day {d}: {:?}",
+            h.others_flagged
+        );
+        let e = h.drifting.expect("the drifting site");
         assert!(e.pairs >= 50, "{store}: day {d}: {e:?}");
-        let true_percent =
-            (wayside_sim_rig::fleet::site_gain(plan, &drift.site, f64::from(d) - 0.5) - 1.0)
-                * 100.0;
-        let error = e.bias_percent - true_percent;
+        let error = e.bias_percent - h.true_percent;
         assert!(
             error.abs() <= 0.5,
-            "{store}: day {d}: {e:?} against {true_percent:.2} %"
+            "{store}: day {d}: {e:?} against {:.2} %",
+            h.true_percent
         );
         worst = worst.max(error.abs());
         if e.flagged && flagged.is_none() {
@@ -313,6 +173,7 @@ fn check_health(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan) -> (f64,
         }
     }
     let day = flagged.unwrap_or_else(|| panic!("{store}: {} never flagged", drift.site));
+    let one_percent = one_percent_day(plan);
     assert!(
         day > drift.from_day && day <= one_percent + 3.0,
         "{store}: flagged on day {day}, the drift passed 1 % on day {one_percent}"
@@ -324,46 +185,20 @@ fn check_health(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan) -> (f64,
 /// within 0.05 of the noiseless truth, for the flanging axle on the
 /// outer rail in each direction. Returns (measured, true) per direction.
 fn check_lubrication(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan) -> Vec<(f64, f64)> {
-    let lube = &plan.lubrications[0];
-    let from = lube.from_day as u32;
-    let (a, b) = ((from - 10, from - 1), (from + 1, from + 10));
-    let ns = |p: (u32, u32)| {
-        (
-            truth.start_ns + i64::from(p.0) * DAY,
-            truth.start_ns + i64::from(p.1) * DAY,
-        )
-    };
-    let groups = site_subtract(store, &lube.site, ns(a), ns(b)).expect("subtract");
-    let before = truth.mean_curve_qp(&lube.site, a.0, a.1);
-    let after = truth.mean_curve_qp(&lube.site, b.0, b.1);
-    let outer = plan
-        .sites
-        .iter()
-        .find(|s| s.id == lube.site)
-        .and_then(|s| s.curve.as_ref())
-        .map(|c| c.outer_rail.clone())
-        .expect("a curve");
-    let mut out = Vec::new();
-    for ((class, direction), qp_a) in &before {
-        let truth_drop = after[&(class.clone(), direction.clone())] - qp_a;
-        let g = groups
-            .iter()
-            .find(|g| {
-                g.class.as_ref() == Some(class)
-                    && g.direction.as_ref() == Some(direction)
-                    && g.rail == outer
-                    && g.running_axle == Some(1)
-            })
-            .unwrap_or_else(|| panic!("{store}: no group {class} {direction}: {groups:#?}"));
-        assert!(
-            (g.difference - truth_drop).abs() <= 0.05,
-            "{store}: {g:?} against {truth_drop:+.3}"
-        );
-        assert!(truth_drop < -0.1, "the plan's lubrication lowers Q/P");
-        out.push((g.difference, truth_drop));
-    }
-    assert_eq!(out.len(), 2, "both directions");
-    out
+    let groups = lubrication(store, truth, plan);
+    assert_eq!(groups.len(), 2, "both directions: {groups:?}");
+    groups
+        .into_iter()
+        .map(|(class, direction, measured, truth_drop)| {
+            let m = measured.unwrap_or_else(|| panic!("{store}: no group {class} {direction}"));
+            assert!(
+                (m - truth_drop).abs() <= 0.05,
+                "{store}: {class} {direction}: {m:+.3} against {truth_drop:+.3}"
+            );
+            assert!(truth_drop < -0.1, "the plan's lubrication lowers Q/P");
+            (m, truth_drop)
+        })
+        .collect()
 }
 
 /// `wayside-depot sites qp` at the curve, on the flanging axle on the
@@ -447,8 +282,7 @@ fn check_all(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan, seen: &Seen
         cases.len(),
         truth.vehicles.len() - truth.defects.len(),
         (tripped - trend.opened_ns) as f64 / 3.6e12,
-        plan.drifts[0].from_day
-            + (plan.drifts[0].to_day - plan.drifts[0].from_day) / plan.drifts[0].percent,
+        one_percent_day(plan),
     );
     cases
 }
