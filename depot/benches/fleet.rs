@@ -9,10 +9,8 @@
 //!
 //! `cargo bench -p wayside-depot --bench fleet` (figures in BENCHMARKS.md).
 
-use std::collections::BTreeSet;
-
 use wayside_depot::StoreUrl;
-use wayside_depot::cases::{CaseKind, list_cases};
+use wayside_depot::cases::list_cases;
 use wayside_sim_rig::fleet::generate;
 
 // The tests' feed, shared so that the bench measures what they assert.
@@ -48,14 +46,8 @@ fn main() {
         let store = StoreUrl::from(dir.path().join("depot.db"));
         let seen = feed::feed(&store, &plan, &truth);
         let all = list_cases(&store, false, None, None).expect("cases");
-        let sick: BTreeSet<&str> = truth
-            .defects
+        let false_list: Vec<String> = feed::false_cases(&all, &truth)
             .iter()
-            .map(|d| d.vehicle_number.as_str())
-            .collect();
-        let false_list: Vec<String> = all
-            .iter()
-            .filter(|c| !sick.contains(c.vehicle_number.as_str()))
             .map(|c| {
                 format!(
                     "{} {} level {} max {:?}",
@@ -68,15 +60,8 @@ fn main() {
             .defects
             .iter()
             .filter(|d| {
-                let kind = match d.kind.as_str() {
-                    "flat" => CaseKind::WheelImpact,
-                    "warm_bearing" => CaseKind::HotBearing,
-                    "overload" => CaseKind::Overload,
-                    "imbalance" => CaseKind::Imbalance,
-                    _ => CaseKind::HighQp,
-                };
                 all.iter().any(|c| {
-                    c.kind == kind.as_str()
+                    c.kind == feed::expected_kind(&d.kind).as_str()
                         && c.vehicle_number == d.vehicle_number
                         && d.wheel_key.as_ref().is_none_or(|k| *k == c.subject)
                 })

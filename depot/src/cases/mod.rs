@@ -313,9 +313,10 @@ pub fn mark_trends(judged: &mut [Judged], limits: &Limits) {
 /// before it first reaches a limit.
 pub const PREDICTION_LOOKBACK_NS: i64 = 7 * 86_400_000_000_000;
 
-/// Each of a subject's cases' prediction ([`predict`]), from its readings
-/// since [`PREDICTION_LOOKBACK_NS`] before it opened, but not from before
-/// the last repair.
+/// Each of a subject's cases' prediction ([`predict`]) from its readings
+/// since it opened; of an impact, since [`PREDICTION_LOOKBACK_NS`] before
+/// (a flat grows before it first reaches a limit), but not from before
+/// the last repair that closed a case.
 pub fn predictions(
     cases: &[Case],
     judged: &[Judged],
@@ -330,7 +331,12 @@ pub fn predictions(
                 .filter(|p| p.close_reason == Some(CloseReason::Repair))
                 .filter_map(|p| p.closed_ns)
                 .max();
-            let since = (c.opened_ns - PREDICTION_LOOKBACK_NS).max(repaired.unwrap_or(i64::MIN));
+            let since = match c.kind {
+                CaseKind::WheelImpact => {
+                    (c.opened_ns - PREDICTION_LOOKBACK_NS).max(repaired.unwrap_or(i64::MIN))
+                }
+                _ => c.opened_ns,
+            };
             predict(c, judged, limits, since)
         })
         .collect()
@@ -339,8 +345,8 @@ pub fn predictions(
 /// When an open case's readings, if they go on as they have, reach the
 /// next level: a Theil–Sen line through the daily highest readings since
 /// `since_ns` (at least 3 days, rising significantly; of a peak over a
-/// static load, its increment). The level, the time, and what it rests
-/// on.
+/// static load, its increment's course, [`trend::impact_course`]). The
+/// level, the time, and what it rests on.
 pub fn predict(
     case: &Case,
     judged: &[Judged],
@@ -358,30 +364,27 @@ pub fn predict(
         .collect();
     // A peak is the static load and the defect's increment on it: the
     // increment grows with the defect, the load goes with the day's
-    // cargo. Fit the increment; cross at a heavy day's load (the 90th
-    // percentile of the window's).
+    // cargo. Fit the increment's course; cross at a heavy day's load (the
+    // 90th percentile of the window's).
     let mut bases: Vec<f64> = window.iter().filter_map(|r| r.base).collect();
     bases.sort_by(f64::total_cmp);
     let base = bases.get(bases.len() * 9 / 10).copied();
-    let points: Vec<(i64, f64)> = window
-        .iter()
-        .filter_map(|r| {
-            let under = if base.is_some() { r.base? } else { 0.0 };
-            Some((r.time_ns, r.value? - under))
-        })
-        .collect();
-    let mut days = trend::daily_maxima(&points);
-    if base.is_some() {
-        // The days the defect shows (an increment at least a quarter of
-        // its largest yet): the healthy days before it would bend the
-        // line.
-        let top = days.iter().map(|d| d.1).fold(0.0, f64::max);
-        let start = days
-            .iter()
-            .rposition(|d| d.1 < top / 4.0)
-            .map_or(0, |i| i + 1);
-        days.drain(..start);
-    }
+    let days = match base {
+        Some(_) => {
+            let points: Vec<(i64, &str, f64)> = window
+                .iter()
+                .filter_map(|r| Some((r.time_ns, r.site_id.as_str(), r.value? - r.base?)))
+                .collect();
+            trend::impact_course(&points)
+        }
+        None => {
+            let points: Vec<(i64, f64)> = window
+                .iter()
+                .filter_map(|r| Some((r.time_ns, r.value?)))
+                .collect();
+            trend::daily_maxima(&points)
+        }
+    };
     let f = trend::fit(&days)?;
     if f.kendall_z < 2.0 {
         return None;
@@ -391,8 +394,9 @@ pub fn predict(
     let unit = case.kind.unit();
     let basis = match base {
         Some(b) => format!(
-            "Theil-Sen over {} daily maxima of the increment over static load, \
-             {:+.2} {unit}/day, to {limit} {unit} at a static load of {b:.1} {unit}",
+            "Theil-Sen over {} days of the increment over static load (each \
+             site scaled to the hardest, the day's upper third), {:+.2} {unit}/day, \
+             to {limit} {unit} at a static load of {b:.1} {unit}",
             f.n, f.per_day
         ),
         None => format!(

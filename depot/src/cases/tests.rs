@@ -211,6 +211,41 @@ fn a_high_qp_case_closes_only_on_clean_readings_from_a_site_that_saw_it() {
 }
 
 #[test]
+fn an_impacts_course_scales_each_site_to_the_hardest_and_skips_healthy_days() {
+    // A flat growing 10 kN a day from day 3, read three times a day at a
+    // fast site (×1.2) and at two slower ones, a third of the hits missed
+    // (read at 40 %); healthy (5 kN) before.
+    let mut points = Vec::new();
+    for day in 0..12i64 {
+        for (k, (site, scale)) in [("E", 1.2), ("B", 1.0), ("H", 0.95)]
+            .into_iter()
+            .enumerate()
+        {
+            let t = day * DAY + (k as i64 + 1) * DAY / 4;
+            let size = if day >= 3 {
+                100.0 + 10.0 * (day - 3) as f64
+            } else {
+                5.0
+            };
+            let missed = (day + k as i64) % 3 == 0;
+            points.push((t, site, size * scale * if missed { 0.4 } else { 1.0 }));
+        }
+    }
+    let course = trend::impact_course(&points);
+    assert_eq!(course.len(), 9, "days 3 to 11: {course:?}");
+    assert_eq!(course[0].0, 3 * DAY + DAY / 2);
+    for (i, (_, v)) in course.iter().enumerate() {
+        // The hardest site's square hit: 1.2 × the size.
+        let expected = 1.2 * (100.0 + 10.0 * i as f64);
+        assert!(
+            (v - expected).abs() < 1e-6,
+            "day {}: {v} against {expected}",
+            i + 3
+        );
+    }
+}
+
+#[test]
 fn theil_sen_finds_the_rise_through_missed_hits() {
     // 10 kN a day from 100 kN, and two days where the flat was missed.
     let mut p: Vec<(i64, f64)> = (0..12)
@@ -411,6 +446,71 @@ fn a_growing_flat_is_predicted_to_reach_the_next_level_a_week_ahead() {
     let mut closed = cases[0].clone();
     closed.closed_ns = Some(7 * DAY);
     assert!(predict(&closed, &readings, &l, closed.opened_ns).is_none());
+}
+
+#[test]
+fn an_impact_is_predicted_from_before_its_case_on_the_increment_over_load() {
+    // A flat from day 3, its increment 60 kN and 15 kN more a day, on a
+    // wagon loaded (100 kN) on two runs in three and empty (30 kN) on the
+    // third; three healthy days before. Over 100 kN, 356 kN is an
+    // increment of 256 kN: day 16.07.
+    let l = Limits::default();
+    let readings: Vec<Judged> = (0..3 * 13)
+        .map(|i| {
+            let day = f64::from(i) / 3.0;
+            let base = if i % 3 == 2 { 30.0 } else { 100.0 };
+            let increment = if day >= 3.0 {
+                60.0 + 15.0 * (day - 3.0)
+            } else {
+                5.0
+            };
+            Judged {
+                base: Some(base),
+                ..judged(day, base + increment, &l)
+            }
+        })
+        .collect();
+    let cases = fold(CaseKind::WheelImpact, "w", &readings, &[], 5);
+    assert_eq!(cases.len(), 1);
+    assert_eq!(cases[0].opened_ns, 6 * DAY, "opened on day 6, at 205 kN");
+    let p = predictions(&cases, &readings, &l);
+    let (level, t, basis) = p[0].clone().expect("a prediction");
+    assert_eq!(level, 2);
+    let days = t as f64 / DAY as f64;
+    // The day's upper third at midday lags its last reading by 8 h.
+    assert!((days - 16.07).abs() < 0.4, "predicted {days:.2} d: {basis}");
+    assert!(basis.contains("static load of 100.0 kN"), "{basis}");
+}
+
+#[test]
+fn a_sites_daily_qp_is_by_group_and_utc_day() {
+    let r = |t: i64, axle: i64, qp: f64| subtract::QpReading {
+        time_ns: t,
+        class: Some("wagon".into()),
+        direction: Some("increasing".into()),
+        rail: "A".into(),
+        running_axle: Some(axle),
+        qp,
+    };
+    let mut readings: Vec<_> = (0..20)
+        .map(|i| r(i * DAY / 40, 1, 0.30 + 0.01 * i as f64))
+        .collect();
+    readings.push(r(DAY + 1, 1, 0.10));
+    readings.push(r(DAY + 2, 2, f64::NAN));
+    readings.push(r(DAY + 3, 2, 0.05));
+    let d = subtract::daily(&readings);
+    assert_eq!(d.len(), 3, "{d:?}");
+    assert_eq!((d[0].day.as_str(), d[0].n), ("1970-01-01", 20));
+    assert!(
+        (d[0].mean - 0.395).abs() < 1e-9 && (d[0].p95 - 0.48).abs() < 1e-9,
+        "{:?}",
+        d[0]
+    );
+    assert_eq!(
+        (d[1].day.as_str(), d[1].n, d[1].mean),
+        ("1970-01-02", 1, 0.10)
+    );
+    assert_eq!((d[2].running_axle, d[2].n), (Some(2), 1), "NaN is not read");
 }
 
 #[test]

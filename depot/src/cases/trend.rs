@@ -111,6 +111,67 @@ pub fn daily_maxima(points: &[(i64, f64)]) -> Vec<(i64, f64)> {
     by_day.into_iter().map(|d| (d.1, d.2)).collect()
 }
 
+/// A growing impact's course, one value a day: each site's readings
+/// scaled to the site that reads the wheel hardest (a site's speed and
+/// track set how hard a flat strikes there: its scale is the median, over
+/// the days, of its highest reading against the day's highest), then the
+/// day's upper third (about as many hits are square as not). Only the
+/// days the defect shows in count, from the last day its highest reading
+/// was under a quarter of the highest yet: healthy days would bend the
+/// line. Points are (time ns, site, increment); values at midday.
+pub fn impact_course(points: &[(i64, &str, f64)]) -> Vec<(i64, f64)> {
+    use std::collections::BTreeMap;
+    let day_of = |t: i64| t.div_euclid(DAY_NS as i64);
+    let mut days: BTreeMap<i64, Vec<(&str, f64)>> = BTreeMap::new();
+    for p in points.iter().filter(|p| p.2.is_finite()) {
+        days.entry(day_of(p.0)).or_default().push((p.1, p.2));
+    }
+    let highest = |v: &[(&str, f64)]| v.iter().map(|r| r.1).fold(f64::NEG_INFINITY, f64::max);
+    let top = days
+        .values()
+        .map(|v| highest(v))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let first = days
+        .iter()
+        .rev()
+        .find(|(_, v)| highest(v) < top / 4.0)
+        .map(|(d, _)| *d + 1);
+    if let Some(first) = first {
+        days.retain(|d, _| *d >= first);
+    }
+    let mut ratios: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    for v in days.values() {
+        let day_top = highest(v);
+        let mut by_site: BTreeMap<&str, f64> = BTreeMap::new();
+        for (site, x) in v {
+            let m = by_site.entry(site).or_insert(f64::NEG_INFINITY);
+            *m = m.max(*x);
+        }
+        for (site, m) in by_site {
+            if day_top > 0.0 {
+                ratios.entry(site).or_default().push(m / day_top);
+            }
+        }
+    }
+    let scale: BTreeMap<&str, f64> = ratios
+        .into_iter()
+        .filter_map(|(site, mut r)| Some((site, median(&mut r)?)))
+        .filter(|(_, f)| *f > 0.0)
+        .collect();
+    let hardest = scale.values().copied().fold(0.0, f64::max);
+    days.into_iter()
+        .filter_map(|(day, v)| {
+            let mut x: Vec<f64> = v
+                .iter()
+                .filter_map(|(site, x)| Some(x / scale.get(site)? * hardest))
+                .collect();
+            x.sort_by(f64::total_cmp);
+            let i = ((x.len() as f64 * 2.0 / 3.0) as usize).min(x.len().checked_sub(1)?);
+            Some((day * DAY_NS as i64 + DAY_NS as i64 / 2, x[i]))
+        })
+        .collect()
+}
+
 /// A rise worth a case before any limit trips: at least `min_readings`
 /// in the history, a fit rising by at least `min_per_day` and
 /// significant (Kendall z ≥ 2), by at least `min_rise` over the span of

@@ -151,14 +151,38 @@ pub fn feed(store: &StoreUrl, plan: &FleetPlan, truth: &FleetTruth) -> Seen {
 }
 
 /// When the simulated flat's peak crosses 356 kN: noiselessly, fully
-/// loaded, at the train's top line speed, caught whole, so the earliest
-/// a reading can. The first reading past it comes by chance, later.
+/// loaded, at the train's top line speed, caught whole. Readings scatter
+/// about that course (speed, load, gain), and the first past the limit
+/// comes by chance, a day or two either side.
 pub fn flat_crossing(truth: &FleetTruth) -> i64 {
     defect(truth, "flat")
         .flat
         .as_ref()
         .and_then(|f| f.crossing_ns(356.0))
         .expect("the plan's flat crosses 356 kN")
+}
+
+/// The case kind each injected defect must open.
+pub fn expected_kind(defect: &str) -> CaseKind {
+    match defect {
+        "flat" => CaseKind::WheelImpact,
+        "warm_bearing" => CaseKind::HotBearing,
+        "overload" => CaseKind::Overload,
+        "imbalance" => CaseKind::Imbalance,
+        _ => CaseKind::HighQp,
+    }
+}
+
+/// The cases no injected defect explains: on a healthy vehicle, or of
+/// another kind than its defect's on a sick one.
+pub fn false_cases<'c>(all: &'c [CaseRow], truth: &FleetTruth) -> Vec<&'c CaseRow> {
+    all.iter()
+        .filter(|c| {
+            !truth.defects.iter().any(|d| {
+                d.vehicle_number == c.vehicle_number && expected_kind(&d.kind).as_str() == c.kind
+            })
+        })
+        .collect()
 }
 
 /// The flat's predicted crossing of 356 kN a week ahead, less the
@@ -214,8 +238,8 @@ pub fn one_percent_day(plan: &FleetPlan) -> f64 {
 }
 
 /// The lubrication's Q/P change at the curve, on the flanging axle on
-/// the outer rail, ten days either side: (class, direction, measured,
-/// true) per group.
+/// the outer rail, nine days before the day before it against nine from
+/// the day after: (class, direction, measured, true) per group.
 pub fn lubrication(
     store: &StoreUrl,
     truth: &FleetTruth,

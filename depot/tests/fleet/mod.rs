@@ -17,7 +17,7 @@ use wayside_sim_rig::fleet::{FleetPlan, FleetTruth, generate};
 mod feed;
 
 use feed::{
-    DAY, Seen, defect, feed, first, health, lubrication, one_percent_day, plan,
+    DAY, Seen, defect, false_cases, feed, first, health, lubrication, one_percent_day, plan,
     prediction_error_days, scenario,
 };
 
@@ -25,18 +25,10 @@ use feed::{
 /// none on a healthy vehicle.
 fn check_cases(store: &StoreUrl, truth: &FleetTruth, seen: &Seen) -> Vec<CaseRow> {
     let all = list_cases(store, false, None, None).expect("cases");
-    let sick: BTreeSet<&str> = truth
-        .defects
-        .iter()
-        .map(|d| d.vehicle_number.as_str())
-        .collect();
-    let false_cases: Vec<&CaseRow> = all
-        .iter()
-        .filter(|c| !sick.contains(c.vehicle_number.as_str()))
-        .collect();
+    let unexplained = false_cases(&all, truth);
     assert!(
-        false_cases.is_empty(),
-        "{store}: cases on healthy vehicles: {false_cases:#?}"
+        unexplained.is_empty(),
+        "{store}: cases no defect explains: {unexplained:#?}"
     );
     let of = |kind: CaseKind, vehicle: &str| -> Vec<&CaseRow> {
         all.iter()
@@ -272,8 +264,8 @@ fn check_all(store: &StoreUrl, truth: &FleetTruth, plan: &FleetPlan, seen: &Seen
         .filter(|r| r.0 >= trend.opened_ns && r.0 < tripped)
         .count();
     eprintln!(
-        "{store}: {} reports, {} vehicle passes in {:.1} s; {} cases, 0 on {} healthy \
-         vehicles; flat crossing predicted {error:+.2} d off a week ahead; bearing trend \
+        "{store}: {} reports, {} vehicle passes in {:.1} s; {} cases, none unexplained, 0 on \
+         {} healthy vehicles; flat crossing predicted {error:+.2} d off a week ahead; bearing trend \
          {ahead} readings ({:.1} h) before 94.4 K; drift flagged day {flag_day} \
          (1 % on day {:.1}), bias error <= {worst:.2} %; lubrication {lube:.3?}",
         truth.reports,
@@ -323,8 +315,7 @@ fn a_month_of_a_fleet_opens_every_defects_case_and_no_other_on_both_stores() {
     assert_eq!(summary(&pg_cases), summary(&lite_cases));
 }
 
-/// Stores `reports` (topic, payload) with the fleet's limits into a new
-/// store at `db`, directly.
+/// A new store at `db` with the fleet's limits loaded.
 fn load(db: &std::path::Path) -> StoreUrl {
     let store = StoreUrl::from(db.to_path_buf());
     let limits = scenario("limits.toml");

@@ -6,7 +6,7 @@
 //! It does not go through the site pipeline (a day through it takes a
 //! minute of CPU per train): each wheel's reading is made the way the
 //! site would report it, from the vehicle's load, the curving forces
-//! ([`Curving`](crate::generate) of the pass generator), the flat's impact
+//! (the pass generator's quasi-static curving), the flat's impact
 //! ([`flat_increment_kn`], from an external finite-element reference) and
 //! a box temperature, with the scatter of a real site. The depot takes
 //! the reports like any site's.
@@ -108,8 +108,9 @@ pub fn generate<E>(
 where
     E: std::error::Error + Send + Sync + 'static,
 {
+    plan.check("the plan given")?;
     let start_ns = plan.start_ns().ok_or_else(|| FleetError::Plan {
-        origin: "plan".into(),
+        origin: "the plan given".into(),
         what: "no start".into(),
     })?;
     let mut rng = StdRng::seed_from_u64(plan.seed);
@@ -151,8 +152,9 @@ where
         let scatter: f64 = Normal::new(0.0, 1.0)
             .expect("a spread")
             .sample(&mut pass_rng);
+        // About the line speed, never over the train's top speed.
         let speed =
-            s.line_speed_kmh.min(tplan.max_speed_kmh) * (1.0 + 0.05 * scatter).clamp(0.8, 1.12);
+            (s.line_speed_kmh * (1.0 + 0.05 * scatter).clamp(0.8, 1.12)).min(tplan.max_speed_kmh);
         let train = TrainNow {
             tag_missed: members
                 .iter()
@@ -204,7 +206,7 @@ fn schedule(
             })
             .collect();
         let set_no = plan.trains[..set.plan].iter().map(|t| t.sets).sum::<u32>();
-        let stagger_h = f64::from(si as u32 - set_no) * 0.33;
+        let stagger_h = f64::from(si as u32 - set_no) / 3.0;
         let mut run = 0u64;
         for day in 0..plan.days {
             for h in &p.departures_h {

@@ -74,8 +74,9 @@ pub enum TrainKind {
     AarFreight,
 }
 
-/// `sets` trains of one make-up on one line, each departing at the same
-/// hours every day; runs alternate out along the line and back.
+/// `sets` trains of one make-up on one line, departing at the same hours
+/// every day (each set 20 min after the one before); runs alternate out
+/// along the line and back.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainPlan {
@@ -87,7 +88,8 @@ pub struct TrainPlan {
     pub cars: u32,
     pub line: String,
     /// Departures from the line's first or last site, hours after
-    /// midnight; at least 6 h apart so that each run is a trip of its own.
+    /// midnight; at least 6 h plus the run apart, so that each run is a
+    /// trip of its own.
     pub departures_h: Vec<f64>,
     /// The AAR reporting mark (`aar_freight` only).
     #[serde(default)]
@@ -224,14 +226,11 @@ impl FleetPlan {
             origin: origin.to_string(),
             source: Box::new(source),
         })?;
-        plan.check().map_err(|what| FleetError::Plan {
-            origin: origin.to_string(),
-            what,
-        })?;
+        plan.check(origin)?;
         Ok(plan)
     }
 
-    /// The start as ns since the epoch.
+    /// The start as ns since the epoch (years 1970 to 2200).
     pub fn start_ns(&self) -> Option<i64> {
         let f: Vec<i64> = self
             .start
@@ -239,20 +238,62 @@ impl FleetPlan {
             .map(|x| x.parse().ok())
             .collect::<Option<_>>()?;
         let [y, m, d] = f[..] else { return None };
-        let ok = (1..=12).contains(&m) && d >= 1 && d <= wayside_types::units::days_in_month(y, m);
+        let ok = (1970..=2200).contains(&y)
+            && (1..=12).contains(&m)
+            && d >= 1
+            && d <= wayside_types::units::days_in_month(y, m);
         ok.then(|| wayside_types::units::days_from_civil(y, m, d) * 86_400_000_000_000)
     }
 
-    fn check(&self) -> Result<(), String> {
+    /// Every value the simulator relies on, so that a plan that passes
+    /// makes its fleet without a panic (`generate` checks again: the
+    /// fields are public).
+    pub fn check(&self, origin: &str) -> Result<(), FleetError> {
+        let fail = |what: String| FleetError::Plan {
+            origin: origin.to_string(),
+            what,
+        };
         if self.start_ns().is_none() {
-            return Err(format!("start {:?} is not a date YYYY-MM-DD", self.start));
+            return Err(fail(format!(
+                "start {:?} is not a date YYYY-MM-DD from 1970 to 2200",
+                self.start
+            )));
         }
         if self.days == 0 || self.days > 3660 {
-            return Err("days must be 1 to 3660".into());
+            return Err(fail("days must be 1 to 3660".into()));
         }
+        if !(0.0..=1.0).contains(&self.tag_miss) {
+            return Err(fail("tag_miss must be 0 to 1".into()));
+        }
+        self.check_network().map_err(fail)?;
+        self.check_trains().map_err(fail)?;
+        self.check_defects().map_err(fail)?;
+        self.check_sites_changes().map_err(fail)
+    }
+
+    fn check_network(&self) -> Result<(), String> {
         let sites: BTreeSet<&str> = self.sites.iter().map(|s| s.id.as_str()).collect();
         if sites.len() != self.sites.len() {
             return Err("two sites share an id".into());
+        }
+        for c in self
+            .sites
+            .iter()
+            .filter_map(|s| s.curve.as_ref().map(|c| (s, c)))
+        {
+            let (site, c) = c;
+            let ok = c.radius_m >= 100.0
+                && (0.0..=200.0).contains(&c.cant_mm)
+                && matches!(c.outer_rail.as_str(), "A" | "B")
+                && (0.0..=1.0).contains(&c.friction)
+                && (0.5..=4.0).contains(&c.cg_height_m);
+            if !ok {
+                return Err(format!(
+                    "site {}: a curve needs radius_m >= 100, cant_mm 0 to 200, outer_rail \
+                     \"A\" or \"B\", friction 0 to 1 and cg_height_m 0.5 to 4",
+                    site.id
+                ));
+            }
         }
         for l in &self.lines {
             if let Some(s) = l.sites.iter().find(|s| !sites.contains(s.as_str())) {
@@ -268,17 +309,20 @@ impl FleetPlan {
                     l.name
                 ));
             }
-            if l.minutes
-                .iter()
-                .chain(&l.speed_kmh)
-                .any(|x| x.is_nan() || *x <= 0.0)
+            let positive = |x: &f64| x.is_finite() && *x > 0.0;
+            if !l.minutes.iter().all(positive)
+                || !l.speed_kmh.iter().all(|v| *v >= 10.0 && *v <= 400.0)
             {
                 return Err(format!(
-                    "line {}: times and speeds must be positive",
+                    "line {}: running times must be positive and speeds 10 to 400 km/h",
                     l.name
                 ));
             }
         }
+        Ok(())
+    }
+
+    fn check_trains(&self) -> Result<(), String> {
         let mut names = BTreeSet::new();
         for t in &self.trains {
             let Some(line) = self.lines.iter().find(|l| l.name == t.line) else {
@@ -298,14 +342,25 @@ impl FleetPlan {
                     t.name
                 ));
             }
-            if t.sets == 0 || t.cars == 0 || t.cars > 60 {
-                return Err(format!("train {}: 1 set or more of 1 to 60 cars", t.name));
+            if t.sets == 0 || t.sets > 1000 || t.cars == 0 || t.cars > 60 {
+                return Err(format!("train {}: 1 to 1000 sets of 1 to 60 cars", t.name));
             }
-            if (t.kind == TrainKind::AarFreight) != t.owner.is_some() {
-                return Err(format!(
-                    "train {}: an owner is given for aar_freight and only for it",
-                    t.name
-                ));
+            if !(10.0..=400.0).contains(&t.max_speed_kmh) {
+                return Err(format!("train {}: max_speed_kmh 10 to 400", t.name));
+            }
+            match (&t.owner, t.kind) {
+                (Some(owner), TrainKind::AarFreight) => {
+                    if let Err(e) = wayside_vehicle::AarNumber::new(owner, 1) {
+                        return Err(format!("train {}: owner {owner:?}: {e}", t.name));
+                    }
+                }
+                (None, TrainKind::AarFreight) | (Some(_), _) => {
+                    return Err(format!(
+                        "train {}: an owner is given for aar_freight and only for it",
+                        t.name
+                    ));
+                }
+                (None, _) => {}
             }
             for i in 1..=t.sets {
                 if !names.insert(format!("{}{i}", t.name)) {
@@ -313,29 +368,69 @@ impl FleetPlan {
                 }
             }
         }
+        Ok(())
+    }
+
+    fn check_defects(&self) -> Result<(), String> {
         for d in &self.defects {
             let t = d.target();
+            let what = d.kind();
             let Some(p) = self
                 .trains
                 .iter()
                 .find(|p| (1..=p.sets).any(|i| format!("{}{i}", p.name) == t.train))
             else {
-                return Err(format!("{} defect: no train {:?}", d.kind(), t.train));
+                return Err(format!("{what} defect: no train {:?}", t.train));
             };
             if t.vehicle == 0 || t.vehicle > super::roster::consist_len(p) {
                 return Err(format!(
-                    "{} defect: train {} has no vehicle {}",
-                    d.kind(),
-                    t.train,
-                    t.vehicle
+                    "{what} defect: train {} has no vehicle {}",
+                    t.train, t.vehicle
                 ));
             }
-            if let Defect::Flat { axle, side, .. } | Defect::WarmBearing { axle, side, .. } = d
-                && (!(1..=4).contains(axle) || !matches!(side.as_str(), "L" | "R"))
-            {
-                return Err(format!("{} defect: axle 1 to 4, side L or R", d.kind()));
+            let ok = match d {
+                Defect::Flat {
+                    axle,
+                    side,
+                    from_day,
+                    until_day,
+                    length_mm,
+                    ..
+                } => {
+                    wheel_ok(*axle, side)
+                        && from_day < until_day
+                        && length_mm.iter().all(|l| (0.0..=200.0).contains(l))
+                }
+                Defect::WarmBearing {
+                    axle,
+                    side,
+                    from_day,
+                    until_day,
+                    k_at_4_days,
+                    ..
+                } => {
+                    wheel_ok(*axle, side)
+                        && from_day < until_day
+                        && (0.0..=1000.0).contains(k_at_4_days)
+                }
+                Defect::Overload { axle_load_t, .. } => (1.0..=60.0).contains(axle_load_t),
+                Defect::Imbalance { percent, .. } => (-50.0..=50.0).contains(percent),
+                Defect::StiffBogie { extra_qp, .. } => (0.0..=2.0).contains(extra_qp),
+            };
+            if !ok {
+                return Err(format!(
+                    "{what} defect on {} vehicle {}: axle 1 to 4, side L or R, from_day \
+                     before until_day, and its size in range (flat 0 to 200 mm, warming \
+                     0 to 1000 K, axle load 1 to 60 t, lean -50 to 50 %, extra Q/P 0 to 2)",
+                    t.train, t.vehicle
+                ));
             }
         }
+        Ok(())
+    }
+
+    fn check_sites_changes(&self) -> Result<(), String> {
+        let sites: BTreeSet<&str> = self.sites.iter().map(|s| s.id.as_str()).collect();
         for x in self
             .drifts
             .iter()
@@ -344,6 +439,14 @@ impl FleetPlan {
         {
             if !sites.contains(x.as_str()) {
                 return Err(format!("drift or lubrication: no site {x:?}"));
+            }
+        }
+        for d in &self.drifts {
+            if !(d.from_day < d.to_day && (-50.0..=50.0).contains(&d.percent)) {
+                return Err(format!(
+                    "drift at {}: from_day before to_day, percent -50 to 50",
+                    d.site
+                ));
             }
         }
         for l in &self.lubrications {
@@ -357,7 +460,14 @@ impl FleetPlan {
                     l.site
                 ));
             }
+            if !(0.0..=1.0).contains(&l.friction) {
+                return Err(format!("lubrication at {}: friction 0 to 1", l.site));
+            }
         }
         Ok(())
     }
+}
+
+fn wheel_ok(axle: u8, side: &str) -> bool {
+    (1..=4).contains(&axle) && matches!(side, "L" | "R")
 }

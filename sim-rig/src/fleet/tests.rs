@@ -9,7 +9,7 @@ const PLAN: &str = r#"
     id = "A"
     [[site]]
     id = "C"
-    curve = { radius_m = 400.0, cant_mm = 100.0, outer_rail = "A", friction = 0.3 }
+    curve = { radius_m = 400.0, cant_mm = 0.0, outer_rail = "A", friction = 0.3 }
     [[site]]
     id = "E"
     [[line]]
@@ -57,7 +57,7 @@ fn the_flat_model_meets_the_finite_element_reference_and_grows_with_length() {
     for (v, peak) in [(30.0, 238.0), (60.0, 252.0), (100.0, 335.0)] {
         assert!((100.0 + flat_increment_kn(FLAT_REFERENCE_MM, v) - peak).abs() < 1e-9);
     }
-    assert!(flat_increment_kn(25.0, 80.0) * 2.0 - flat_increment_kn(50.0, 80.0) < 1e-9);
+    assert!((flat_increment_kn(25.0, 80.0) * 2.0 - flat_increment_kn(50.0, 80.0)).abs() < 1e-9);
     let rising = [20.0, 40.0, 60.0, 80.0, 100.0, 120.0]
         .windows(2)
         .all(|w| flat_increment_kn(50.0, w[1]) > flat_increment_kn(50.0, w[0]));
@@ -164,9 +164,9 @@ fn curving_puts_the_flange_force_on_the_leading_outer_wheel_as_the_closed_form()
     let (_, truth) = run(PLAN);
     // Quasi-static curving of a leading axle: the outer flange carries the
     // net lateral force W·a/g and the inner wheel's saturated creep μ·P_in
-    // (Curving). At 60 km/h on 400 m with 100 mm cant, a = v²/R − g·h/s.
+    // (Curving). At 60 km/h on 400 m without cant, a = v²/R.
     let (v, r, g, s) = (60.0 / 3.6, 400.0, 9.80665, 1.505);
-    let a = v * v / r - g * 0.1 / s;
+    let a = v * v / r;
     let transfer = a / g * 1.5 / s; // of the axle load, to the outer wheel
     let (p_out, p_in) = (0.5 + transfer, 0.5 - transfer);
     let closed_form = (a / g + 0.3 * p_in) / p_out;
@@ -179,6 +179,39 @@ fn curving_puts_the_flange_force_on_the_leading_outer_wheel_as_the_closed_form()
             "{group:?}: {qp} against {closed_form}"
         );
     }
+}
+
+#[test]
+fn the_outer_rail_of_the_curve_carries_more_load_and_the_flange_force() {
+    // Reported as the site reports them: the first axle of each vehicle
+    // over C, by the site's rails; A is the curve's outer rail.
+    let (reports, _) = run(PLAN);
+    let mut sums = [[0.0; 2]; 2]; // [rail A, rail B] × [vertical, Q/P]
+    let mut n = 0.0;
+    for r in reports.iter().filter(|r| r.site_id == "C") {
+        for v in &r.vehicles {
+            let a = &r.axles[(v.first_axle - 1) as usize];
+            for (i, rail) in ["A", "B"].into_iter().enumerate() {
+                let w = a
+                    .wheels
+                    .iter()
+                    .find(|w| w.rail == rail)
+                    .expect("both rails");
+                sums[i][0] += w.vertical_kn.expect("a load");
+                sums[i][1] += w.derailment_coefficient.expect("a Q/P");
+            }
+            n += 1.0;
+        }
+    }
+    let (outer, inner) = (sums[0].map(|x| x / n), sums[1].map(|x| x / n));
+    // 60 km/h on 400 m without cant: 7 % of the axle load moves to the
+    // outer wheel (W·a/g·h/b), 0.571 against 0.429 of it, and the outer
+    // flange carries the net force on top of the creep force.
+    assert!(
+        (outer[0] / inner[0] - 1.33).abs() < 0.03,
+        "{outer:?} {inner:?}"
+    );
+    assert!(outer[1] - inner[1] > 0.03, "{outer:?} {inner:?}");
 }
 
 #[test]
@@ -211,12 +244,39 @@ fn a_bad_plan_is_refused_naming_what_is_wrong() {
             "train F: departures",
         ),
         (
+            PLAN.replace(
+                "departures_h = [2.0, 12.0]",
+                "departures_h = [2.0, 12.0]\nmax_speed_kmh = 0.0",
+            ),
+            "train F: max_speed_kmh",
+        ),
+        (
             PLAN.replace("vehicle = 4", "vehicle = 40"),
             "flat defect: train F1 has no vehicle 40",
         ),
         (
+            PLAN.replace("length_mm = [40.0, 60.0]", "length_mm = [40.0, -6.0]"),
+            "flat defect on F1 vehicle 4",
+        ),
+        (
             PLAN.replace("start = \"2026-11-01\"", "start = \"2026-13-01\""),
             "start \"2026-13-01\"",
+        ),
+        (
+            PLAN.replace("start = \"2026-11-01\"", "start = \"2300-01-01\""),
+            "start \"2300-01-01\"",
+        ),
+        (
+            PLAN.replace("outer_rail = \"A\"", "outer_rail = \"a\""),
+            "site C: a curve needs",
+        ),
+        (
+            PLAN.replace("tag_miss = 0.0", "tag_miss = 2.0"),
+            "tag_miss must be 0 to 1",
+        ),
+        (
+            PLAN.replace("percent = 3.0", "percent = -150.0"),
+            "drift at E",
         ),
     ];
     for (text, expected) in cases {
@@ -229,4 +289,9 @@ fn a_bad_plan_is_refused_naming_what_is_wrong() {
     }
     let e = FleetPlan::from_toml_str("seed = 1\nnonsense = 2", "bad.toml").expect_err("toml");
     assert!(e.to_string().contains("bad.toml"));
+    // A plan changed after it was read is checked again, not run.
+    let mut plan = FleetPlan::from_toml_str(PLAN, "test").expect("a plan");
+    plan.trains[0].max_speed_kmh = 0.0;
+    let e = generate(&plan, |_| Ok::<(), std::convert::Infallible>(())).expect_err("checked");
+    assert!(e.to_string().contains("max_speed_kmh"), "{e}");
 }

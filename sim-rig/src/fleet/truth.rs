@@ -38,7 +38,8 @@ pub struct DefectTruth {
     /// ambient), as reported.
     pub readings: Vec<(i64, f64, f64)>,
     /// A flat's noiseless peak: fully loaded, at the train's highest line
-    /// speed, caught whole; the earliest a reading can reach a limit.
+    /// speed, caught whole (readings scatter about it with the speed, the
+    /// load and the site's gain).
     pub flat: Option<FlatReference>,
 }
 
