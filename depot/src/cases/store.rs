@@ -207,21 +207,24 @@ impl Store {
         // reached one.
         let mut all = vec![&profiles.default];
         all.extend(profiles.profiles.iter().map(|p| &p.limits));
+        // The lowest limit of any profile (none: a bound nothing reaches).
+        let lowest_of = |kind| {
+            let l = all
+                .iter()
+                .map(|l| lowest(l, kind))
+                .fold(f64::INFINITY, f64::min);
+            if l.is_finite() { l } else { f64::MAX }
+        };
         let mut sql = String::from(
             "SELECT wheel_key FROM wheel_readings WHERE wheel_key IS NOT NULL AND valid AND (",
         );
         let mut bounds: Vec<Value> = Vec::new();
         for (i, (kind, column)) in WHEEL_KINDS.iter().enumerate() {
-            // A kind with no limit at all finds nothing.
-            let l = all
-                .iter()
-                .map(|l| lowest(l, *kind))
-                .fold(f64::INFINITY, f64::min);
             if i > 0 {
                 sql.push_str(" OR ");
             }
             sql.push_str(&format!("{column} >= ?{}", i + 1));
-            bounds.push(Value::Real(if l.is_finite() { l } else { f64::MAX }));
+            bounds.push(Value::Real(lowest_of(*kind)));
         }
         // A warm box may have been the start of a rise.
         let screen = all
@@ -239,57 +242,38 @@ impl Store {
             " UNION SELECT subject FROM case_actions WHERE kind <> 'imbalance'
              UNION SELECT subject FROM cases WHERE kind <> 'imbalance' ORDER BY 1",
         );
-        let subjects: Vec<String> = tx
-            .query(&sql, &bounds)
-            .await?
-            .iter()
-            .map(|r| r.get(0))
-            .collect::<Result<_, _>>()?;
-        drop(tx);
-        drop(s);
-        let imbalance = all
-            .iter()
-            .map(|l| lowest(l, CaseKind::Imbalance))
-            .fold(f64::INFINITY, f64::min);
-        let mut s = self.db.session().await?;
-        let mut tx = s.begin_read().await?;
-        let vehicles: Vec<String> = tx
-            .query(
+        let column = |rows: Vec<crate::sql::Row>| -> Result<Vec<String>, SqlError> {
+            rows.iter().map(|r| r.get(0)).collect()
+        };
+        let subjects = column(tx.query(&sql, &bounds).await?)?;
+        let vehicles = column(
+            tx.query(
                 "SELECT vehicle_number FROM vehicle_imbalance WHERE imbalance_percent >= ?1
                  UNION SELECT subject FROM cases WHERE kind = 'imbalance'
                  UNION SELECT subject FROM case_actions WHERE kind = 'imbalance' ORDER BY 1",
-                args![if imbalance.is_finite() {
-                    imbalance
-                } else {
-                    f64::MAX
-                }],
+                args![lowest_of(CaseKind::Imbalance)],
             )
-            .await?
-            .iter()
-            .map(|r| r.get(0))
-            .collect::<Result<_, _>>()?;
+            .await?,
+        )?;
         drop(tx);
         drop(s);
         let mut done = Rebuilt::default();
-        for number in vehicles {
+        let subjects = vehicles
+            .into_iter()
+            .map(|v| (true, v))
+            .chain(subjects.into_iter().map(|w| (false, w)));
+        for (vehicle, subject) in subjects {
             let mut s = self.db.session().await?;
             let mut tx = s.begin().await?;
-            for c in super::vehicles::refold_vehicle(&mut tx, &number, &profiles).await? {
-                done.cases += 1;
-                done.open += u64::from(c.is_open());
-            }
+            let cases = if vehicle {
+                super::vehicles::refold_vehicle(&mut tx, &subject, &profiles).await?
+            } else {
+                refold(&mut tx, &subject, &profiles).await?
+            };
             tx.commit().await?;
             done.subjects += 1;
-        }
-        for subject in subjects {
-            let mut s = self.db.session().await?;
-            let mut tx = s.begin().await?;
-            for c in refold(&mut tx, &subject, &profiles).await? {
-                done.cases += 1;
-                done.open += u64::from(c.is_open());
-            }
-            tx.commit().await?;
-            done.subjects += 1;
+            done.cases += cases.len() as u64;
+            done.open += cases.iter().filter(|c| c.is_open()).count() as u64;
         }
         Ok(done)
     }

@@ -17,22 +17,7 @@ pub use pg::PgServer;
 /// consumer would reject, naming why: a fixture that is not accepted is a
 /// broken test.
 pub fn store_message(db: impl Into<StoreUrl>, topic: &str, message: &Value) -> bool {
-    let text = serde_json::to_string(message).expect("json");
-    let checked = Validator::new()
-        .expect("schemas")
-        .check(topic, text.as_bytes(), 1 << 20)
-        .unwrap_or_else(|r| panic!("{topic}: rejected: {} {}", r.reason, r.detail));
-    let url = db.into();
-    crate::sql::block_on(async {
-        let mut store = Store::open(&url, std::time::Duration::ZERO)
-            .await
-            .expect("open the depot's store");
-        match store.store(topic, &checked, &text).await {
-            Ok(s) => s == Stored::New,
-            Err(e) => panic!("{topic}: not stored: {e}"),
-        }
-    })
-    .expect("a runtime")
+    Ingest::open(db).message(topic, message)
 }
 
 /// A store kept open for many messages, as one consumer holds it: for
@@ -67,19 +52,27 @@ impl Ingest {
     /// Checks and stores a site's train report as the consumer does; true
     /// if it was new. Panics, naming why, on one the consumer would reject.
     pub fn train_report(&mut self, report: &wayside_messages::TrainReport) -> bool {
-        let text = serde_json::to_string(report).expect("json");
         let topic = wayside_messages::topic(
             &self.prefix,
             &report.site_id,
             wayside_messages::TopicKind::Pass,
         );
+        self.store_text(&topic, serde_json::to_string(report).expect("json"))
+    }
+
+    /// Checks and stores any message on `topic` as the consumer does.
+    pub fn message(&mut self, topic: &str, message: &Value) -> bool {
+        self.store_text(topic, serde_json::to_string(message).expect("json"))
+    }
+
+    fn store_text(&mut self, topic: &str, text: String) -> bool {
         let checked = self
             .validator
-            .check(&topic, text.as_bytes(), crate::DEFAULT_MAX_MESSAGE_BYTES)
+            .check(topic, text.as_bytes(), crate::DEFAULT_MAX_MESSAGE_BYTES)
             .unwrap_or_else(|r| panic!("{topic}: rejected: {} {}", r.reason, r.detail));
         let stored = self
             .runtime
-            .block_on(self.store.store(&topic, &checked, &text))
+            .block_on(self.store.store(topic, &checked, &text))
             .unwrap_or_else(|e| panic!("{topic}: not stored: {e}"));
         stored == Stored::New
     }
